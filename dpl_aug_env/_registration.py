@@ -1,0 +1,23 @@
+"""Registration of the package's environments with Gymnasium."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+ENV_IDS = ("dpl_aug_env/GarmentPickPlace-v0",)
+"""Every environment id this package registers."""
+
+
+def register_envs() -> None:
+    """Register the environments (idempotent).
+
+    ``import dpl_aug_env`` calls this, and ``gym.make("dpl_aug_env:dpl_aug_env/...")`` imports
+    the package first, so users rarely call it themselves.
+    """
+    registry = gym.envs.registration.registry
+    if "dpl_aug_env/GarmentPickPlace-v0" not in registry:
+        gym.register(
+            id="dpl_aug_env/GarmentPickPlace-v0",
+            entry_point="dpl_aug_env.envs.garment_pick_place:GarmentPickPlaceEnv",
+            max_episode_steps=400,
+        )

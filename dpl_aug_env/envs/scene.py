@@ -1,0 +1,163 @@
+"""Build the MuJoCo model of the garment pick-and-place scene.
+
+The static scene and the robot are MJCF files in ``dpl_aug_env/assets``; the garment is a
+``flexcomp`` cloth added here so that its resolution and material can be configured.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+
+ASSETS_DIR = Path(__file__).resolve().parent.parent / "assets"
+SCENE_FILE = ASSETS_DIR / "scene.xml"
+ROBOT_FILE = ASSETS_DIR / "robot.xml"
+
+DRUM_AXIS_Y = -0.22
+"""Drum axis, y coordinate [m] (the axis runs along x)."""
+DRUM_AXIS_Z = 0.75
+"""Drum axis, z coordinate [m]."""
+DRUM_RADIUS = 0.21
+"""Inner radius of the drum [m]."""
+DRUM_X_RANGE = (0.40, 0.76)
+"""Front and back of the drum along x [m]."""
+DOOR_RADIUS = 0.18
+"""Radius of the round opening in the washing machine's front panel [m]."""
+BASKET_CENTRE = (0.22, -0.66, 0.39)
+"""Centre of the basket's inner floor [m]."""
+BASKET_INNER_HALF_SIZE = (0.18, 0.15, 0.10)
+"""Half extents of the basket's inner volume along x, y, z [m]."""
+
+
+@dataclass(frozen=True)
+class GarmentConfig:
+    """The garment: a square ``flexcomp`` cloth held together by edge-length constraints.
+
+    Attributes
+    ----------
+    resolution : int
+        Vertices per side (the cloth has ``resolution**2`` vertices); at least 4.
+    size : float
+        Side length of the flat garment [m].
+    mass : float
+        Total mass [kg].
+    radius : float
+        Contact radius of the vertices and the cloth's half thickness [m].
+    friction : float
+        Sliding friction coefficient of the cloth. A contact takes the larger of the two
+        geoms' coefficients, so the gripper pads (1.8) grip and the steel drum (0.35) does not.
+    edge_damping : float
+        Damping of the edge-length constraints [N s/m].
+    """
+
+    resolution: int = 9
+    size: float = 0.26
+    mass: float = 0.12
+    radius: float = 0.004
+    friction: float = 0.5
+    edge_damping: float = 0.002
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.resolution, int) or self.resolution < 4:
+            raise ValueError(f"garment resolution must be an int >= 4, got {self.resolution!r}")
+        for name in ("size", "mass", "radius", "friction"):
+            value = getattr(self, name)
+            if not value > 0:
+                raise ValueError(f"garment {name} must be > 0, got {value!r}")
+        if self.edge_damping < 0:
+            raise ValueError(f"garment edge_damping must be >= 0, got {self.edge_damping!r}")
+        if self.radius * 4 > self.spacing:
+            raise ValueError(
+                f"garment radius {self.radius} m is too large for a vertex spacing of "
+                f"{self.spacing:.4f} m (needs radius <= spacing / 4)"
+            )
+
+    @property
+    def spacing(self) -> float:
+        """Distance between neighbouring vertices of the flat cloth [m]."""
+        return self.size / (self.resolution - 1)
+
+    @property
+    def n_vertices(self) -> int:
+        """Number of vertices of the cloth."""
+        return self.resolution**2
+
+
+GARMENT_SPAWN_POS = (0.58, DRUM_AXIS_Y, 0.66)
+"""Where the flat garment is compiled [m]; every reset moves it from here into the drum."""
+
+
+def scene_xml(garment: GarmentConfig, timestep: float) -> str:
+    """Return the MJCF text of the whole scene with the garment.
+
+    Parameters
+    ----------
+    garment : GarmentConfig
+        The cloth to add.
+    timestep : float
+        Physics timestep [s].
+
+    Returns
+    -------
+    str
+        MJCF that includes ``robot.xml``; compile it with :func:`build_model`.
+    """
+    root = ET.fromstring(SCENE_FILE.read_text())
+    option = root.find("option")
+    assert option is not None
+    option.set("timestep", repr(float(timestep)))
+    worldbody = root.find("worldbody")
+    assert worldbody is not None
+    spacing = f"{garment.spacing:.6f}"
+    flex = ET.SubElement(
+        worldbody,
+        "flexcomp",
+        {
+            "name": "garment",
+            "type": "grid",
+            "dim": "2",
+            "count": f"{garment.resolution} {garment.resolution} 1",
+            "spacing": f"{spacing} {spacing} {spacing}",
+            "pos": " ".join(f"{v:.4f}" for v in GARMENT_SPAWN_POS),
+            "radius": repr(garment.radius),
+            "mass": repr(garment.mass),
+            "rgba": "0.85 0.30 0.35 1",
+        },
+    )
+    ET.SubElement(flex, "edge", {"equality": "true", "damping": repr(garment.edge_damping)})
+    ET.SubElement(
+        flex,
+        "contact",
+        {
+            "condim": "3",
+            "friction": f"{garment.friction} 0.005 0.0001",
+            "selfcollide": "none",
+            "contype": "4",
+            "conaffinity": "3",
+            "solref": "0.004 1",
+        },
+    )
+    return ET.tostring(root, encoding="unicode")
+
+
+def build_model(garment: GarmentConfig | None = None, timestep: float = 0.0025) -> mujoco.MjModel:
+    """Compile the scene with the given garment.
+
+    Parameters
+    ----------
+    garment : GarmentConfig, optional
+        The cloth; the default is a 9 x 9 garment.
+    timestep : float
+        Physics timestep [s].
+
+    Returns
+    -------
+    mujoco.MjModel
+        The compiled model.
+    """
+    garment = garment or GarmentConfig()
+    assets = {ROBOT_FILE.name: ROBOT_FILE.read_bytes()}
+    return mujoco.MjModel.from_xml_string(scene_xml(garment, timestep), assets=assets)

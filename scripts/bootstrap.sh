@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# Create or refresh the project's virtual environment in .venv and install everything the
+# project needs: system libraries for headless EGL rendering, the CPU build of PyTorch, then the
+# package with its extras. Safe to run again: it only installs what is missing or changed.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PYTHON="${PYTHON:-python3}"
+VENV="${VENV:-.venv}"
+EXTRAS="${EXTRAS:-all,dev}"
+TORCH_SPEC="${TORCH_SPEC:-torch==2.13.0}"
+
+# 1. System libraries for MUJOCO_GL=egl (Mesa's software EGL).
+egl_packages=(libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libgles2)
+missing=()
+for pkg in "${egl_packages[@]}"; do
+    dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
+done
+if ((${#missing[@]})); then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        echo "bootstrap: installing system packages for headless rendering: ${missing[*]}"
+        DEBIAN_FRONTEND=noninteractive apt-get update -qq
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}"
+    else
+        echo "bootstrap: headless rendering needs these Debian packages: ${missing[*]}" >&2
+        echo "bootstrap: install them with: sudo apt-get install ${missing[*]}" >&2
+        exit 1
+    fi
+fi
+
+# 2. Python version.
+"$PYTHON" - <<'PY'
+import sys
+if sys.version_info < (3, 11):
+    sys.exit(f"bootstrap: Python >= 3.11 is required, found {sys.version.split()[0]}")
+PY
+
+# 3. Virtual environment; torch first (the CPU build on this machine), then the project.
+[ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
+stamp="$VENV/.installed"
+want="$(cat pyproject.toml scripts/bootstrap.sh | sha256sum | cut -d' ' -f1) $EXTRAS"
+if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
+    exit 0
+fi
+"$VENV/bin/python" -m pip install --quiet --upgrade pip
+"$VENV/bin/python" -m pip install --quiet "$TORCH_SPEC"
+"$VENV/bin/python" -m pip install --quiet -e ".[$EXTRAS]"
+echo "$want" > "$stamp"
+echo "bootstrap: environment ready in $VENV"
