@@ -94,11 +94,19 @@ WARM_START_BACKENDS = frozenset(
 _NATIVE_BOX_BACKENDS = frozenset({"daqp", "piqp", "highs"})
 
 #: Defaults for the backends whose own defaults are too loose for a smoother that feeds its
-#: solution back as the next start state (OSQP and ProxQP stop at 1e-3 by default).
+#: solution back as the next start state (OSQP and ProxQP stop at 1e-3 by default; Clarabel's
+#: 1e-8 leaves visible error on the degenerate active sets of long horizons).
 #: ``solver_options`` given by the user override these key by key.
 DEFAULT_SOLVER_OPTIONS: dict[str, dict[str, Any]] = {
-    "osqp": {"eps_abs": 1e-7, "eps_rel": 1e-7, "polishing": True, "raise_error": False},
+    "osqp": {
+        "eps_abs": 1e-6,
+        "eps_rel": 1e-6,
+        "polishing": True,
+        "max_iter": 10000,
+        "raise_error": False,
+    },
     "proxqp": {"eps_abs": 1e-8, "eps_rel": 0.0},
+    "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
 }
 
 #: Default weights (see :class:`MPCSmoother`), tuned on a jerky 10 Hz stream played at 2x.
@@ -244,9 +252,15 @@ class _JointQP:
             g_rows += [eye, -eye]
             e_rows += [zeros2, zeros2]
             c_rows += [np.full(n, a_max), np.full(n, a_max)]
-        self.G = np.vstack(g_rows)
-        self.E = np.vstack(e_rows)
-        self.c = np.concatenate(c_rows)
+        # Normalise every row of G to unit length: the state rows have norms of order h^2 k,
+        # and backends' absolute feasibility tolerances then mean the same thing for all rows.
+        g_all = np.vstack(g_rows)
+        row_norm = np.linalg.norm(g_all, axis=1) if g_all.shape[0] else np.zeros(0)
+        row_norm[row_norm == 0] = 1.0
+        self.row_norm = row_norm
+        self.G = g_all / row_norm[:, None]
+        self.E = np.vstack(e_rows) / row_norm[:, None]
+        self.c = np.concatenate(c_rows) / row_norm
         self.q = np.zeros(n)
         self.h = np.zeros(self.G.shape[0])
         self._tmp = np.zeros(self.G.shape[0])
@@ -268,6 +282,10 @@ class _JointQP:
             )
         # Soft problem: variables (U, s); every state row gets -s; s >= 0; box always folded.
         ns = e_state.shape[0]
+        state_norm = row_norm[:ns]
+        g_state = g_state / state_norm[:, None]
+        e_state = e_state / state_norm[:, None]
+        c_state = c_state / state_norm
         soft_p = np.zeros((n + 1, n + 1))
         soft_p[:n, :n] = hess
         soft_p[n, n] = 2.0 * soft_penalty
@@ -309,7 +327,7 @@ class _JointQP:
         """Largest violation of the hard constraints by plan ``u`` (0 when feasible)."""
         worst = 0.0
         if self.G.shape[0]:
-            worst = float(np.max(self.G @ u - self.h))
+            worst = float(np.max((self.G @ u - self.h) * self.row_norm))
         if math.isfinite(self.a_max):
             worst = max(worst, float(np.max(np.abs(u))) - self.a_max)
         return max(worst, 0.0)
@@ -378,7 +396,7 @@ class CondensedMPC:
         solver_options: Mapping[str, Any] | None = None,
         warm_start: bool = True,
         soft_penalty: float = 1e6,
-        feasibility_tol: float = 1e-6,
+        feasibility_tol: float = 1e-5,
         force_qp: bool = False,
     ) -> None:
         if isinstance(horizon, bool) or not isinstance(horizon, int | np.integer):
@@ -739,7 +757,7 @@ class MPCSmoother(Smoother):
         mpc_joints: Sequence[int] | None = None,
         warm_start: bool = True,
         soft_penalty: float = 1e6,
-        feasibility_tol: float = 1e-6,
+        feasibility_tol: float = 1e-5,
         force_qp: bool = False,
     ) -> None:
         super().__init__(n_joints, control_period, bounds)
