@@ -40,10 +40,11 @@ class RuckigSmoother(Smoother):
     (``(waypoints[1] - anchor) / (2 T)`` with a preview, ``(waypoints[0] - anchor) / T``
     without; clipped to the velocity bound) and zero acceleration, to be reached no earlier than
     ``T = waypoint_period`` (Ruckig's ``minimum_duration``). Every tick advances Ruckig's
-    trajectory by one control period. Velocity, acceleration and jerk limits are enforced by
-    Ruckig; positions are clipped to the position bounds (the community version of Ruckig has no
-    position limits). If Ruckig reports an error the previous setpoint is held with zero velocity
-    and acceleration (counted as a fallback).
+    trajectory by one control period; once the waypoint is reached without a new one, the
+    target velocity is set to zero so that the motion settles on the waypoint. Velocity,
+    acceleration and jerk limits are enforced by Ruckig; positions are clipped to the position
+    bounds (the community version of Ruckig has no position limits). If Ruckig reports an error
+    the previous setpoint is held with zero velocity and acceleration (counted as a fallback).
 
     Parameters
     ----------
@@ -137,6 +138,11 @@ class RuckigSmoother(Smoother):
             pos = self._last[0]
             zeros = np.zeros(self.n_joints)
             return Setpoint(pos.copy(), zeros, zeros.copy())
+        if result == self._ruckig.Result.Finished:
+            # The waypoint is reached and no new one came: settle on it instead of looping
+            # around it at the end velocity.
+            self._inp.target_velocity = [0.0] * self.n_joints
+            self._inp.minimum_duration = None
         out = self._out
         pos = self.bounds.clip_position(np.asarray(out.new_position, dtype=float))
         vel = np.asarray(out.new_velocity, dtype=float)
