@@ -48,7 +48,7 @@
   </asset>
 
   <worldbody>
-    <body name="torso" childclass="robot">
+    <body name="torso" pos="0.10 0 0" childclass="robot">
       <geom name="pedestal" class="shell" type="cylinder" pos="0.0 0 0.32" size="0.14 0.32"/>
       <geom name="waist" class="shell" type="box" pos="0.02 0 0.68" size="0.10 0.14 0.05"/>
       <geom name="chest" type="box" pos="0.03 0 0.88" size="0.10 0.16 0.16" mass="12"/>
@@ -59,8 +59,8 @@
         <geom name="head_shell" type="sphere" size="0.09" contype="0" conaffinity="0" group="3"/>
         <geom name="visor" type="box" pos="0.07 0 0.01" size="0.03 0.07 0.03" contype="0"
               conaffinity="0" material="eye" group="3"/>
-        <camera name="head_camera" pos="0.11 -0.05 0.10" fovy="70"
-                xyaxes="-0.7421 -0.6703 0.0000 0.5664 -0.6271 0.5348"/>
+        <camera name="head_camera" pos="0.10 0 0.12" fovy="70"
+                xyaxes="-0.8396 -0.5433 0.0000 0.4735 -0.7318 0.4902"/>
       </body>
       <!-- Passive left arm, folded at the side (visual only). -->
       <geom name="left_upper_arm" class="shell" type="capsule" fromto="0.05 0.22 1.0 0.07 0.24 0.74"

@@ -56,8 +56,8 @@
   <worldbody>
     <light name="ceiling" pos="0.4 -0.3 2.6" dir="0 0 -1" diffuse="0.5 0.5 0.5" castshadow="false"/>
     <geom name="floor" class="world" type="plane" size="3 3 0.05" material="floor"/>
-    <camera name="scene_camera" pos="0.55 -2.0 1.5"
-            xyaxes="0.9927 0.1203 -0.0000 -0.0522 0.4306 0.9011" fovy="45"/>
+    <camera name="scene_camera" pos="-0.45 -1.35 1.75"
+            xyaxes="0.7619 -0.6476 0.0000 0.4046 0.4760 0.7809" fovy="45"/>
 
     <!-- Washing machine: housing 0.60 wide, 1.05 tall, front face at x = 0.37. -->
     <body name="washing_machine">
@@ -88,36 +88,37 @@
       <geom name="door_ring_13" class="housing" material="door_grey" pos="0.3740 -0.1301 0.5329" euler="5.1051 0 0" size="0.0060 0.0550 0.0617"/>
       <geom name="door_ring_14" class="housing" material="door_grey" pos="0.3740 -0.0538 0.5838" euler="5.4978 0 0" size="0.0060 0.0550 0.0617"/>
       <geom name="door_ring_15" class="housing" material="door_grey" pos="0.3740 -0.0029 0.6601" euler="5.8905 0 0" size="0.0060 0.0550 0.0617"/>
-      <!-- Drum: radius 0.21, from x = 0.40 to 0.76, axis along x; 16 steel panels. -->
-      <geom name="drum_panel_00" class="drum" pos="0.5800 -0.0050 0.7500" euler="0.0000 0 0" size="0.1800 0.0050 0.0458"/>
-      <geom name="drum_panel_01" class="drum" pos="0.5800 -0.0214 0.8323" euler="0.3927 0 0" size="0.1800 0.0050 0.0458"/>
-      <geom name="drum_panel_02" class="drum" pos="0.5800 -0.0680 0.9020" euler="0.7854 0 0" size="0.1800 0.0050 0.0458"/>
-      <geom name="drum_panel_03" class="drum" pos="0.5800 -0.1377 0.9486" euler="1.1781 0 0" size="0.1800 0.0050 0.0458"/>
-      <geom name="drum_panel_04" class="drum" pos="0.5800 -0.2200 0.9650" euler="1.5708 0 0" size="0.1800 0.0050 0.0458"/>
-      <geom name="drum_panel_05" class="drum" pos="0.5800 -0.3023 0.9486" euler="1.9635 0 0" size="0.1800 0.0050 0.0458"/>
-      <geom name="drum_panel_06" class="drum" pos="0.5800 -0.3720 0.9020" euler="2.3562 0 0" size="0.1800 0.0050 0.0458"/>
-      <geom name="drum_panel_07" class="drum" pos="0.5800 -0.4186 0.8323" euler="2.7489 0 0" size="0.1800 0.0050 0.0458"/>
-      <geom name="drum_panel_08" class="drum" pos="0.5800 -0.4350 0.7500" euler="3.1416 0 0" size="0.1800 0.0050 0.0458"/>
-      <geom name="drum_panel_09" class="drum" pos="0.5800 -0.4186 0.6677" euler="3.5343 0 0" size="0.1800 0.0050 0.0458"/>
-      <geom name="drum_panel_10" class="drum" pos="0.5800 -0.3720 0.5980" euler="3.9270 0 0" size="0.1800 0.0050 0.0458"/>
-      <geom name="drum_panel_11" class="drum" pos="0.5800 -0.3023 0.5514" euler="4.3197 0 0" size="0.1800 0.0050 0.0458"/>
-      <geom name="drum_panel_12" class="drum" pos="0.5800 -0.2200 0.5350" euler="4.7124 0 0" size="0.1800 0.0050 0.0458"/>
-      <geom name="drum_panel_13" class="drum" pos="0.5800 -0.1377 0.5514" euler="5.1051 0 0" size="0.1800 0.0050 0.0458"/>
-      <geom name="drum_panel_14" class="drum" pos="0.5800 -0.0680 0.5980" euler="5.4978 0 0" size="0.1800 0.0050 0.0458"/>
-      <geom name="drum_panel_15" class="drum" pos="0.5800 -0.0214 0.6677" euler="5.8905 0 0" size="0.1800 0.0050 0.0458"/>
+      <!-- Drum: inner radius 0.21, from x = 0.40 to 0.76, axis along x; 16 steel panels, 3 cm
+           thick so that no cloth vertex tunnels through. -->
+      <geom name="drum_panel_00" class="drum" pos="0.5800 0.0050 0.7500" euler="0.0000 0 0" size="0.1800 0.0150 0.0517"/>
+      <geom name="drum_panel_01" class="drum" pos="0.5800 -0.0121 0.8361" euler="0.3927 0 0" size="0.1800 0.0150 0.0517"/>
+      <geom name="drum_panel_02" class="drum" pos="0.5800 -0.0609 0.9091" euler="0.7854 0 0" size="0.1800 0.0150 0.0517"/>
+      <geom name="drum_panel_03" class="drum" pos="0.5800 -0.1339 0.9579" euler="1.1781 0 0" size="0.1800 0.0150 0.0517"/>
+      <geom name="drum_panel_04" class="drum" pos="0.5800 -0.2200 0.9750" euler="1.5708 0 0" size="0.1800 0.0150 0.0517"/>
+      <geom name="drum_panel_05" class="drum" pos="0.5800 -0.3061 0.9579" euler="1.9635 0 0" size="0.1800 0.0150 0.0517"/>
+      <geom name="drum_panel_06" class="drum" pos="0.5800 -0.3791 0.9091" euler="2.3562 0 0" size="0.1800 0.0150 0.0517"/>
+      <geom name="drum_panel_07" class="drum" pos="0.5800 -0.4279 0.8361" euler="2.7489 0 0" size="0.1800 0.0150 0.0517"/>
+      <geom name="drum_panel_08" class="drum" pos="0.5800 -0.4450 0.7500" euler="3.1416 0 0" size="0.1800 0.0150 0.0517"/>
+      <geom name="drum_panel_09" class="drum" pos="0.5800 -0.4279 0.6639" euler="3.5343 0 0" size="0.1800 0.0150 0.0517"/>
+      <geom name="drum_panel_10" class="drum" pos="0.5800 -0.3791 0.5909" euler="3.9270 0 0" size="0.1800 0.0150 0.0517"/>
+      <geom name="drum_panel_11" class="drum" pos="0.5800 -0.3061 0.5421" euler="4.3197 0 0" size="0.1800 0.0150 0.0517"/>
+      <geom name="drum_panel_12" class="drum" pos="0.5800 -0.2200 0.5250" euler="4.7124 0 0" size="0.1800 0.0150 0.0517"/>
+      <geom name="drum_panel_13" class="drum" pos="0.5800 -0.1339 0.5421" euler="5.1051 0 0" size="0.1800 0.0150 0.0517"/>
+      <geom name="drum_panel_14" class="drum" pos="0.5800 -0.0609 0.5909" euler="5.4978 0 0" size="0.1800 0.0150 0.0517"/>
+      <geom name="drum_panel_15" class="drum" pos="0.5800 -0.0121 0.6639" euler="5.8905 0 0" size="0.1800 0.0150 0.0517"/>
       <geom name="drum_back" class="drum" type="cylinder" pos="0.765 -0.22 0.75" euler="0 1.5708 0"
             size="0.22 0.005"/>
     </body>
 
-    <!-- Laundry basket on a stand, to the robot's right: inner 0.36 x 0.30, walls 0.20 high. -->
-    <body name="basket" pos="0.22 -0.66 0">
-      <geom name="basket_stand" class="housing" pos="0 0 0.19" size="0.20 0.17 0.19"
+    <!-- Laundry basket on a stand, to the robot's right: inner 0.44 x 0.36, walls 0.18 high. -->
+    <body name="basket" pos="0.13 -0.62 0">
+      <geom name="basket_stand" class="housing" pos="0 0 0.19" size="0.23 0.19 0.19"
             material="door_grey"/>
-      <geom name="basket_floor" class="basket" pos="0 0 0.385" size="0.19 0.16 0.005"/>
-      <geom name="basket_wall_front" class="basket" pos="0.185 0 0.49" size="0.005 0.16 0.10"/>
-      <geom name="basket_wall_back" class="basket" pos="-0.185 0 0.49" size="0.005 0.16 0.10"/>
-      <geom name="basket_wall_left" class="basket" pos="0 0.155 0.49" size="0.19 0.005 0.10"/>
-      <geom name="basket_wall_right" class="basket" pos="0 -0.155 0.49" size="0.19 0.005 0.10"/>
+      <geom name="basket_floor" class="basket" pos="0 0 0.385" size="0.23 0.19 0.005"/>
+      <geom name="basket_wall_front" class="basket" pos="0.225 0 0.48" size="0.005 0.19 0.09"/>
+      <geom name="basket_wall_back" class="basket" pos="-0.225 0 0.48" size="0.005 0.19 0.09"/>
+      <geom name="basket_wall_left" class="basket" pos="0 0.185 0.48" size="0.23 0.005 0.09"/>
+      <geom name="basket_wall_right" class="basket" pos="0 -0.185 0.48" size="0.23 0.005 0.09"/>
       <site name="basket_centre" pos="0 0 0.39" size="0.01" group="4"/>
     </body>
   </worldbody>

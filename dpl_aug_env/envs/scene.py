@@ -26,9 +26,9 @@ DRUM_X_RANGE = (0.40, 0.76)
 """Front and back of the drum along x [m]."""
 DOOR_RADIUS = 0.18
 """Radius of the round opening in the washing machine's front panel [m]."""
-BASKET_CENTRE = (0.22, -0.66, 0.39)
+BASKET_CENTRE = (0.13, -0.62, 0.39)
 """Centre of the basket's inner floor [m]."""
-BASKET_INNER_HALF_SIZE = (0.18, 0.15, 0.10)
+BASKET_INNER_HALF_SIZE = (0.22, 0.18, 0.09)
 """Half extents of the basket's inner volume along x, y, z [m]."""
 
 
@@ -54,7 +54,7 @@ class GarmentConfig:
     """
 
     resolution: int = 9
-    size: float = 0.26
+    size: float = 0.22
     mass: float = 0.12
     radius: float = 0.004
     friction: float = 0.5
@@ -86,7 +86,7 @@ class GarmentConfig:
         return self.resolution**2
 
 
-GARMENT_SPAWN_POS = (0.58, DRUM_AXIS_Y, 0.66)
+GARMENT_SPAWN_POS = (0.58, DRUM_AXIS_Y, 0.72)
 """Where the flat garment is compiled [m]; every reset moves it from here into the drum."""
 
 

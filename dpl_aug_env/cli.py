@@ -1,0 +1,199 @@
+"""The ``dpl-aug`` command. It parses arguments and calls the library; it holds no logic of its own.
+
+Every subcommand has ``--help``; those that report figures accept ``--json PATH`` and write
+the documented JSON object there (see each subcommand's help).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def _write_json(path: str | None, payload: dict[str, Any]) -> None:
+    if path is None:
+        return
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_suffix(target.suffix + ".tmp")
+    tmp.write_text(json.dumps(payload, indent=2, default=_json_default) + "\n")
+    tmp.replace(target)
+    print(f"wrote {target}")
+
+
+def _json_default(value: Any) -> Any:
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    raise TypeError(f"cannot serialise {type(value).__name__}")
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text}")
+    return value
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from dpl_aug_env.evaluation import evaluate
+
+    result = evaluate(args.policy, episodes=args.episodes, first_seed=args.seed)
+    mean = result.mean_task_time_s
+    print(
+        f"policy {result.policy}: success rate {result.success_rate:.0%} over "
+        f"{result.episodes} episodes, mean task time "
+        + ("n/a" if math.isnan(mean) else f"{mean:.2f} s")
+    )
+    _write_json(args.json, result.to_json())
+    return 0
+
+
+def _cmd_bench_env(args: argparse.Namespace) -> int:
+    from dpl_aug_env.envs.benchmark import run_env_benchmark
+
+    result = run_env_benchmark(
+        steps=args.steps, garment_resolution=args.garment_resolution, obs_mode=args.obs_mode,
+        repeats=args.repeats,
+    )
+    print(
+        f"env.step: {result['realtime_factor']:.2f}x real time "
+        f"(bare mj_step {result['mj_step_realtime_factor']:.2f}x), "
+        f"overhead vs mj_step {100 * result['overhead_vs_mj_step']:.1f} %, "
+        f"{result['env_step_ms']:.1f} ms per step"
+    )
+    _write_json(args.json, result)
+    return 0
+
+
+def _cmd_bench_mpc(args: argparse.Namespace) -> int:
+    from dpl_aug_env.smoothing.benchmark import format_mpc_benchmark, run_mpc_benchmark
+
+    result = run_mpc_benchmark(
+        joints=args.joints, horizon=args.horizon, ticks=args.ticks, seed=args.seed,
+        baseline=not args.no_baseline,
+    )
+    print(format_mpc_benchmark(result))
+    _write_json(args.json, result)
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from dpl_aug_env.video import record_rollout
+
+    out = Path(args.out)
+    result = record_rollout(
+        out / "expert_rollout.mp4", policy=args.policy, seed=args.seed, fast=args.fast
+    )
+    status = "success" if result["success"] else "failure"
+    print(
+        f"expert rollout, seed {args.seed}: {status}, task time {result['task_time_s']:.1f} s, "
+        f"{result['steps']} steps; video: {result['video']}"
+    )
+    _write_json(args.json, result)
+    return 0
+
+
+def _cmd_video(args: argparse.Namespace) -> int:
+    from dpl_aug_env.video import record_rollout
+
+    result = record_rollout(Path(args.out), policy=args.policy, seed=args.seed)
+    print(f"wrote {result['video']} ({'success' if result['success'] else 'failure'})")
+    _write_json(args.json, result)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the argument parser of ``dpl-aug``."""
+    from dpl_aug_env.evaluation import POLICIES
+
+    parser = argparse.ArgumentParser(
+        prog="dpl-aug",
+        description="Fast, smooth imitation motions by MPC data augmentation (MuJoCo).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser(
+        "evaluate",
+        help="success rate and task time of a policy",
+        description="Run a policy for N episodes (seeds SEED, SEED+1, ...). --json writes "
+        "{policy, success_rate, mean_task_time_s, episodes, per_episode}.",
+    )
+    p.add_argument("--policy", choices=POLICIES, default="expert")
+    p.add_argument("--episodes", type=_positive_int, default=50)
+    p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    p.add_argument("--json", metavar="PATH")
+    p.set_defaults(func=_cmd_evaluate)
+
+    bench = sub.add_parser("bench", help="benchmarks (ratios measured in one run)")
+    bench_sub = bench.add_subparsers(dest="bench", required=True, metavar="WHAT")
+    p = bench_sub.add_parser(
+        "env",
+        help="real-time factor of env.step and its overhead over bare mj_step",
+        description="--json writes {realtime_factor, mj_step_realtime_factor, "
+        "overhead_vs_mj_step, env_step_ms, ...}.",
+    )
+    p.add_argument("--steps", type=_positive_int, default=150)
+    p.add_argument("--garment-resolution", type=int, default=9)
+    p.add_argument("--obs-mode", default="pixels", choices=("pixels", "privileged", "state"))
+    p.add_argument("--repeats", type=_positive_int, default=3)
+    p.add_argument("--json", metavar="PATH")
+    p.set_defaults(func=_cmd_bench_env)
+    p = bench_sub.add_parser(
+        "mpc",
+        help="MPC tick time per qpsolvers backend against CasADi + OSQP",
+        description="--json writes {speedup_vs_baseline, backends: [{solver, median_s, p99_s, "
+        "agrees}], ...}; see docs/smoothing.md.",
+    )
+    p.add_argument("--joints", type=_positive_int, default=8)
+    p.add_argument("--horizon", type=_positive_int, default=30)
+    p.add_argument("--ticks", type=_positive_int, default=4000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-baseline", action="store_true", help="skip CasADi + OSQP")
+    p.add_argument("--json", metavar="PATH")
+    p.set_defaults(func=_cmd_bench_mpc)
+
+    p = sub.add_parser(
+        "demo",
+        help="the main job: a scripted expert rollout with a video and the task result",
+        description="Run the scripted demonstrator once, write OUT/expert_rollout.mp4 and "
+        "print the result. --json writes {success, task_time_s, steps, seed, video}.",
+    )
+    p.add_argument("--out", default="out/demo")
+    p.add_argument("--policy", choices=POLICIES, default="expert")
+    p.add_argument("--seed", type=int, default=4)
+    p.add_argument("--fast", action="store_true", help="small frames, for CI")
+    p.add_argument("--json", metavar="PATH")
+    p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser(
+        "video",
+        help="an mp4 of one rollout (scene camera beside the head camera)",
+        description="--json writes {success, task_time_s, steps, seed, video}.",
+    )
+    p.add_argument("--out", default="out/rollout.mp4")
+    p.add_argument("--policy", choices=POLICIES, default="expert")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", metavar="PATH")
+    p.set_defaults(func=_cmd_video)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``dpl-aug``."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ValueError as error:
+        print(f"dpl-aug: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,215 @@
+"""Scripted demonstrator: solves the garment task from privileged state with DLS inverse kinematics.
+
+It stands in for the paper's human teleoperator. At reset it reads the settled garment's
+vertices, picks a pinch point, and plans keyframes (approach through the door, descend, pinch,
+pull out, carry over the basket, release, return home). Each keyframe is solved by
+damped-least-squares IK on MuJoCo's Jacobians (:class:`~dpl_aug_env.envs.kinematics.ArmIK`);
+between keyframes the joints follow a minimum-jerk profile, sampled every policy period (10 Hz).
+
+``style="human"`` (the default) moves like teleoperation: slower, with hesitations before
+delicate phases and small jitter on the targets. ``style="clean"`` gives the same motion
+without hesitations or jitter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dpl_aug_env.envs import scene
+from dpl_aug_env.envs.garment_pick_place import HOME_POSTURE, GarmentPickPlaceEnv
+from dpl_aug_env.envs.kinematics import ArmIK
+from dpl_aug_env.robot import GRIPPER_OPENING_RANGE, N_ARM_JOINTS
+
+STYLES = ("human", "clean")
+
+GRIPPER_OPEN = GRIPPER_OPENING_RANGE[1]
+GRIPPER_CLOSED = GRIPPER_OPENING_RANGE[0]
+
+
+def _pitch(angle: float) -> np.ndarray:
+    """Rotation about the world y axis; negative angles point the fingers forward [rad]."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+@dataclass(frozen=True)
+class _Keyframe:
+    """A pose to reach: pinch position [m], orientation, gripper opening [m], durations [s]."""
+
+    position: tuple[float, float, float] | None
+    rotation: np.ndarray | None
+    gripper: float
+    move_time: float
+    hold_time: float = 0.0
+    delicate: bool = False
+
+
+class ScriptedDemonstrator:
+    """A policy that solves ``GarmentPickPlace`` from the simulator's privileged state.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        The environment it acts in (any wrapper around a :class:`GarmentPickPlaceEnv`); the
+        demonstrator reads the garment's vertices from the unwrapped env at :meth:`reset`.
+    style : {"human", "clean"}
+        ``human``: teleoperation-like timing with hesitations and jitter; ``clean``: neither.
+    seed : int, optional
+        Seed of the demonstrator's own randomness (hesitations, jitter, timing).
+    speed : float
+        Scales every move and hold duration by ``1 / speed``; 1 is the human pace.
+
+    Notes
+    -----
+    Call :meth:`reset` after each ``env.reset``; :meth:`act` then returns one 9-vector of
+    joint targets (8 arm joints [rad], gripper opening [m]) per policy step, and keeps
+    returning the home posture once the plan is finished.
+    """
+
+    def __init__(
+        self,
+        env,
+        style: str = "human",
+        seed: int | None = None,
+        speed: float = 1.0,
+    ) -> None:
+        if style not in STYLES:
+            raise ValueError(f"style must be one of {STYLES}, got {style!r}")
+        if not (np.isfinite(speed) and speed > 0):
+            raise ValueError(f"speed must be a positive number, got {speed!r}")
+        base = env.unwrapped
+        if not isinstance(base, GarmentPickPlaceEnv):
+            raise ValueError(
+                f"ScriptedDemonstrator needs a GarmentPickPlaceEnv, got {type(base).__name__}"
+            )
+        self.env = base
+        self.style = style
+        self.speed = float(speed)
+        self.ik = ArmIK(base.model)
+        self._rng = np.random.default_rng(seed)
+        self._plan: np.ndarray = np.empty((0, N_ARM_JOINTS + 1))
+        self._index = 0
+        self.pinch_target: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ planning
+    def _pinch_point(self, vertices: np.ndarray) -> np.ndarray:
+        """Choose where to pinch: the highest garment point in the reachable part of the drum."""
+        y_axis = scene.DRUM_AXIS_Y
+        reachable = (
+            (vertices[:, 0] > 0.46)
+            & (vertices[:, 0] < 0.64)
+            & (np.abs(vertices[:, 1] - y_axis) < 0.09)
+        )
+        if reachable.any():
+            candidates = vertices[reachable]
+            # The top of a fold (height above the drum's curved floor), near the drum's middle.
+            lateral = candidates[:, 1] - y_axis
+            floor = scene.DRUM_AXIS_Z - np.sqrt(scene.DRUM_RADIUS**2 - lateral**2)
+            score = (candidates[:, 2] - floor) - 0.3 * np.abs(lateral)
+            point = candidates[np.argmax(score)].copy()
+        else:
+            centroid = vertices.mean(axis=0)
+            point = vertices[np.argmin(np.linalg.norm(vertices[:, :2] - centroid[:2], axis=1))]
+            point = point.copy()
+        point[0] = np.clip(point[0], 0.47, 0.63)
+        point[1] = np.clip(point[1], y_axis - 0.08, y_axis + 0.08)
+        return point
+
+    def _keyframes(self, pinch: np.ndarray) -> list[_Keyframe]:
+        rng = self._rng
+        human = self.style == "human"
+        jitter_xy = rng.uniform(-0.015, 0.015, size=2) if human else np.zeros(2)
+        grasp_rot = _pitch(-0.5)
+        # Fingers down and 30 degrees back (towards the robot), any yaw.
+        carry_rot = np.array([np.sin(0.5), 0.0, np.cos(0.5)])
+        door = (0.40, scene.DRUM_AXIS_Y, 0.80)
+        door_rot = _pitch(-0.8)
+        clear_of_door = (0.26, scene.DRUM_AXIS_Y - 0.08, 0.86)
+        bx, by, _ = scene.BASKET_CENTRE
+        above_basket = (bx + jitter_xy[0], by + jitter_xy[1], 0.86)
+        over_basket = (above_basket[0], above_basket[1], 0.62)
+        shake_off = (above_basket[0] - 0.06, above_basket[1] - 0.04, 0.60)
+        return [
+            _Keyframe(door, door_rot, GRIPPER_OPEN, 2.0),
+            _Keyframe((pinch[0] - 0.02, pinch[1], pinch[2] + 0.10), grasp_rot, GRIPPER_OPEN, 1.8,
+                      delicate=True),
+            _Keyframe((pinch[0], pinch[1], pinch[2] - 0.006), grasp_rot, GRIPPER_OPEN, 1.2,
+                      delicate=True),
+            _Keyframe(None, None, GRIPPER_CLOSED, 0.8, hold_time=0.3),
+            _Keyframe((pinch[0] - 0.03, pinch[1], pinch[2] + 0.13), grasp_rot, GRIPPER_CLOSED, 1.4),
+            _Keyframe(door, door_rot, GRIPPER_CLOSED, 1.6),
+            _Keyframe(clear_of_door, carry_rot, GRIPPER_CLOSED, 1.2),
+            _Keyframe(above_basket, carry_rot, GRIPPER_CLOSED, 1.4),
+            _Keyframe(over_basket, carry_rot, GRIPPER_CLOSED, 1.0, delicate=True),
+            _Keyframe(None, None, GRIPPER_OPEN, 0.6, hold_time=0.5),
+            _Keyframe(shake_off, carry_rot, GRIPPER_OPEN, 0.8),
+            _Keyframe(above_basket, carry_rot, GRIPPER_OPEN, 1.2),
+            _Keyframe("home", None, GRIPPER_OPEN, 2.0),  # type: ignore[arg-type]
+        ]
+
+    def reset(self) -> None:
+        """Plan the episode from the environment's current (just reset) state."""
+        env = self.env
+        vertices = env.garment_vertices()
+        pinch = self._pinch_point(vertices)
+        self.pinch_target = pinch
+        human = self.style == "human"
+        pace = (self._rng.uniform(0.85, 1.2) if human else 1.0) / self.speed
+        q = env.measured_state()[0]
+        gripper = GRIPPER_OPEN
+        self.ik_errors: list[float] = []
+        samples: list[np.ndarray] = []
+        period = env.config.policy_period
+        for frame in self._keyframes(pinch):
+            if frame.position == "home":
+                target = HOME_POSTURE.copy()
+            elif frame.position is None:
+                target = q.copy()
+            else:
+                target, error = self.ik.solve(
+                    np.asarray(frame.position), frame.rotation, q, posture=q
+                )
+                self.ik_errors.append(error)
+            if human and frame.delicate:
+                hesitation = self._rng.uniform(0.2, 0.7) / self.speed
+                samples.extend(np.append(q, gripper) for _ in range(round(hesitation / period)))
+            steps = max(1, round(frame.move_time * pace / period))
+            for k in range(1, steps + 1):
+                tau = k / steps
+                blend = tau**3 * (10 - 15 * tau + 6 * tau**2)
+                arm = q + (target - q) * blend
+                grip = gripper + (frame.gripper - gripper) * blend
+                samples.append(np.append(arm, grip))
+            hold = round(frame.hold_time * pace / period)
+            samples.extend(np.append(target, frame.gripper) for _ in range(hold))
+            q, gripper = target, frame.gripper
+        plan = np.array(samples)
+        if human:
+            plan[:, :N_ARM_JOINTS] += self._rng.normal(0.0, 0.004, size=(len(plan), N_ARM_JOINTS))
+        self._plan = plan
+        self._index = 0
+
+    # ------------------------------------------------------------------ policy API
+    @property
+    def done(self) -> bool:
+        """Whether the plan has been played to its end."""
+        return self._index >= len(self._plan)
+
+    @property
+    def plan(self) -> np.ndarray:
+        """The planned 10 Hz targets, shape (T, 9) (a copy)."""
+        return self._plan.copy()
+
+    def act(self, observation=None) -> np.ndarray:
+        """Return the next joint targets (9,) as float32; the observation is not used."""
+        if len(self._plan) == 0:
+            raise RuntimeError("call reset() after env.reset() before act()")
+        row = self._plan[min(self._index, len(self._plan) - 1)]
+        self._index += 1
+        return row.astype(np.float32)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """Stable-baselines3-style alias of :meth:`act`: returns ``(action, state)``."""
+        return self.act(observation), state

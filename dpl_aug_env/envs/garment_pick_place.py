@@ -1,0 +1,590 @@
+"""``dpl_aug_env/GarmentPickPlace-v0``: take a garment out of a washing-machine drum, drop it in a basket.
+
+Time bases (see :class:`GarmentPickPlaceConfig`): MuJoCo steps every ``physics_timestep``; the
+joint servo receives a new setpoint every ``control_period`` (one *tick*); one :meth:`step` is
+one ``policy_period`` (one waypoint of the 10 Hz imitation data).
+
+Two ways to drive the robot:
+
+* :meth:`GarmentPickPlaceEnv.step` takes absolute joint targets (8 arm joints + gripper
+  opening) and reaches them by linear interpolation at the control period, the paper's
+  baseline;
+* the **tick API** (:meth:`GarmentPickPlaceEnv.tick`, :meth:`~GarmentPickPlaceEnv.measured_state`,
+  :meth:`~GarmentPickPlaceEnv.finish_step`) lets a wrapper send its own setpoint
+  (theta, theta_dot) every control period, which is how
+  :class:`dpl_aug_env.wrappers.SpeedSmoothingWrapper` plays motions faster and smoother.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from dpl_aug_env.envs import scene
+from dpl_aug_env.robot import (
+    ARM_JOINT_NAMES,
+    GRIPPER_OPENING_RANGE,
+    N_ARM_JOINTS,
+    arm_limits,
+)
+
+OBS_MODES = ("pixels", "privileged", "state")
+"""``pixels``: head-camera image + ``agent_pos``; ``privileged``: those plus the garment and
+gripper state; ``state``: ``agent_pos`` and the privileged state, no image (fast, for RL)."""
+
+HOME_POSTURE = np.array([-0.4, 0.25, 0.0, 1.7, 0.0, -1.3, 0.0, 0.0])
+"""Arm posture at the start and end of an episode [rad]: forearm forward, hand down, clear of the machine."""
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Weights of the shaped reward terms; every term is reported separately in ``info``.
+
+    Attributes
+    ----------
+    reach : float
+        Pinch point close to the garment: ``1 - tanh(d / reach_scale)``, d the distance from
+        the pinch point to the nearest garment vertex [m].
+    grasp : float
+        Garment held between both finger pads (1 or 0).
+    lift : float
+        Fraction of the garment's vertices out of the drum, while held.
+    place : float
+        Garment centroid above the basket: ``1 - tanh(d_xy / place_scale)`` once it is out of
+        the drum, d_xy the horizontal distance to the basket centre [m].
+    success : float
+        Bonus on the step the garment comes to rest in the basket.
+    reach_scale : float
+        Length scale of the reach term [m].
+    place_scale : float
+        Length scale of the place term [m].
+    """
+
+    reach: float = 0.1
+    grasp: float = 0.25
+    lift: float = 0.5
+    place: float = 0.5
+    success: float = 10.0
+    reach_scale: float = 0.10
+    place_scale: float = 0.20
+
+
+@dataclass(frozen=True)
+class GarmentPickPlaceConfig:
+    """Configuration of the garment pick-and-place task.
+
+    Attributes
+    ----------
+    physics_timestep : float
+        MuJoCo timestep [s]. The control period must be an integer multiple of it.
+    control_period : float
+        Period of the joint-servo setpoint, one tick [s] (200 Hz).
+    policy_period : float
+        Period of one :meth:`GarmentPickPlaceEnv.step`, one waypoint [s] (10 Hz).
+    image_size : tuple of int
+        Height and width of the head-camera image [px].
+    render_size : tuple of int
+        Height and width of ``render()`` frames from the scene camera [px].
+    garment : scene.GarmentConfig
+        The cloth.
+    settle_time : float
+        Simulated time the garment falls and settles in the drum at reset [s].
+    spawn_offset : tuple of float
+        Half range of the random offset of the garment along x and y at reset [m].
+    spawn_fold_probability : float
+        Probability that the garment starts folded over once.
+    success_fraction : float
+        Fraction of the garment's vertices that must lie inside the basket for success.
+    rest_speed : float
+        Largest vertex speed of a garment "at rest" [m/s].
+    reward : RewardConfig
+        Weights of the reward terms.
+    """
+
+    physics_timestep: float = 0.0025
+    control_period: float = 0.005
+    policy_period: float = 0.1
+    image_size: tuple[int, int] = (64, 64)
+    render_size: tuple[int, int] = (480, 640)
+    garment: scene.GarmentConfig = field(default_factory=scene.GarmentConfig)
+    settle_time: float = 0.8
+    spawn_offset: tuple[float, float] = (0.02, 0.02)
+    spawn_fold_probability: float = 0.5
+    success_fraction: float = 0.9
+    rest_speed: float = 0.25
+    reward: RewardConfig = field(default_factory=RewardConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("physics_timestep", "control_period", "policy_period"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number of seconds, got {value!r}")
+        ratio = self.control_period / self.physics_timestep
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(
+                f"control_period ({self.control_period} s) must be an integer multiple of "
+                f"physics_timestep ({self.physics_timestep} s)"
+            )
+        ratio = self.policy_period / self.control_period
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(
+                f"policy_period ({self.policy_period} s) must be an integer multiple of "
+                f"control_period ({self.control_period} s)"
+            )
+        for name in ("image_size", "render_size"):
+            size = getattr(self, name)
+            if len(size) != 2 or not all(isinstance(v, int) and 8 <= v <= 1024 for v in size):
+                raise ValueError(f"{name} must be (height, width) with 8..1024 px, got {size!r}")
+        if not 0 < self.success_fraction <= 1:
+            raise ValueError(f"success_fraction must be in (0, 1], got {self.success_fraction}")
+        if not 0 <= self.spawn_fold_probability <= 1:
+            raise ValueError(
+                f"spawn_fold_probability must be in [0, 1], got {self.spawn_fold_probability}"
+            )
+        if self.settle_time < 0:
+            raise ValueError(f"settle_time must be >= 0 s, got {self.settle_time}")
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control tick."""
+        return round(self.control_period / self.physics_timestep)
+
+    @property
+    def ticks_per_step(self) -> int:
+        """Control ticks per policy step."""
+        return round(self.policy_period / self.control_period)
+
+
+class GarmentPickPlaceEnv(gym.Env):
+    """A humanoid takes a garment out of a washing machine's drum and drops it in a basket.
+
+    Parameters
+    ----------
+    render_mode : {None, "rgb_array"}
+        ``"rgb_array"``: :meth:`render` returns a frame of the scene camera.
+    obs_mode : {"pixels", "privileged", "state"}
+        What the observation holds; see :data:`OBS_MODES`.
+    image_size : int or tuple of int, optional
+        Head-camera image size [px]; overrides ``config.image_size``.
+    garment_resolution : int, optional
+        Cloth vertices per side; overrides ``config.garment.resolution``.
+    config : GarmentPickPlaceConfig, optional
+        Everything else.
+
+    Notes
+    -----
+    Observation (Dict):
+
+    * ``pixels``: uint8 (H, W, 3), the head camera (modes ``pixels`` and ``privileged``);
+    * ``agent_pos``: float32 (9,), the 8 arm joint angles [rad] and the gripper opening [m];
+    * ``garment_pos``, ``gripper_pos``: float32 (3,), the garment's centroid and the pinch
+      point [m]; ``arm_vel``: float32 (8,) joint speeds [rad/s] (modes ``privileged``, ``state``).
+
+    Action: float32 (9,), absolute targets for the 8 arm joints [rad] and the gripper opening
+    [m]. Targets outside the joint ranges (:func:`dpl_aug_env.robot.arm_limits`) or the gripper
+    range are clipped to them; NaN, inf or a wrong shape raise ``ValueError``.
+
+    ``info`` holds each reward term (``reward_reach``, ``reward_grasp``, ``reward_lift``,
+    ``reward_place``, ``reward_success``), ``is_success``, ``is_grasped``, ``task_time`` [s]
+    (simulated time since reset) and ``garment_out_of_drum`` (fraction of vertices).
+    The episode terminates on success; the registered ``max_episode_steps`` truncates it.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        obs_mode: str = "pixels",
+        image_size: int | tuple[int, int] | None = None,
+        garment_resolution: int | None = None,
+        config: GarmentPickPlaceConfig | None = None,
+    ) -> None:
+        config = config or GarmentPickPlaceConfig()
+        if not isinstance(config, GarmentPickPlaceConfig):
+            raise ValueError(f"config must be a GarmentPickPlaceConfig, got {type(config).__name__}")
+        if image_size is not None:
+            size = (image_size, image_size) if isinstance(image_size, int) else tuple(image_size)
+            config = replace(config, image_size=size)
+        if garment_resolution is not None:
+            config = replace(config, garment=replace(config.garment, resolution=garment_resolution))
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                f"got {render_mode!r}"
+            )
+        if obs_mode not in OBS_MODES:
+            raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {obs_mode!r}")
+        self.config = config
+        self.render_mode = render_mode
+        self.obs_mode = obs_mode
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / config.policy_period)}
+
+        self.model = scene.build_model(config.garment, config.physics_timestep)
+        self.data = mujoco.MjData(self.model)
+        self._index_model()
+
+        limits = arm_limits()
+        self.arm_limits = limits
+        self._action_low = np.append(limits.position_min, GRIPPER_OPENING_RANGE[0])
+        self._action_high = np.append(limits.position_max, GRIPPER_OPENING_RANGE[1])
+        self.action_space = spaces.Box(
+            self._action_low.astype(np.float32), self._action_high.astype(np.float32),
+            dtype=np.float32,
+        )
+        margin = np.append(np.full(N_ARM_JOINTS, 0.2), 0.02)
+        obs_spaces: dict[str, spaces.Space] = {}
+        if obs_mode in ("pixels", "privileged"):
+            obs_spaces["pixels"] = spaces.Box(0, 255, (*config.image_size, 3), dtype=np.uint8)
+        obs_spaces["agent_pos"] = spaces.Box(
+            (self._action_low - margin).astype(np.float32),
+            (self._action_high + margin).astype(np.float32),
+            dtype=np.float32,
+        )
+        if obs_mode in ("privileged", "state"):
+            big = np.float32(10.0)
+            obs_spaces["garment_pos"] = spaces.Box(-big, big, (3,), dtype=np.float32)
+            obs_spaces["gripper_pos"] = spaces.Box(-big, big, (3,), dtype=np.float32)
+            obs_spaces["arm_vel"] = spaces.Box(-100.0, 100.0, (N_ARM_JOINTS,), dtype=np.float32)
+        self.observation_space = spaces.Dict(obs_spaces)
+
+        self._camera_renderer: mujoco.Renderer | None = None
+        self._scene_renderer: mujoco.Renderer | None = None
+        self._camera_option = mujoco.MjvOption()
+        self._camera_option.geomgroup[3] = 0
+        self._camera_option.sitegroup[4] = 0
+        self._setpoint_position = HOME_POSTURE.copy()
+        self._setpoint_velocity = np.zeros(N_ARM_JOINTS)
+        self._gripper_target = GRIPPER_OPENING_RANGE[1]
+        self._ticks = 0
+        self._was_success = False
+
+    # ------------------------------------------------------------------ model indices
+    def _index_model(self) -> None:
+        m = self.model
+
+        def joint(name: str) -> int:
+            return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+
+        def actuator(name: str) -> int:
+            return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+
+        def geom(name: str) -> int:
+            return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+
+        arm_joints = [joint(n) for n in ARM_JOINT_NAMES]
+        self._arm_qpos = np.array([m.jnt_qposadr[j] for j in arm_joints])
+        self._arm_dof = np.array([m.jnt_dofadr[j] for j in arm_joints])
+        self._pos_actuators = np.array([actuator(f"{n}_p") for n in ARM_JOINT_NAMES])
+        self._vel_actuators = np.array([actuator(f"{n}_v") for n in ARM_JOINT_NAMES])
+        self._gripper_actuator = actuator("gripper")
+        self._finger_qpos = np.array(
+            [m.jnt_qposadr[joint("finger_left")], m.jnt_qposadr[joint("finger_right")]]
+        )
+        self._finger_dof = np.array(
+            [m.jnt_dofadr[joint("finger_left")], m.jnt_dofadr[joint("finger_right")]]
+        )
+        self._pinch_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "pinch")
+        self._pad_geoms = (geom("r_finger_left_pad"), geom("r_finger_right_pad"))
+        self._finger_bodies = {
+            m.geom_bodyid[geom("r_finger_left_pad")],
+            m.geom_bodyid[geom("r_finger_right_pad")],
+        }
+        flex = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_FLEX, "garment")
+        start, count = m.flex_vertadr[flex], m.flex_vertnum[flex]
+        self._garment_flex = flex
+        self._garment_bodies = m.flex_vertbodyid[start : start + count].copy()
+        self._garment_body_set = set(self._garment_bodies.tolist())
+        self._garment_qpos = np.array([m.jnt_qposadr[m.body_jntadr[b]] for b in self._garment_bodies])
+        self._garment_dof = np.array([m.jnt_dofadr[m.body_jntadr[b]] for b in self._garment_bodies])
+        self._garment_rest = m.body_pos[self._garment_bodies].copy()
+        self._garment_qpos_index = (self._garment_qpos[:, None] + np.arange(3)).reshape(-1)
+        self._garment_dof_index = (self._garment_dof[:, None] + np.arange(3)).reshape(-1)
+
+    # ------------------------------------------------------------------ Gymnasium API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Reset the robot to the home posture and drop the garment into the drum.
+
+        The garment's pose (offset, yaw, an optional fold) is drawn from the seeded
+        ``np_random``, then it falls and settles for ``config.settle_time`` with the arm still.
+        """
+        super().reset(seed=seed)
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[self._arm_qpos] = HOME_POSTURE
+        d.qpos[self._finger_qpos] = GRIPPER_OPENING_RANGE[1] / 2
+        self._place_garment()
+        self._setpoint_position = HOME_POSTURE.copy()
+        self._setpoint_velocity[:] = 0.0
+        self._gripper_target = GRIPPER_OPENING_RANGE[1]
+        self._apply_setpoint()
+        mujoco.mj_forward(m, d)
+        for _ in range(round(self.config.settle_time / self.config.physics_timestep)):
+            mujoco.mj_step(m, d)
+        d.time = 0.0
+        self._ticks = 0
+        self._was_success = False
+        return self._observation(), self._info(self._reward_terms())
+
+    def step(
+        self, action: np.ndarray
+    ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """Move to the target over one policy period by linear interpolation at the control period.
+
+        Parameters
+        ----------
+        action : numpy.ndarray
+            Shape (9,): 8 arm joint targets [rad] and the gripper opening [m]; clipped to range.
+        """
+        target = self.validate_action(action)
+        arm_target = target[:N_ARM_JOINTS]
+        start = self._setpoint_position.copy()
+        n = self.config.ticks_per_step
+        velocity = (arm_target - start) / self.config.policy_period
+        for k in range(1, n + 1):
+            self.tick(start + (arm_target - start) * (k / n), velocity, target[N_ARM_JOINTS])
+        return self.finish_step()
+
+    def render(self) -> np.ndarray | None:
+        """Return an RGB frame of the scene camera (``render_mode="rgb_array"``), else None."""
+        if self.render_mode != "rgb_array":
+            return None
+        if self._scene_renderer is None:
+            height, width = self.config.render_size
+            self._scene_renderer = mujoco.Renderer(self.model, height, width)
+        self._scene_renderer.update_scene(self.data, camera="scene_camera")
+        return self._scene_renderer.render()
+
+    def close(self) -> None:
+        """Release the renderers."""
+        for renderer in (self._camera_renderer, self._scene_renderer):
+            if renderer is not None:
+                renderer.close()
+        self._camera_renderer = None
+        self._scene_renderer = None
+
+    # ------------------------------------------------------------------ tick API
+    def validate_action(self, action: np.ndarray) -> np.ndarray:
+        """Check an action's shape and values and clip it to the joint and gripper ranges.
+
+        Returns
+        -------
+        numpy.ndarray
+            Float64 copy of shape (9,).
+
+        Raises
+        ------
+        ValueError
+            Wrong shape, or NaN/inf entries (named by index and joint).
+        """
+        target = np.asarray(action, dtype=np.float64)
+        if target.shape != (N_ARM_JOINTS + 1,):
+            raise ValueError(
+                f"action must have shape ({N_ARM_JOINTS + 1},): 8 arm joint targets [rad] and "
+                f"the gripper opening [m]; got shape {target.shape}"
+            )
+        bad = ~np.isfinite(target)
+        if bad.any():
+            names = [*ARM_JOINT_NAMES, "gripper"]
+            raise ValueError(
+                "action has non-finite entries: "
+                + ", ".join(f"{names[i]}={target[i]}" for i in np.flatnonzero(bad))
+            )
+        return np.clip(target, self._action_low, self._action_high)
+
+    def tick(
+        self,
+        position: np.ndarray,
+        velocity: np.ndarray | None = None,
+        gripper: float | None = None,
+    ) -> None:
+        """Send one setpoint to the joint servo and advance one control period.
+
+        Parameters
+        ----------
+        position : numpy.ndarray
+            Arm joint setpoint theta* (8,) [rad]; clipped to the joint ranges.
+        velocity : numpy.ndarray, optional
+            Velocity feed-forward theta_dot* (8,) [rad/s]; clipped to the velocity limits.
+            Zero when omitted.
+        gripper : float, optional
+            Gripper opening target [m]; unchanged when omitted.
+
+        Notes
+        -----
+        The servo is MuJoCo's: per joint, ``kp (theta* - theta) + kv (theta_dot* - theta_dot)``
+        plus gravity compensation, clamped to the torque limit, evaluated every physics step.
+        Inputs are not validated here (the hot path); wrappers validate their own inputs.
+        """
+        np.clip(position, self.arm_limits.position_min, self.arm_limits.position_max,
+                out=self._setpoint_position)
+        if velocity is None:
+            self._setpoint_velocity[:] = 0.0
+        else:
+            np.clip(velocity, -self.arm_limits.velocity_max, self.arm_limits.velocity_max,
+                    out=self._setpoint_velocity)
+        if gripper is not None:
+            self._gripper_target = min(max(float(gripper), GRIPPER_OPENING_RANGE[0]),
+                                       GRIPPER_OPENING_RANGE[1])
+        self._apply_setpoint()
+        mujoco.mj_step(self.model, self.data, self.config.substeps)
+        self._ticks += 1
+
+    def measured_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Return the measured arm joint angles (8,) [rad] and speeds (8,) [rad/s] (copies)."""
+        return self.data.qpos[self._arm_qpos].copy(), self.data.qvel[self._arm_dof].copy()
+
+    @property
+    def setpoint(self) -> tuple[np.ndarray, np.ndarray]:
+        """The arm setpoint last sent to the servo: angles (8,) [rad] and speeds (8,) [rad/s]."""
+        return self._setpoint_position.copy(), self._setpoint_velocity.copy()
+
+    @property
+    def gripper_opening(self) -> float:
+        """Measured distance between the finger pads [m]."""
+        return float(self.data.qpos[self._finger_qpos].sum())
+
+    @property
+    def gripper_target(self) -> float:
+        """Gripper opening target last sent [m]."""
+        return self._gripper_target
+
+    @property
+    def sim_time(self) -> float:
+        """Simulated time since reset [s]."""
+        return float(self.data.time)
+
+    def finish_step(self) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """Observe, compute the reward and close a step driven through :meth:`tick`.
+
+        Returns
+        -------
+        tuple
+            ``(observation, reward, terminated, truncated, info)`` as from :meth:`step`;
+            ``truncated`` is always False here (the TimeLimit wrapper truncates).
+        """
+        terms = self._reward_terms()
+        reward = float(sum(terms[k] for k in terms if k.startswith("reward_")))
+        terminated = bool(terms["is_success"])
+        return self._observation(), reward, terminated, False, self._info(terms)
+
+    # ------------------------------------------------------------------ internals
+    def _apply_setpoint(self) -> None:
+        ctrl = self.data.ctrl
+        ctrl[self._pos_actuators] = self._setpoint_position
+        ctrl[self._vel_actuators] = self._setpoint_velocity
+        ctrl[self._gripper_actuator] = 0.5 * self._gripper_target
+
+    def _place_garment(self) -> None:
+        """Put the flat garment at a random offset, yaw and fold above the drum floor."""
+        rng = self.np_random
+        rest = self._garment_rest
+        centre = rest.mean(axis=0)
+        local = rest - centre
+        if rng.random() < self.config.spawn_fold_probability:
+            fold_line = rng.uniform(-0.3, 0.3) * self.config.garment.size
+            over = local[:, 0] > fold_line
+            local[over, 0] = 2 * fold_line - local[over, 0]
+            local[over, 2] += 2.5 * self.config.garment.radius
+        yaw = rng.uniform(-np.pi, np.pi)
+        c, s = np.cos(yaw), np.sin(yaw)
+        rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        offset = np.array(
+            [rng.uniform(-1, 1) * self.config.spawn_offset[0],
+             rng.uniform(-1, 1) * self.config.spawn_offset[1], 0.0]
+        )
+        bumps = 0.01 * rng.standard_normal(2)
+        local[:, 2] += bumps[0] * np.sin(7 * local[:, 0]) + bumps[1] * np.sin(9 * local[:, 1])
+        world = local @ rotation.T + centre + offset
+        self.data.qpos[self._garment_qpos_index] = (world - rest).reshape(-1)
+
+    def garment_vertices(self) -> np.ndarray:
+        """Positions of the garment's vertices, shape (n, 3) [m] (a copy)."""
+        return self.data.xpos[self._garment_bodies].copy()
+
+    def gripper_position(self) -> np.ndarray:
+        """Position of the pinch point between the finger pads (3,) [m] (a copy)."""
+        return self.data.site_xpos[self._pinch_site].copy()
+
+    def garment_contacts(self) -> tuple[bool, bool]:
+        """Whether the left and right finger pads touch the garment."""
+        d = self.data
+        if d.ncon == 0:
+            return False, False
+        contacts = d.contact
+        flex = contacts.flex
+        geom = contacts.geom
+        on_garment = (flex == self._garment_flex).any(axis=1)
+        touching = geom[on_garment]
+        pad_left, pad_right = self._pad_geoms
+        return bool((touching == pad_left).any()), bool((touching == pad_right).any())
+
+    def _reward_terms(self) -> dict[str, Any]:
+        cfg = self.config.reward
+        vertices = self.data.xpos[self._garment_bodies]
+        pinch = self.data.site_xpos[self._pinch_site]
+        nearest = float(np.min(np.linalg.norm(vertices - pinch, axis=1)))
+        left, right = self.garment_contacts()
+        grasped = left and right
+        out_of_drum = float(np.mean(vertices[:, 0] < scene.DRUM_X_RANGE[0] - 0.02))
+        centroid = vertices.mean(axis=0)
+        basket = np.asarray(scene.BASKET_CENTRE)
+        half = np.asarray(scene.BASKET_INNER_HALF_SIZE)
+        relative = vertices - basket
+        inside = (
+            (np.abs(relative[:, 0]) < half[0])
+            & (np.abs(relative[:, 1]) < half[1])
+            & (relative[:, 2] > -0.01)
+            & (relative[:, 2] < 2 * half[2])
+        )
+        speed = float(np.max(np.linalg.norm(self.data.qvel[self._garment_dof_index].reshape(-1, 3),
+                                             axis=1)))
+        success = bool(
+            np.mean(inside) >= self.config.success_fraction
+            and not (left or right)
+            and speed < self.config.rest_speed
+        )
+        horizontal = float(np.linalg.norm(centroid[:2] - basket[:2]))
+        return {
+            "reward_reach": cfg.reach * (1.0 - np.tanh(nearest / cfg.reach_scale)),
+            "reward_grasp": cfg.grasp * float(grasped),
+            "reward_lift": cfg.lift * out_of_drum * float(grasped),
+            "reward_place": cfg.place * out_of_drum * (1.0 - np.tanh(horizontal / cfg.place_scale)),
+            "reward_success": cfg.success * float(success),
+            "is_success": success,
+            "is_grasped": grasped,
+            "garment_out_of_drum": out_of_drum,
+            "garment_in_basket": float(np.mean(inside)),
+        }
+
+    def _info(self, terms: dict[str, Any]) -> dict[str, Any]:
+        info = dict(terms)
+        info["task_time"] = self.sim_time
+        return info
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        obs: dict[str, np.ndarray] = {}
+        if self.obs_mode in ("pixels", "privileged"):
+            if self._camera_renderer is None:
+                height, width = self.config.image_size
+                self._camera_renderer = mujoco.Renderer(self.model, height, width)
+            self._camera_renderer.update_scene(
+                self.data, camera="head_camera", scene_option=self._camera_option
+            )
+            obs["pixels"] = self._camera_renderer.render()
+        agent = np.empty(N_ARM_JOINTS + 1, dtype=np.float32)
+        agent[:N_ARM_JOINTS] = self.data.qpos[self._arm_qpos]
+        agent[N_ARM_JOINTS] = self.gripper_opening
+        obs["agent_pos"] = agent
+        if self.obs_mode in ("privileged", "state"):
+            obs["garment_pos"] = self.data.xpos[self._garment_bodies].mean(axis=0).astype(np.float32)
+            obs["gripper_pos"] = self.data.site_xpos[self._pinch_site].astype(np.float32)
+            obs["arm_vel"] = self.data.qvel[self._arm_dof].astype(np.float32)
+        return obs

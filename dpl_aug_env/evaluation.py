@@ -1,0 +1,164 @@
+"""Roll out a policy in ``GarmentPickPlace`` and report success and task time."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
+POLICIES = ("expert", "expert-clean")
+"""Policies :func:`make_policy` knows: the scripted demonstrator in its two styles."""
+
+
+@dataclass
+class EpisodeResult:
+    """One episode: its seed, success, task time [s] (simulated) and step count."""
+
+    seed: int
+    success: bool
+    task_time_s: float
+    steps: int
+
+
+@dataclass
+class EvaluationResult:
+    """Summary of an evaluation.
+
+    Attributes
+    ----------
+    policy : str
+        Policy name.
+    episodes : int
+        Number of episodes run.
+    success_rate : float
+        Fraction of episodes that ended with the garment at rest in the basket.
+    mean_task_time_s : float
+        Mean simulated time to success over the successful episodes [s] (NaN if none).
+    episode_results : list of EpisodeResult
+        Per-episode outcomes.
+    """
+
+    policy: str
+    episodes: int
+    success_rate: float
+    mean_task_time_s: float
+    episode_results: list[EpisodeResult] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready dict: ``success_rate``, ``mean_task_time_s``, ``episodes``, ``per_episode``."""
+        mean = None if np.isnan(self.mean_task_time_s) else self.mean_task_time_s
+        return {
+            "policy": self.policy,
+            "success_rate": self.success_rate,
+            "mean_task_time_s": mean,
+            "episodes": self.episodes,
+            "per_episode": [asdict(r) for r in self.episode_results],
+        }
+
+
+def make_policy(name: str, env: gym.Env, seed: int | None = None):
+    """Return a policy object with ``reset()`` and ``act(obs)`` for ``env``.
+
+    Raises
+    ------
+    ValueError
+        Unknown name; the message lists :data:`POLICIES`.
+    """
+    from dpl_aug_env.envs.expert import ScriptedDemonstrator
+
+    if name == "expert":
+        return ScriptedDemonstrator(env, style="human", seed=seed)
+    if name == "expert-clean":
+        return ScriptedDemonstrator(env, style="clean", seed=seed)
+    raise ValueError(f"unknown policy {name!r}; known policies: {', '.join(POLICIES)}")
+
+
+def run_episode(
+    env: gym.Env,
+    policy,
+    seed: int,
+    on_step: Callable[[gym.Env, dict], None] | None = None,
+) -> EpisodeResult:
+    """Run one episode to termination or truncation.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        A ``GarmentPickPlace`` env (wrapped with its time limit).
+    policy
+        Has ``reset()`` (called after ``env.reset``) and ``act(obs)``.
+    seed : int
+        Seed of ``env.reset``.
+    on_step : callable, optional
+        Called as ``on_step(env, info)`` after reset and after every step (e.g. to record video).
+    """
+    obs, info = env.reset(seed=seed)
+    policy.reset()
+    if on_step is not None:
+        on_step(env, info)
+    steps = 0
+    while True:
+        obs, _, terminated, truncated, info = env.step(policy.act(obs))
+        steps += 1
+        if on_step is not None:
+            on_step(env, info)
+        if terminated or truncated:
+            break
+    return EpisodeResult(
+        seed=seed, success=bool(info["is_success"]), task_time_s=float(info["task_time"]),
+        steps=steps,
+    )
+
+
+def evaluate(
+    policy: str = "expert",
+    episodes: int = 50,
+    first_seed: int = 0,
+    progress: bool = True,
+    env_kwargs: dict[str, Any] | None = None,
+) -> EvaluationResult:
+    """Evaluate a policy over ``episodes`` seeds ``first_seed, first_seed + 1, ...``.
+
+    Parameters
+    ----------
+    policy : str
+        One of :data:`POLICIES`.
+    episodes : int
+        Number of episodes (>= 1).
+    first_seed : int
+        Seed of the first episode.
+    progress : bool
+        Show a progress bar.
+    env_kwargs : dict, optional
+        Passed to ``gym.make``.
+    """
+    if not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be an int >= 1, got {episodes!r}")
+    if policy not in POLICIES:
+        raise ValueError(f"unknown policy {policy!r}; known policies: {', '.join(POLICIES)}")
+    from tqdm import tqdm
+
+    env = gym.make(ENV_ID, **(env_kwargs or {"obs_mode": "state"}))
+    results: list[EpisodeResult] = []
+    bar = tqdm(total=episodes, desc=f"evaluate {policy}", unit="ep", disable=not progress)
+    try:
+        for seed in range(first_seed, first_seed + episodes):
+            agent = make_policy(policy, env, seed=seed)
+            results.append(run_episode(env, agent, seed))
+            bar.update(1)
+            bar.set_postfix(success=f"{np.mean([r.success for r in results]):.0%}")
+    finally:
+        bar.close()
+        env.close()
+    times = [r.task_time_s for r in results if r.success]
+    return EvaluationResult(
+        policy=policy,
+        episodes=len(results),
+        success_rate=float(np.mean([r.success for r in results])),
+        mean_task_time_s=float(np.mean(times)) if times else float("nan"),
+        episode_results=results,
+    )

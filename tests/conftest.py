@@ -1,0 +1,29 @@
+"""Shared fixtures: environments are costly to build, so tests share a few."""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import pytest  # noqa: E402
+
+import dpl_aug_env  # noqa: E402, F401
+
+
+@pytest.fixture(scope="module")
+def state_env():
+    """A ``GarmentPickPlaceEnv`` without camera (``obs_mode="state"``)."""
+    from dpl_aug_env.envs import GarmentPickPlaceEnv
+
+    env = GarmentPickPlaceEnv(obs_mode="state")
+    yield env
+    env.close()
+
+
+@pytest.fixture(scope="module")
+def pixel_env():
+    """A ``GarmentPickPlaceEnv`` with the head camera (``obs_mode="pixels"``)."""
+    from dpl_aug_env.envs import GarmentPickPlaceEnv
+
+    env = GarmentPickPlaceEnv(obs_mode="pixels")
+    yield env
+    env.close()

@@ -1,0 +1,38 @@
+"""The ``dpl-aug`` command line."""
+
+import json
+
+import pytest
+
+from dpl_aug_env.cli import build_parser, main
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [[], ["evaluate"], ["bench"], ["bench", "env"], ["bench", "mpc"], ["demo"], ["video"]],
+)
+def test_help(argv, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        build_parser().parse_args([*argv, "--help"])
+    assert exit_info.value.code == 0
+    assert "usage: dpl-aug" in capsys.readouterr().out
+
+
+def test_bad_arguments_exit_with_usage(capsys):
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--episodes", "0"])
+    assert "must be an integer >= 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--policy", "nope"])
+
+
+@pytest.mark.slow
+def test_evaluate_writes_the_documented_json(tmp_path):
+    path = tmp_path / "eval.json"
+    assert main(["evaluate", "--policy", "expert-clean", "--episodes", "1", "--seed", "4",
+                 "--json", str(path)]) == 0
+    payload = json.loads(path.read_text())
+    assert payload["episodes"] == 1
+    assert 0.0 <= payload["success_rate"] <= 1.0
+    assert payload["per_episode"][0]["seed"] == 4
+    assert "mean_task_time_s" in payload

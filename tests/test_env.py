@@ -1,0 +1,234 @@
+"""The garment pick-and-place environment: API conformance, determinism, inputs, the tick API."""
+
+import subprocess
+import sys
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+from dpl_aug_env.envs import GarmentPickPlaceConfig, GarmentPickPlaceEnv, ScriptedDemonstrator
+from dpl_aug_env.envs import scene
+from dpl_aug_env.robot import ARM_JOINT_NAMES, N_ARM_JOINTS, arm_limits
+
+
+def test_make_without_prior_import():
+    code = (
+        "import gymnasium as gym\n"
+        "env = gym.make('dpl_aug_env:dpl_aug_env/GarmentPickPlace-v0', obs_mode='state')\n"
+        "obs, info = env.reset(seed=0)\n"
+        "assert env.spec.max_episode_steps == 400\n"
+        "print(sorted(obs))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "agent_pos" in out.stdout
+
+
+@pytest.mark.parametrize("obs_mode", ["pixels", "state"])
+def test_gymnasium_check_env(obs_mode):
+    from gymnasium.utils.env_checker import check_env
+
+    env = GarmentPickPlaceEnv(obs_mode=obs_mode)
+    check_env(env, skip_render_check=True)
+    env.close()
+
+
+def test_sb3_check_env(pixel_env):
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.env_checker import check_env
+
+    check_env(pixel_env, warn=True)
+
+
+def test_spaces_and_dtypes(pixel_env):
+    obs, info = pixel_env.reset(seed=1)
+    assert pixel_env.action_space.dtype == np.float32
+    assert pixel_env.action_space.shape == (N_ARM_JOINTS + 1,)
+    assert obs["pixels"].dtype == np.uint8 and obs["pixels"].shape == (64, 64, 3)
+    assert obs["agent_pos"].dtype == np.float32 and obs["agent_pos"].shape == (9,)
+    assert pixel_env.observation_space.contains(obs)
+    limits = arm_limits()
+    np.testing.assert_allclose(pixel_env.action_space.low[:8], limits.position_min, rtol=1e-6)
+    np.testing.assert_allclose(pixel_env.action_space.high[:8], limits.position_max, rtol=1e-6)
+    for key in ("reward_reach", "reward_grasp", "reward_lift", "reward_place", "reward_success",
+                "is_success", "task_time"):
+        assert key in info
+    assert obs["pixels"].std() > 5, "the head camera should see a structured scene"
+
+
+def test_privileged_observation():
+    env = GarmentPickPlaceEnv(obs_mode="privileged", image_size=32)
+    obs, _ = env.reset(seed=0)
+    assert obs["pixels"].shape == (32, 32, 3)
+    np.testing.assert_allclose(obs["garment_pos"], env.garment_vertices().mean(0), atol=1e-6)
+    np.testing.assert_allclose(obs["gripper_pos"], env.gripper_position(), atol=1e-6)
+    env.close()
+
+
+def test_seeded_reset_is_bitwise_reproducible(pixel_env):
+    action = pixel_env.action_space.sample()
+    runs = []
+    for _ in range(2):
+        obs, _ = pixel_env.reset(seed=123)
+        obs2, reward, *_ = pixel_env.step(action)
+        runs.append((obs, obs2, reward, pixel_env.data.qpos.copy()))
+    (a0, a1, ra, qa), (b0, b1, rb, qb) = runs
+    for key in a0:
+        assert np.array_equal(a0[key], b0[key]), key
+        assert np.array_equal(a1[key], b1[key]), key
+    assert ra == rb
+    assert np.array_equal(qa, qb)
+
+
+def test_different_seeds_place_the_garment_differently(state_env):
+    state_env.reset(seed=0)
+    first = state_env.garment_vertices()
+    state_env.reset(seed=1)
+    assert np.abs(state_env.garment_vertices() - first).max() > 0.01
+
+
+def test_garment_settles_inside_the_drum(state_env):
+    for seed in range(3):
+        state_env.reset(seed=seed)
+        vertices = state_env.garment_vertices()
+        radial = np.hypot(vertices[:, 1] - scene.DRUM_AXIS_Y, vertices[:, 2] - scene.DRUM_AXIS_Z)
+        assert radial.max() < scene.DRUM_RADIUS + 0.02  # 16 flat panels: corners lie further out
+        assert vertices[:, 0].min() > scene.DRUM_X_RANGE[0] - 0.01
+        assert vertices[:, 2].min() < scene.DRUM_AXIS_Z - 0.15, "the garment lies on the floor"
+        speed = np.abs(state_env.data.qvel[state_env._garment_dof_index]).max()
+        assert speed < 0.5, "settled, not falling"
+
+
+@pytest.mark.parametrize(
+    ("action", "message"),
+    [
+        (np.zeros(8), "shape"),
+        (np.zeros((9, 1)), "shape"),
+        (np.r_[np.zeros(8), np.nan], "gripper=nan"),
+        (np.r_[np.inf, np.zeros(8)], "j1_shoulder_pitch=inf"),
+    ],
+)
+def test_bad_actions_raise(state_env, action, message):
+    state_env.reset(seed=0)
+    with pytest.raises(ValueError, match=message):
+        state_env.step(action)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"obs_mode": "depth"}, "obs_mode"),
+        ({"render_mode": "human"}, "render_mode"),
+        ({"garment_resolution": 2}, "resolution"),
+        ({"image_size": 4}, "image_size"),
+        ({"config": {"physics_timestep": 0.002}}, "GarmentPickPlaceConfig"),
+    ],
+)
+def test_bad_constructor_arguments_raise(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        GarmentPickPlaceEnv(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        ({"physics_timestep": 0.002}, "integer multiple"),
+        ({"control_period": -0.005}, "positive"),
+        ({"success_fraction": 1.5}, "success_fraction"),
+    ],
+)
+def test_bad_config_raises(fields, message):
+    with pytest.raises(ValueError, match=message):
+        GarmentPickPlaceConfig(**fields)
+
+
+def test_out_of_range_targets_are_clipped(state_env):
+    state_env.reset(seed=0)
+    limits = arm_limits()
+    action = np.r_[limits.position_max + 1.0, 1.0].astype(np.float32)
+    state_env.step(action)
+    setpoint, _ = state_env.setpoint
+    np.testing.assert_allclose(setpoint, limits.position_max)
+    assert state_env.gripper_target == pytest.approx(0.09)
+    measured, _ = state_env.measured_state()
+    assert np.all(measured <= limits.position_max + 0.05)
+
+
+def test_tick_api_advances_one_control_period_and_tracks(state_env):
+    state_env.reset(seed=0)
+    start, _ = state_env.measured_state()
+    target = start.copy()
+    target[3] -= 0.2  # the elbow
+    t0 = state_env.sim_time
+    for _ in range(60):
+        state_env.tick(target, np.zeros(N_ARM_JOINTS), gripper=0.09)
+    assert state_env.sim_time - t0 == pytest.approx(60 * state_env.config.control_period)
+    measured, velocity = state_env.measured_state()
+    assert measured.shape == velocity.shape == (N_ARM_JOINTS,)
+    assert abs(measured[3] - target[3]) < 0.02, "the servo reaches the setpoint"
+    assert abs(measured[3] - start[3]) > 0.15
+    obs, reward, terminated, truncated, info = state_env.finish_step()
+    assert np.allclose(obs["agent_pos"][:8], measured, atol=1e-5)
+    assert truncated is False and isinstance(reward, float)
+
+
+def test_step_equals_linear_interpolation_through_ticks():
+    env_a = GarmentPickPlaceEnv(obs_mode="state")
+    env_b = GarmentPickPlaceEnv(obs_mode="state")
+    env_a.reset(seed=5)
+    env_b.reset(seed=5)
+    start, _ = env_b.setpoint
+    target = np.r_[start + 0.1, 0.05]
+    env_a.step(target.astype(np.float32))
+    n = env_b.config.ticks_per_step
+    goal = target[:8].astype(np.float32).astype(np.float64)
+    velocity = (goal - start) / env_b.config.policy_period
+    for k in range(1, n + 1):
+        env_b.tick(start + (goal - start) * (k / n), velocity, float(np.float32(0.05)))
+    assert np.array_equal(env_a.data.qpos, env_b.data.qpos)
+
+
+def test_limits_match_the_compiled_model(state_env):
+    model = state_env.model
+    limits = arm_limits()
+    for i, name in enumerate(ARM_JOINT_NAMES):
+        j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        assert model.jnt_range[j, 0] == pytest.approx(limits.position_min[i])
+        assert model.jnt_range[j, 1] == pytest.approx(limits.position_max[i])
+        assert model.jnt_actfrcrange[j, 1] == pytest.approx(limits.torque_max[i])
+    assert np.all(limits.velocity_max > 0) and np.all(limits.acceleration_max > 0)
+
+
+def test_no_weld_or_adhesion_in_the_model(state_env):
+    model = state_env.model
+    welds = [i for i in range(model.neq) if model.eq_type[i] == mujoco.mjtEq.mjEQ_WELD]
+    assert welds == []
+    assert np.all(model.geom_gap == 0)
+    assert not hasattr(model, "geom_adhesion") or np.all(model.geom_adhesion == 0)
+
+
+def test_render_rgb_array():
+    env = gym.make("dpl_aug_env/GarmentPickPlace-v0", render_mode="rgb_array", obs_mode="state",
+                   config=GarmentPickPlaceConfig(render_size=(120, 160)))
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8
+    env.close()
+
+
+@pytest.mark.slow
+def test_scripted_grasp_lifts_the_garment_off_the_drum_floor(state_env):
+    state_env.reset(seed=4)
+    floor = state_env.garment_vertices()[:, 2].min()
+    expert = ScriptedDemonstrator(state_env, style="clean", seed=4)
+    expert.reset()
+    grasped_and_lifted = False
+    obs = None
+    for _ in range(130):
+        obs, _, _, _, info = state_env.step(expert.act(obs))
+        lowest = state_env.garment_vertices()[:, 2].min()
+        if info["is_grasped"] and lowest > floor + 0.05:
+            grasped_and_lifted = True
+            break
+    assert grasped_and_lifted, "the pinch should lift the whole garment off the drum floor"
