@@ -28,6 +28,9 @@ BACKEND_TOL = {
     "osqp": 5e-2,
 }
 
+#: Options over the project's defaults, for backends that need more iterations to get there.
+BACKEND_OPTIONS = {"osqp": {"max_iter": 20000}}
+
 
 def sparse_reference_plan(x0, u_prev, ref_pos, ref_vel, weights, bounds, dt):
     """Solve one joint's MPC as a sparse QP with the states as variables.
@@ -154,7 +157,15 @@ def test_condensed_qp_matches_sparse_qp(solver, active):
     for horizon in (4, 15, 30):
         problem = random_problem(rng, 3, horizon, active)
         weights, bounds, pos0, v0, ref_pos, ref_vel, u_prev = problem
-        mpc = CondensedMPC(bounds, horizon, DT, weights, solver=solver, force_qp=True)
+        mpc = CondensedMPC(
+            bounds,
+            horizon,
+            DT,
+            weights,
+            solver=solver,
+            solver_options=BACKEND_OPTIONS.get(solver),
+            force_qp=True,
+        )
         plan = mpc.solve(pos0, v0, ref_pos, ref_vel, u_prev).copy()
         assert mpc.fallback_joints == [], mpc.status
         expected = reference_plans(*problem)

@@ -95,25 +95,25 @@ _NATIVE_BOX_BACKENDS = frozenset({"daqp", "piqp", "highs"})
 
 #: Defaults for the backends whose own defaults are too loose for a smoother that feeds its
 #: solution back as the next start state (OSQP and ProxQP stop at 1e-3 by default; Clarabel's
-#: 1e-8 leaves visible error on the degenerate active sets of long horizons).
+#: 1e-8 leaves visible error on the degenerate active sets of long horizons, 1e-10 stalls).
 #: ``solver_options`` given by the user override these key by key.
 DEFAULT_SOLVER_OPTIONS: dict[str, dict[str, Any]] = {
     "osqp": {
         "eps_abs": 1e-6,
         "eps_rel": 1e-6,
         "polishing": True,
-        "max_iter": 10000,
         "raise_error": False,
     },
-    "proxqp": {"eps_abs": 1e-8, "eps_rel": 0.0},
-    "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
+    "proxqp": {"eps_abs": 1e-8, "eps_rel": 0.0, "max_iter": 1000},
+    "clarabel": {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9},
 }
 
-#: Default weights (see :class:`MPCSmoother`), tuned on a jerky 10 Hz stream played at 2x.
+#: Default weights (see :class:`MPCSmoother`), chosen on the benchmark's jerky 10 Hz stream
+#: played at 2x (docs/smoothing.md, "Tuning"): about 2 mrad mean error at the waypoints.
 DEFAULT_WEIGHTS: dict[str, Any] = {
     "S": (1e4, 1.0),
     "Q": (1e4, 1.0),
-    "R1": 1e-2,
+    "R1": 1e-1,
     "R2": 1e-4,
 }
 
@@ -851,6 +851,11 @@ class MPCSmoother(Smoother):
         vel = z[1] + h * u0
         np.clip(theta, self._pmin, self._pmax, out=theta)
         np.clip(vel, self._neg_vmax, self._vmax, out=vel)
+        if mpc.fallback_joints:
+            # A clipped position sits on its bound: no velocity may point out of the box, or the
+            # next tick starts from an infeasible state again.
+            vel[(theta >= self._pmax) & (vel > 0)] = 0.0
+            vel[(theta <= self._pmin) & (vel < 0)] = 0.0
         z[0] = theta
         z[1] = vel
         mpc.z_u_prev[:] = u0
