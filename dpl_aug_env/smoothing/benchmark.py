@@ -33,7 +33,8 @@ from typing import Any
 import numpy as np
 import qpsolvers
 
-from dpl_aug_env.smoothing.base import FloatArray, JointBounds
+from dpl_aug_env.smoothing.base import FloatArray, JointBounds, Smoother
+from dpl_aug_env.smoothing.linear import LinearSmoother
 from dpl_aug_env.smoothing.mpc import (
     DEFAULT_WEIGHTS,
     MPCSmoother,
@@ -118,7 +119,7 @@ def make_stream(bounds: JointBounds, n_waypoints: int, seed: int = 0) -> FloatAr
 
 
 def _run(
-    smoother: MPCSmoother, waypoints: FloatArray, period: float, preview: int
+    smoother: Smoother, waypoints: FloatArray, period: float, preview: int
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Play the stream; returns per-tick wall times [s], setpoints (ticks, 3, n), QP flags."""
     ticks = round(period / smoother.control_period)
@@ -516,7 +517,8 @@ def _run_mpc_benchmark(
         if default["median_unconstrained_s"] is not None
         else None
     )
-    lin = MPCSmoother(joints, CONTROL_PERIOD, bounds, horizon=horizon)  # for the config record
+    _, lin_sp, _ = _run(LinearSmoother(joints, CONTROL_PERIOD, bounds), waypoints, period, preview)
+    resolved = MPCSmoother(joints, CONTROL_PERIOD, bounds, horizon=horizon).weights
     result = {
         "config": {
             "joints": joints,
@@ -528,10 +530,10 @@ def _run_mpc_benchmark(
             "speed": SPEED,
             "preview_waypoints": preview,
             "weights": {
-                "S": lin.weights.S.tolist(),
-                "Q": lin.weights.Q.tolist(),
-                "R1": lin.weights.R1,
-                "R2": lin.weights.R2,
+                "S": resolved.S.tolist(),
+                "Q": resolved.Q.tolist(),
+                "R1": resolved.R1,
+                "R2": resolved.R2,
             },
             "bounds_source": bounds_source,
             "reference_solver": ref_name,
@@ -545,8 +547,9 @@ def _run_mpc_benchmark(
         "backends": backends,
         "baseline": base,
         "floor": floor,
-        "smoothness": {
+        "smoothness": {  # mean absolute finite differences of the setpoint positions
             "mpc": _smoothness(ref_sp, CONTROL_PERIOD),
+            "linear": _smoothness(lin_sp, CONTROL_PERIOD),
         },
         "goals": {
             "speedup_vs_baseline>=20": speedup is not None and speedup >= 20,
