@@ -53,6 +53,8 @@ def test_smoothing_package_imports_only_numpy_scipy_qpsolvers():
 
 @pytest.mark.parametrize("name", ["zoh", "linear", "minjerk", "ruckig", "mpc"])
 def test_every_smoother_streams_setpoints_of_the_right_shape(name):
+    if name == "ruckig":
+        pytest.importorskip("ruckig")
     s = make_smoother(name, n_joints=3, bounds=BOUNDS3)
     s.reset([0.1, -0.2, 0.3])
     rng = np.random.default_rng(0)
