@@ -24,7 +24,7 @@
 
   <default>
     <default class="robot">
-      <geom contype="2" conaffinity="5" condim="3" friction="0.8 0.02 0.001"
+      <geom contype="2" conaffinity="5" condim="3" friction="0.3 0.005 0.0001"
             material="robot_white" density="0"/>
       <default class="arm_joint">
         <joint type="hinge" limited="true" damping="0.5" actuatorgravcomp="true"/>
@@ -117,20 +117,20 @@
                       <body name="r_finger_left" pos="0 0.0045 -0.085" gravcomp="1">
                         <inertial pos="0 0.01 -0.03" mass="0.06" diaginertia="2e-5 2e-5 1e-5"/>
                         <joint name="finger_left" type="slide" axis="0 1 0" range="0 0.045"
-                               damping="2" armature="0.01"/>
-                        <geom name="r_finger_left_link" type="box" pos="0 0.008 -0.02"
-                              size="0.012 0.004 0.028"/>
-                        <geom name="r_finger_left_pad" class="finger_pad" pos="0 0.0 -0.040"
-                              size="0.012 0.0045 0.012"/>
+                               damping="10" armature="0.01"/>
+                        <geom name="r_finger_left_link" type="box" pos="0 0.0085 -0.024"
+                              size="0.012 0.004 0.024"/>
+                        <geom name="r_finger_left_pad" class="finger_pad" pos="0 0.0 -0.026"
+                              size="0.012 0.0045 0.026"/>
                       </body>
                       <body name="r_finger_right" pos="0 -0.0045 -0.085" gravcomp="1">
                         <inertial pos="0 -0.01 -0.03" mass="0.06" diaginertia="2e-5 2e-5 1e-5"/>
                         <joint name="finger_right" type="slide" axis="0 -1 0" range="0 0.045"
-                               damping="2" armature="0.01"/>
-                        <geom name="r_finger_right_link" type="box" pos="0 -0.008 -0.02"
-                              size="0.012 0.004 0.028"/>
-                        <geom name="r_finger_right_pad" class="finger_pad" pos="0 0.0 -0.040"
-                              size="0.012 0.0045 0.012"/>
+                               damping="10" armature="0.01"/>
+                        <geom name="r_finger_right_link" type="box" pos="0 -0.0085 -0.024"
+                              size="0.012 0.004 0.024"/>
+                        <geom name="r_finger_right_pad" class="finger_pad" pos="0 0.0 -0.026"
+                              size="0.012 0.0045 0.026"/>
                       </body>
                     </body>
                   </body>
@@ -174,8 +174,8 @@
     <velocity name="j7_wrist_yaw_v" joint="j7_wrist_yaw" kv="3" ctrlrange="-4.2 4.2"/>
     <velocity name="j8_wrist_roll_v" joint="j8_wrist_roll" kv="1.5" ctrlrange="-4.8 4.8"/>
     <!-- Gripper: the left finger's opening per side [m]; the right finger follows the coupling.
-         A slightly negative target keeps a squeeze on whatever is between the pads. -->
-    <position name="gripper" joint="finger_left" kp="1500" ctrlrange="-0.01 0.045"
-              forcerange="-20 20"/>
+         A closed target on something between the pads squeezes it with up to 8 N. -->
+    <position name="gripper" joint="finger_left" kp="3000" ctrlrange="0 0.045"
+              forcerange="-8 8"/>
   </actuator>
 </mujoco>

@@ -124,13 +124,16 @@ class ScriptedDemonstrator:
         grasp_rot = _pitch(-0.5)
         # Fingers down and 30 degrees back (towards the robot), any yaw.
         carry_rot = np.array([np.sin(0.5), 0.0, np.cos(0.5)])
+        # Fingers straight down to let go: a garment draped over a tilted finger stays on it.
+        release_rot = np.array([0.0, 0.0, 1.0])
         door = (0.40, scene.DRUM_AXIS_Y, 0.80)
+        door_out = (0.42, scene.DRUM_AXIS_Y, 0.84)
+        door_out_rot = _pitch(-1.0)
         door_rot = _pitch(-0.8)
         clear_of_door = (0.26, scene.DRUM_AXIS_Y - 0.08, 0.86)
         bx, by, _ = scene.BASKET_CENTRE
-        above_basket = (bx + jitter_xy[0], by + jitter_xy[1], 0.86)
-        over_basket = (above_basket[0], above_basket[1], 0.62)
-        shake_off = (above_basket[0] - 0.06, above_basket[1] - 0.04, 0.60)
+        above_basket = (bx + jitter_xy[0], by - 0.03 + jitter_xy[1], 0.86)
+        over_basket = (above_basket[0], above_basket[1], 0.60)
         return [
             _Keyframe(door, door_rot, GRIPPER_OPEN, 2.0),
             _Keyframe((pinch[0] - 0.02, pinch[1], pinch[2] + 0.10), grasp_rot, GRIPPER_OPEN, 1.8,
@@ -138,15 +141,15 @@ class ScriptedDemonstrator:
             _Keyframe((pinch[0], pinch[1], pinch[2] - 0.006), grasp_rot, GRIPPER_OPEN, 1.2,
                       delicate=True),
             _Keyframe(None, None, GRIPPER_CLOSED, 0.8, hold_time=0.3),
-            _Keyframe((pinch[0] - 0.03, pinch[1], pinch[2] + 0.13), grasp_rot, GRIPPER_CLOSED, 1.4),
-            _Keyframe(door, door_rot, GRIPPER_CLOSED, 1.6),
-            _Keyframe(clear_of_door, carry_rot, GRIPPER_CLOSED, 1.2),
-            _Keyframe(above_basket, carry_rot, GRIPPER_CLOSED, 1.4),
-            _Keyframe(over_basket, carry_rot, GRIPPER_CLOSED, 1.0, delicate=True),
+            _Keyframe((pinch[0] - 0.03, pinch[1], pinch[2] + 0.17), grasp_rot, GRIPPER_CLOSED, 1.4),
+            _Keyframe(door_out, door_out_rot, GRIPPER_CLOSED, 1.6),
+            _Keyframe(clear_of_door, carry_rot, GRIPPER_CLOSED, 1.4),
+            _Keyframe(above_basket, carry_rot, GRIPPER_CLOSED, 2.0, hold_time=0.5),
+            _Keyframe(over_basket, release_rot, GRIPPER_CLOSED, 1.0, hold_time=0.4, delicate=True),
             _Keyframe(None, None, GRIPPER_OPEN, 0.6, hold_time=0.5),
-            _Keyframe(shake_off, carry_rot, GRIPPER_OPEN, 0.8),
-            _Keyframe(above_basket, carry_rot, GRIPPER_OPEN, 1.2),
-            _Keyframe("home", None, GRIPPER_OPEN, 2.0),  # type: ignore[arg-type]
+            _Keyframe(above_basket, release_rot, GRIPPER_OPEN, 1.2),
+            _Keyframe(clear_of_door, carry_rot, GRIPPER_OPEN, 1.4),
+            _Keyframe("home", None, GRIPPER_OPEN, 1.6),  # type: ignore[arg-type]
         ]
 
     def reset(self) -> None:

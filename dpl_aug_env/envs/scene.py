@@ -48,7 +48,8 @@ class GarmentConfig:
         Contact radius of the vertices and the cloth's half thickness [m].
     friction : float
         Sliding friction coefficient of the cloth. A contact takes the larger of the two
-        geoms' coefficients, so the gripper pads (1.8) grip and the steel drum (0.35) does not.
+        geoms' coefficients, so the gripper pads (1.8) grip and the rest of the robot (0.3) and
+        the steel drum (0.35) let it slide.
     edge_damping : float
         Damping of the edge-length constraints [N s/m].
     """
@@ -56,8 +57,8 @@ class GarmentConfig:
     resolution: int = 9
     size: float = 0.22
     mass: float = 0.12
-    radius: float = 0.004
-    friction: float = 0.5
+    radius: float = 0.005
+    friction: float = 0.3
     edge_damping: float = 0.002
 
     def __post_init__(self) -> None:
