@@ -34,7 +34,7 @@ PAPER_MPC_JOINTS: tuple[int, ...] = (0, 1, 2, 3, 4)
 """Indices of the five shoulder-side joints the paper smooths with MPC."""
 
 GRIPPER_JOINT_NAMES: tuple[str, str] = ("finger_left", "finger_right")
-GRIPPER_OPENING_RANGE: tuple[float, float] = (0.0, 0.09)
+GRIPPER_OPENING_RANGE: tuple[float, float] = (0.0, 0.12)
 """Range of the gripper opening, the distance between the finger pads [m]."""
 
 

@@ -33,7 +33,7 @@
         <geom contype="0" conaffinity="0" material="robot_grey"/>
       </default>
       <default class="finger_pad">
-        <geom type="box" contype="2" conaffinity="5" condim="4" friction="1.8 0.02 0.002"
+        <geom type="box" contype="2" conaffinity="5" condim="4" friction="1.2 0.02 0.002"
               solref="0.004 1" solimp="0.95 0.99 0.001" material="pad_black"/>
       </default>
     </default>
@@ -107,7 +107,7 @@
                       <inertial pos="0 0 -0.06" mass="0.5" diaginertia="0.0006 0.0006 0.0004"/>
                       <joint name="j8_wrist_roll" class="arm_joint" axis="0 0 1" range="-2.8 2.8"
                              armature="0.01" actuatorfrcrange="-6 6"/>
-                      <geom name="r_palm" type="box" pos="0 0 -0.06" size="0.028 0.05 0.025"/>
+                      <geom name="r_palm" type="box" pos="0 0 -0.06" size="0.028 0.07 0.025"/>
                       <geom name="r_palm_cap" class="shell" type="cylinder" pos="0 0 -0.03"
                             size="0.03 0.01"/>
                       <site name="pinch" pos="0 0 -0.135" size="0.006" rgba="1 0.2 0.2 0.6"
@@ -116,7 +116,7 @@
                            coupled by an equality constraint, one position actuator. -->
                       <body name="r_finger_left" pos="0 0.0045 -0.085" gravcomp="1">
                         <inertial pos="0 0.01 -0.03" mass="0.06" diaginertia="2e-5 2e-5 1e-5"/>
-                        <joint name="finger_left" type="slide" axis="0 1 0" range="0 0.045"
+                        <joint name="finger_left" type="slide" axis="0 1 0" range="0 0.06"
                                damping="10" armature="0.01"/>
                         <geom name="r_finger_left_link" type="box" pos="0 0.0085 -0.024"
                               size="0.012 0.004 0.024"/>
@@ -125,7 +125,7 @@
                       </body>
                       <body name="r_finger_right" pos="0 -0.0045 -0.085" gravcomp="1">
                         <inertial pos="0 -0.01 -0.03" mass="0.06" diaginertia="2e-5 2e-5 1e-5"/>
-                        <joint name="finger_right" type="slide" axis="0 -1 0" range="0 0.045"
+                        <joint name="finger_right" type="slide" axis="0 -1 0" range="0 0.06"
                                damping="10" armature="0.01"/>
                         <geom name="r_finger_right_link" type="box" pos="0 -0.0085 -0.024"
                               size="0.012 0.004 0.024"/>
@@ -175,7 +175,7 @@
     <velocity name="j8_wrist_roll_v" joint="j8_wrist_roll" kv="1.5" ctrlrange="-4.8 4.8"/>
     <!-- Gripper: the left finger's opening per side [m]; the right finger follows the coupling.
          A closed target on something between the pads squeezes it with up to 8 N. -->
-    <position name="gripper" joint="finger_left" kp="3000" ctrlrange="0 0.045"
+    <position name="gripper" joint="finger_left" kp="3000" ctrlrange="0 0.06"
               forcerange="-8 8"/>
   </actuator>
 </mujoco>

@@ -24,7 +24,10 @@ from dpl_aug_env.robot import GRIPPER_OPENING_RANGE, N_ARM_JOINTS
 
 STYLES = ("human", "clean")
 
-GRIPPER_OPEN = GRIPPER_OPENING_RANGE[1]
+GRIPPER_OPEN = 0.09
+"""Gripper opening while approaching the garment [m]."""
+GRIPPER_RELEASE = GRIPPER_OPENING_RANGE[1]
+"""Gripper opening to let go: fully open, so a crumpled garment does not stay wedged [m]."""
 GRIPPER_CLOSED = GRIPPER_OPENING_RANGE[0]
 
 
@@ -36,7 +39,10 @@ def _pitch(angle: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Keyframe:
-    """A pose to reach: pinch position [m], orientation, gripper opening [m], durations [s]."""
+    """A pose to reach: pinch position [m], orientation, gripper opening [m], durations [s].
+
+    A keyframe without position keeps the arm where it is, turned by ``wrist_roll`` [rad].
+    """
 
     position: tuple[float, float, float] | None
     rotation: np.ndarray | None
@@ -44,6 +50,7 @@ class _Keyframe:
     move_time: float
     hold_time: float = 0.0
     delicate: bool = False
+    wrist_roll: float = 0.0
 
 
 class ScriptedDemonstrator:
@@ -133,7 +140,7 @@ class ScriptedDemonstrator:
         clear_of_door = (0.26, scene.DRUM_AXIS_Y - 0.08, 0.86)
         bx, by, _ = scene.BASKET_CENTRE
         above_basket = (bx + jitter_xy[0], by - 0.03 + jitter_xy[1], 0.86)
-        over_basket = (above_basket[0], above_basket[1], 0.60)
+        over_basket = (above_basket[0], above_basket[1], 0.52)
         return [
             _Keyframe(door, door_rot, GRIPPER_OPEN, 2.0),
             _Keyframe((pinch[0] - 0.02, pinch[1], pinch[2] + 0.10), grasp_rot, GRIPPER_OPEN, 1.8,
@@ -146,8 +153,10 @@ class ScriptedDemonstrator:
             _Keyframe(clear_of_door, carry_rot, GRIPPER_CLOSED, 1.4),
             _Keyframe(above_basket, carry_rot, GRIPPER_CLOSED, 2.0, hold_time=0.5),
             _Keyframe(over_basket, release_rot, GRIPPER_CLOSED, 1.0, hold_time=0.4, delicate=True),
-            _Keyframe(None, None, GRIPPER_OPEN, 0.6, hold_time=0.5),
-            _Keyframe(above_basket, release_rot, GRIPPER_OPEN, 1.2),
+            _Keyframe(None, None, GRIPPER_RELEASE, 0.6, hold_time=0.3),
+            # A twist of the wrist unhooks a garment that wrapped around a finger.
+            _Keyframe(None, None, GRIPPER_RELEASE, 0.6, wrist_roll=0.9),
+            _Keyframe(above_basket, release_rot, GRIPPER_RELEASE, 1.6),
             _Keyframe(clear_of_door, carry_rot, GRIPPER_OPEN, 1.4),
             _Keyframe("home", None, GRIPPER_OPEN, 1.6),  # type: ignore[arg-type]
         ]
@@ -170,6 +179,7 @@ class ScriptedDemonstrator:
                 target = HOME_POSTURE.copy()
             elif frame.position is None:
                 target = q.copy()
+                target[-1] += frame.wrist_roll
             else:
                 target, error = self.ik.solve(
                     np.asarray(frame.position), frame.rotation, q, posture=q

@@ -489,8 +489,9 @@ class GarmentPickPlaceEnv(gym.Env):
         centre = rest.mean(axis=0)
         local = rest - centre
         if rng.random() < self.config.spawn_fold_probability:
+            # Fold the smaller side over, so the folded garment stays where it was spawned.
             fold_line = rng.uniform(-0.3, 0.3) * self.config.garment.size
-            over = local[:, 0] > fold_line
+            over = local[:, 0] > fold_line if fold_line > 0 else local[:, 0] < fold_line
             local[over, 0] = 2 * fold_line - local[over, 0]
             local[over, 2] += 2.5 * self.config.garment.radius
         yaw = rng.uniform(-np.pi, np.pi)

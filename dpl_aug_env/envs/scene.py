@@ -57,7 +57,7 @@ class GarmentConfig:
     resolution: int = 9
     size: float = 0.22
     mass: float = 0.12
-    radius: float = 0.005
+    radius: float = 0.0065
     friction: float = 0.3
     edge_damping: float = 0.002
 
@@ -138,7 +138,7 @@ def scene_xml(garment: GarmentConfig, timestep: float) -> str:
             "selfcollide": "none",
             "contype": "4",
             "conaffinity": "3",
-            "solref": "0.004 1",
+            "solref": "0.003 1",
         },
     )
     return ET.tostring(root, encoding="unicode")
