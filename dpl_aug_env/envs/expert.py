@@ -29,6 +29,10 @@ GRIPPER_OPEN = 0.09
 GRIPPER_RELEASE = GRIPPER_OPENING_RANGE[1]
 """Gripper opening to let go: fully open, so a crumpled garment does not stay wedged [m]."""
 GRIPPER_CLOSED = GRIPPER_OPENING_RANGE[0]
+PINCH_DEPTH = 0.02
+"""How far below the chosen garment point the fingertips close [m]."""
+PINCH_FLOOR_CLEARANCE = 0.008
+"""Smallest height of the pinch point above the drum's floor [m]."""
 
 
 def _pitch(angle: float) -> np.ndarray:
@@ -122,6 +126,10 @@ class ScriptedDemonstrator:
             point = point.copy()
         point[0] = np.clip(point[0], 0.47, 0.63)
         point[1] = np.clip(point[1], y_axis - 0.08, y_axis + 0.08)
+        # Close the fingertips below the top of the fold, just clear of the drum's floor.
+        lateral = point[1] - y_axis
+        floor = scene.DRUM_AXIS_Z - np.sqrt(scene.DRUM_RADIUS**2 - lateral**2)
+        point[2] = max(floor + PINCH_FLOOR_CLEARANCE, point[2] - PINCH_DEPTH)
         return point
 
     def _keyframes(self, pinch: np.ndarray) -> list[_Keyframe]:
@@ -145,7 +153,7 @@ class ScriptedDemonstrator:
             _Keyframe(door, door_rot, GRIPPER_OPEN, 2.0),
             _Keyframe((pinch[0] - 0.02, pinch[1], pinch[2] + 0.10), grasp_rot, GRIPPER_OPEN, 1.8,
                       delicate=True),
-            _Keyframe((pinch[0], pinch[1], pinch[2] - 0.006), grasp_rot, GRIPPER_OPEN, 1.2,
+            _Keyframe(tuple(pinch), grasp_rot, GRIPPER_OPEN, 1.2,
                       delicate=True),
             _Keyframe(None, None, GRIPPER_CLOSED, 0.8, hold_time=0.3),
             _Keyframe((pinch[0] - 0.03, pinch[1], pinch[2] + 0.17), grasp_rot, GRIPPER_CLOSED, 1.4),
