@@ -9,7 +9,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from dpl_aug_env._registration import register_envs  # noqa: E402
+from dpl_aug_env._registration import register_envs
 
 __version__ = "0.1.0"
 

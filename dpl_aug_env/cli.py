@@ -58,7 +58,9 @@ def _cmd_bench_env(args: argparse.Namespace) -> int:
     from dpl_aug_env.envs.benchmark import run_env_benchmark
 
     result = run_env_benchmark(
-        steps=args.steps, garment_resolution=args.garment_resolution, obs_mode=args.obs_mode,
+        steps=args.steps,
+        garment_resolution=args.garment_resolution,
+        obs_mode=args.obs_mode,
         repeats=args.repeats,
     )
     print(
@@ -75,7 +77,10 @@ def _cmd_bench_mpc(args: argparse.Namespace) -> int:
     from dpl_aug_env.smoothing.benchmark import format_mpc_benchmark, run_mpc_benchmark
 
     result = run_mpc_benchmark(
-        joints=args.joints, horizon=args.horizon, ticks=args.ticks, seed=args.seed,
+        joints=args.joints,
+        horizon=args.horizon,
+        ticks=args.ticks,
+        seed=args.seed,
         baseline=not args.no_baseline,
     )
     print(format_mpc_benchmark(result))
@@ -166,7 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", default="out/demo")
     p.add_argument("--policy", choices=POLICIES, default="expert")
-    p.add_argument("--seed", type=int, default=4)
+    p.add_argument("--seed", type=int, default=0)
     p.add_argument("--fast", action="store_true", help="small frames, for CI")
     p.add_argument("--json", metavar="PATH")
     p.set_defaults(func=_cmd_demo)

@@ -49,7 +49,7 @@ class EvaluationResult:
     episode_results: list[EpisodeResult] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
-        """JSON-ready dict: ``success_rate``, ``mean_task_time_s``, ``episodes``, ``per_episode``."""
+        """Return the JSON object: ``success_rate``, ``mean_task_time_s``, ``episodes``, ..."""
         mean = None if np.isnan(self.mean_task_time_s) else self.mean_task_time_s
         return {
             "policy": self.policy,
@@ -109,7 +109,9 @@ def run_episode(
         if terminated or truncated:
             break
     return EpisodeResult(
-        seed=seed, success=bool(info["is_success"]), task_time_s=float(info["task_time"]),
+        seed=seed,
+        success=bool(info["is_success"]),
+        task_time_s=float(info["task_time"]),
         steps=steps,
     )
 

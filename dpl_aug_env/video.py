@@ -52,9 +52,7 @@ def record_rollout(
     from dpl_aug_env.envs.garment_pick_place import GarmentPickPlaceConfig
 
     size = (240, 320) if fast else (480, 640)
-    env = gym.make(
-        ENV_ID, render_mode="rgb_array", config=GarmentPickPlaceConfig(render_size=size)
-    )
+    env = gym.make(ENV_ID, render_mode="rgb_array", config=GarmentPickPlaceConfig(render_size=size))
     frames: list[np.ndarray] = []
 
     def capture(env_: gym.Env, info: dict) -> None:

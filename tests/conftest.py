@@ -4,14 +4,14 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import pytest  # noqa: E402
+import pytest
 
-import dpl_aug_env  # noqa: E402, F401
+import dpl_aug_env  # noqa: F401
 
 
 @pytest.fixture(scope="module")
 def state_env():
-    """A ``GarmentPickPlaceEnv`` without camera (``obs_mode="state"``)."""
+    """Provide a ``GarmentPickPlaceEnv`` without camera (``obs_mode="state"``)."""
     from dpl_aug_env.envs import GarmentPickPlaceEnv
 
     env = GarmentPickPlaceEnv(obs_mode="state")
@@ -21,7 +21,7 @@ def state_env():
 
 @pytest.fixture(scope="module")
 def pixel_env():
-    """A ``GarmentPickPlaceEnv`` with the head camera (``obs_mode="pixels"``)."""
+    """Provide a ``GarmentPickPlaceEnv`` with the head camera (``obs_mode="pixels"``)."""
     from dpl_aug_env.envs import GarmentPickPlaceEnv
 
     env = GarmentPickPlaceEnv(obs_mode="pixels")

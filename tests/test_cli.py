@@ -29,10 +29,24 @@ def test_bad_arguments_exit_with_usage(capsys):
 @pytest.mark.slow
 def test_evaluate_writes_the_documented_json(tmp_path):
     path = tmp_path / "eval.json"
-    assert main(["evaluate", "--policy", "expert-clean", "--episodes", "1", "--seed", "4",
-                 "--json", str(path)]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--policy",
+                "expert-clean",
+                "--episodes",
+                "1",
+                "--seed",
+                "0",
+                "--json",
+                str(path),
+            ]
+        )
+        == 0
+    )
     payload = json.loads(path.read_text())
     assert payload["episodes"] == 1
     assert 0.0 <= payload["success_rate"] <= 1.0
-    assert payload["per_episode"][0]["seed"] == 4
+    assert payload["per_episode"][0]["seed"] == 0
     assert "mean_task_time_s" in payload

@@ -49,9 +49,9 @@ def run_env_benchmark(
         controls: list[np.ndarray] = []
         apply_setpoint = env._apply_setpoint
 
-        def recording_apply(apply=apply_setpoint) -> None:
+        def recording_apply(apply=apply_setpoint, log=controls) -> None:
             apply()
-            controls.append(env.data.ctrl.copy())
+            log.append(env.data.ctrl.copy())
 
         env._apply_setpoint = recording_apply  # type: ignore[method-assign]
         env.reset(seed=seed)

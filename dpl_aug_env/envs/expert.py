@@ -151,10 +151,14 @@ class ScriptedDemonstrator:
         over_basket = (above_basket[0], above_basket[1], 0.52)
         return [
             _Keyframe(door, door_rot, GRIPPER_OPEN, 2.0),
-            _Keyframe((pinch[0] - 0.02, pinch[1], pinch[2] + 0.10), grasp_rot, GRIPPER_OPEN, 1.8,
-                      delicate=True),
-            _Keyframe(tuple(pinch), grasp_rot, GRIPPER_OPEN, 1.2,
-                      delicate=True),
+            _Keyframe(
+                (pinch[0] - 0.02, pinch[1], pinch[2] + 0.10),
+                grasp_rot,
+                GRIPPER_OPEN,
+                1.8,
+                delicate=True,
+            ),
+            _Keyframe(tuple(pinch), grasp_rot, GRIPPER_OPEN, 1.2, delicate=True),
             _Keyframe(None, None, GRIPPER_CLOSED, 0.8, hold_time=0.3),
             _Keyframe((pinch[0] - 0.03, pinch[1], pinch[2] + 0.17), grasp_rot, GRIPPER_CLOSED, 1.4),
             _Keyframe(door_out, door_out_rot, GRIPPER_CLOSED, 1.6),

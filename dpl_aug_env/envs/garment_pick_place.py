@@ -1,4 +1,4 @@
-"""``dpl_aug_env/GarmentPickPlace-v0``: take a garment out of a washing-machine drum, drop it in a basket.
+"""``dpl_aug_env/GarmentPickPlace-v0``: take a garment out of a washing machine, put it in a basket.
 
 Time bases (see :class:`GarmentPickPlaceConfig`): MuJoCo steps every ``physics_timestep``; the
 joint servo receives a new setpoint every ``control_period`` (one *tick*); one :meth:`step` is
@@ -18,7 +18,7 @@ Two ways to drive the robot:
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import mujoco
@@ -38,7 +38,7 @@ OBS_MODES = ("pixels", "privileged", "state")
 gripper state; ``state``: ``agent_pos`` and the privileged state, no image (fast, for RL)."""
 
 HOME_POSTURE = np.array([-0.4, 0.25, 0.0, 1.7, 0.0, -1.3, 0.0, 0.0])
-"""Arm posture at the start and end of an episode [rad]: forearm forward, hand down, clear of the machine."""
+"""Arm posture at the start and end of an episode [rad]: hand down, clear of the machine."""
 
 
 @dataclass(frozen=True)
@@ -195,7 +195,7 @@ class GarmentPickPlaceEnv(gym.Env):
     The episode terminates on success; the registered ``max_episode_steps`` truncates it.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(
         self,
@@ -207,7 +207,9 @@ class GarmentPickPlaceEnv(gym.Env):
     ) -> None:
         config = config or GarmentPickPlaceConfig()
         if not isinstance(config, GarmentPickPlaceConfig):
-            raise ValueError(f"config must be a GarmentPickPlaceConfig, got {type(config).__name__}")
+            raise ValueError(
+                f"config must be a GarmentPickPlaceConfig, got {type(config).__name__}"
+            )
         if image_size is not None:
             size = (image_size, image_size) if isinstance(image_size, int) else tuple(image_size)
             config = replace(config, image_size=size)
@@ -234,7 +236,8 @@ class GarmentPickPlaceEnv(gym.Env):
         self._action_low = np.append(limits.position_min, GRIPPER_OPENING_RANGE[0])
         self._action_high = np.append(limits.position_max, GRIPPER_OPENING_RANGE[1])
         self.action_space = spaces.Box(
-            self._action_low.astype(np.float32), self._action_high.astype(np.float32),
+            self._action_low.astype(np.float32),
+            self._action_high.astype(np.float32),
             dtype=np.float32,
         )
         margin = np.append(np.full(N_ARM_JOINTS, 0.2), 0.02)
@@ -300,7 +303,9 @@ class GarmentPickPlaceEnv(gym.Env):
         self._garment_flex = flex
         self._garment_bodies = m.flex_vertbodyid[start : start + count].copy()
         self._garment_body_set = set(self._garment_bodies.tolist())
-        self._garment_qpos = np.array([m.jnt_qposadr[m.body_jntadr[b]] for b in self._garment_bodies])
+        self._garment_qpos = np.array(
+            [m.jnt_qposadr[m.body_jntadr[b]] for b in self._garment_bodies]
+        )
         self._garment_dof = np.array([m.jnt_dofadr[m.body_jntadr[b]] for b in self._garment_bodies])
         self._garment_rest = m.body_pos[self._garment_bodies].copy()
         self._garment_qpos_index = (self._garment_qpos[:, None] + np.arange(3)).reshape(-1)
@@ -423,16 +428,25 @@ class GarmentPickPlaceEnv(gym.Env):
         plus gravity compensation, clamped to the torque limit, evaluated every physics step.
         Inputs are not validated here (the hot path); wrappers validate their own inputs.
         """
-        np.clip(position, self.arm_limits.position_min, self.arm_limits.position_max,
-                out=self._setpoint_position)
+        np.clip(
+            position,
+            self.arm_limits.position_min,
+            self.arm_limits.position_max,
+            out=self._setpoint_position,
+        )
         if velocity is None:
             self._setpoint_velocity[:] = 0.0
         else:
-            np.clip(velocity, -self.arm_limits.velocity_max, self.arm_limits.velocity_max,
-                    out=self._setpoint_velocity)
+            np.clip(
+                velocity,
+                -self.arm_limits.velocity_max,
+                self.arm_limits.velocity_max,
+                out=self._setpoint_velocity,
+            )
         if gripper is not None:
-            self._gripper_target = min(max(float(gripper), GRIPPER_OPENING_RANGE[0]),
-                                       GRIPPER_OPENING_RANGE[1])
+            self._gripper_target = min(
+                max(float(gripper), GRIPPER_OPENING_RANGE[0]), GRIPPER_OPENING_RANGE[1]
+            )
         self._apply_setpoint()
         mujoco.mj_step(self.model, self.data, self.config.substeps)
         self._ticks += 1
@@ -498,8 +512,11 @@ class GarmentPickPlaceEnv(gym.Env):
         c, s = np.cos(yaw), np.sin(yaw)
         rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         offset = np.array(
-            [rng.uniform(-1, 1) * self.config.spawn_offset[0],
-             rng.uniform(-1, 1) * self.config.spawn_offset[1], 0.0]
+            [
+                rng.uniform(-1, 1) * self.config.spawn_offset[0],
+                rng.uniform(-1, 1) * self.config.spawn_offset[1],
+                0.0,
+            ]
         )
         bumps = 0.01 * rng.standard_normal(2)
         local[:, 2] += bumps[0] * np.sin(7 * local[:, 0]) + bumps[1] * np.sin(9 * local[:, 1])
@@ -545,8 +562,9 @@ class GarmentPickPlaceEnv(gym.Env):
             & (relative[:, 2] > -0.01)
             & (relative[:, 2] < 2 * half[2])
         )
-        speed = float(np.max(np.linalg.norm(self.data.qvel[self._garment_dof_index].reshape(-1, 3),
-                                             axis=1)))
+        speed = float(
+            np.max(np.linalg.norm(self.data.qvel[self._garment_dof_index].reshape(-1, 3), axis=1))
+        )
         success = bool(
             np.mean(inside) >= self.config.success_fraction
             and not (left or right)
@@ -585,7 +603,9 @@ class GarmentPickPlaceEnv(gym.Env):
         agent[N_ARM_JOINTS] = self.gripper_opening
         obs["agent_pos"] = agent
         if self.obs_mode in ("privileged", "state"):
-            obs["garment_pos"] = self.data.xpos[self._garment_bodies].mean(axis=0).astype(np.float32)
+            obs["garment_pos"] = (
+                self.data.xpos[self._garment_bodies].mean(axis=0).astype(np.float32)
+            )
             obs["gripper_pos"] = self.data.site_xpos[self._pinch_site].astype(np.float32)
             obs["arm_vel"] = self.data.qvel[self._arm_dof].astype(np.float32)
         return obs

@@ -53,7 +53,9 @@ class ArmIK:
         self.site_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
         if self.site_id < 0:
             raise ValueError(f"site {site!r} not found in the model")
-        joint_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in ARM_JOINT_NAMES]
+        joint_ids = [
+            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in ARM_JOINT_NAMES
+        ]
         self.qpos_index = np.array([model.jnt_qposadr[j] for j in joint_ids])
         self.dof_index = np.array([model.jnt_dofadr[j] for j in joint_ids])
         self.lower = model.jnt_range[joint_ids, 0].copy()
@@ -132,7 +134,10 @@ class ArmIK:
             else:
                 jac = np.vstack([jac_p, self.rotation_weight * self._jacr[:, self.dof_index]])
                 error = np.concatenate(
-                    [position - site_pos, self.rotation_weight * _rotation_error(rotation, site_rot)]
+                    [
+                        position - site_pos,
+                        self.rotation_weight * _rotation_error(rotation, site_rot),
+                    ]
                 )
             error_norm = float(np.linalg.norm(error))
             if error_norm < tolerance:
