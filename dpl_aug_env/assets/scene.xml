@@ -16,7 +16,7 @@
 <mujoco model="garment_pick_place">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.0025" integrator="implicitfast" solver="Newton" cone="elliptic"
-          impratio="10" iterations="50" ls_iterations="20" tolerance="1e-8"/>
+          impratio="10" iterations="50" ls_iterations="20" tolerance="1e-8" noslip_iterations="3"/>
   <size memory="64M"/>
 
   <visual>

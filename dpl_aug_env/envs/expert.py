@@ -29,6 +29,10 @@ GRIPPER_OPEN = 0.09
 GRIPPER_RELEASE = GRIPPER_OPENING_RANGE[1]
 """Gripper opening to let go: fully open, so a crumpled garment does not stay wedged [m]."""
 GRIPPER_CLOSED = GRIPPER_OPENING_RANGE[0]
+TREMOR_STD = 0.004
+"""Standard deviation of the operator's jitter on every arm joint target [rad]."""
+TREMOR_CORRELATION = 0.7
+"""Correlation of the jitter from one 10 Hz target to the next."""
 PINCH_DEPTH = 0.02
 """How far below the chosen garment point the fingertips close [m]."""
 PINCH_FLOOR_CLEARANCE = 0.008
@@ -162,7 +166,7 @@ class ScriptedDemonstrator:
             _Keyframe(None, None, GRIPPER_CLOSED, 0.8, hold_time=0.3),
             _Keyframe((pinch[0] - 0.03, pinch[1], pinch[2] + 0.17), grasp_rot, GRIPPER_CLOSED, 1.4),
             _Keyframe(door_out, door_out_rot, GRIPPER_CLOSED, 1.6),
-            _Keyframe(clear_of_door, carry_rot, GRIPPER_CLOSED, 1.4),
+            _Keyframe(clear_of_door, carry_rot, GRIPPER_CLOSED, 2.2),
             _Keyframe(above_basket, carry_rot, GRIPPER_CLOSED, 2.0, hold_time=0.5),
             _Keyframe(over_basket, release_rot, GRIPPER_CLOSED, 1.0, hold_time=0.4, delicate=True),
             _Keyframe(None, None, GRIPPER_RELEASE, 0.6, hold_time=0.3),
@@ -185,6 +189,7 @@ class ScriptedDemonstrator:
         gripper = GRIPPER_OPEN
         self.ik_errors: list[float] = []
         samples: list[np.ndarray] = []
+        careful: list[bool] = []
         period = env.config.policy_period
         for frame in self._keyframes(pinch):
             if frame.position == "home":
@@ -197,9 +202,13 @@ class ScriptedDemonstrator:
                     np.asarray(frame.position), frame.rotation, q, posture=q
                 )
                 self.ik_errors.append(error)
+            # Near the garment (delicate moves and gripper actions) an operator is careful.
+            calm = frame.delicate or frame.position is None
             if human and frame.delicate:
                 hesitation = self._rng.uniform(0.2, 0.7) / self.speed
-                samples.extend(np.append(q, gripper) for _ in range(round(hesitation / period)))
+                for _ in range(round(hesitation / period)):
+                    samples.append(np.append(q, gripper))
+                    careful.append(True)
             steps = max(1, round(frame.move_time * pace / period))
             for k in range(1, steps + 1):
                 tau = k / steps
@@ -207,14 +216,27 @@ class ScriptedDemonstrator:
                 arm = q + (target - q) * blend
                 grip = gripper + (frame.gripper - gripper) * blend
                 samples.append(np.append(arm, grip))
-            hold = round(frame.hold_time * pace / period)
-            samples.extend(np.append(target, frame.gripper) for _ in range(hold))
+                careful.append(calm)
+            for _ in range(round(frame.hold_time * pace / period)):
+                samples.append(np.append(target, frame.gripper))
+                careful.append(True)
             q, gripper = target, frame.gripper
         plan = np.array(samples)
         if human:
-            plan[:, :N_ARM_JOINTS] += self._rng.normal(0.0, 0.004, size=(len(plan), N_ARM_JOINTS))
+            plan[:, :N_ARM_JOINTS] += self._tremor(len(plan)) * np.where(careful, 0.3, 1.0)[:, None]
         self._plan = plan
         self._index = 0
+
+    def _tremor(self, n: int) -> np.ndarray:
+        """Slow, correlated jitter of an operator's hand: AR(1) noise, shape (n, 8) [rad]."""
+        keep = TREMOR_CORRELATION
+        shocks = self._rng.normal(0.0, TREMOR_STD * np.sqrt(1 - keep**2), (n, N_ARM_JOINTS))
+        noise = np.empty_like(shocks)
+        state = self._rng.normal(0.0, TREMOR_STD, N_ARM_JOINTS)
+        for t in range(n):
+            state = keep * state + shocks[t]
+            noise[t] = state
+        return noise
 
     # ------------------------------------------------------------------ policy API
     @property
