@@ -81,7 +81,7 @@ def run_episode(
     env: gym.Env,
     policy,
     seed: int,
-    on_step: Callable[[gym.Env, dict], None] | None = None,
+    on_step: Callable[[gym.Env, dict, dict], None] | None = None,
 ) -> EpisodeResult:
     """Run one episode to termination or truncation.
 
@@ -94,18 +94,19 @@ def run_episode(
     seed : int
         Seed of ``env.reset``.
     on_step : callable, optional
-        Called as ``on_step(env, info)`` after reset and after every step (e.g. to record video).
+        Called as ``on_step(env, obs, info)`` after reset and after every step (e.g. to record
+        a video).
     """
     obs, info = env.reset(seed=seed)
     policy.reset()
     if on_step is not None:
-        on_step(env, info)
+        on_step(env, obs, info)
     steps = 0
     while True:
         obs, _, terminated, truncated, info = env.step(policy.act(obs))
         steps += 1
         if on_step is not None:
-            on_step(env, info)
+            on_step(env, obs, info)
         if terminated or truncated:
             break
     return EpisodeResult(

@@ -55,9 +55,8 @@ def record_rollout(
     env = gym.make(ENV_ID, render_mode="rgb_array", config=GarmentPickPlaceConfig(render_size=size))
     frames: list[np.ndarray] = []
 
-    def capture(env_: gym.Env, info: dict) -> None:
-        head = env_.unwrapped._observation()["pixels"]
-        frames.append(_side_by_side(env_.render(), head))
+    def capture(env_: gym.Env, obs: dict, info: dict) -> None:
+        frames.append(_side_by_side(env_.render(), obs["pixels"]))
 
     try:
         agent = make_policy(policy, env, seed=seed)

@@ -50,3 +50,16 @@ def test_evaluate_writes_the_documented_json(tmp_path):
     assert 0.0 <= payload["success_rate"] <= 1.0
     assert payload["per_episode"][0]["seed"] == 0
     assert "mean_task_time_s" in payload
+
+
+@pytest.mark.slow
+def test_demo_fast_writes_a_video_and_the_documented_json(tmp_path):
+    import imageio.v2 as imageio
+
+    path = tmp_path / "demo.json"
+    assert main(["demo", "--fast", "--out", str(tmp_path), "--json", str(path)]) == 0
+    payload = json.loads(path.read_text())
+    assert set(payload) >= {"success", "task_time_s", "steps", "seed", "video"}
+    frames = imageio.mimread(payload["video"], memtest=False)
+    assert len(frames) == payload["steps"] + 1
+    assert frames[0].shape == (240, 320 + 3 * 64, 3)  # the head image scaled by 240 // 64
