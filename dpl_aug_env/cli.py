@@ -20,17 +20,27 @@ def _write_json(path: str | None, payload: dict[str, Any]) -> None:
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = target.with_suffix(target.suffix + ".tmp")
-    tmp.write_text(json.dumps(payload, indent=2, default=_json_default) + "\n")
+    text = json.dumps(_without_nan(payload), indent=2, default=_json_default, allow_nan=False)
+    tmp.write_text(text + "\n")
     tmp.replace(target)
     print(f"wrote {target}")
 
 
 def _json_default(value: Any) -> Any:
     if hasattr(value, "tolist"):
-        return value.tolist()
-    if isinstance(value, float) and math.isnan(value):
-        return None
+        return _without_nan(value.tolist())
     raise TypeError(f"cannot serialise {type(value).__name__}")
+
+
+def _without_nan(value: Any) -> Any:
+    """Replace NaN/inf floats by None (JSON has no NaN) in nested dicts and lists."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _without_nan(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_without_nan(v) for v in value]
+    return value
 
 
 def _positive_int(text: str) -> int:
@@ -43,7 +53,10 @@ def _positive_int(text: str) -> int:
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from dpl_aug_env.evaluation import evaluate
 
-    result = evaluate(args.policy, episodes=args.episodes, first_seed=args.seed)
+    env_kwargs = {"obs_mode": "state", "garment_resolution": args.garment_resolution}
+    result = evaluate(
+        args.policy, episodes=args.episodes, first_seed=args.seed, env_kwargs=env_kwargs
+    )
     mean = result.mean_task_time_s
     print(
         f"policy {result.policy}: success rate {result.success_rate:.0%} over "
@@ -132,6 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", choices=POLICIES, default="expert")
     p.add_argument("--episodes", type=_positive_int, default=50)
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    p.add_argument("--garment-resolution", type=int, default=9, help="cloth vertices per side")
     p.add_argument("--json", metavar="PATH")
     p.set_defaults(func=_cmd_evaluate)
 

@@ -82,6 +82,7 @@ def run_episode(
     policy,
     seed: int,
     on_step: Callable[[gym.Env, dict, dict], None] | None = None,
+    max_steps: int | None = None,
 ) -> EpisodeResult:
     """Run one episode to termination or truncation.
 
@@ -96,13 +97,16 @@ def run_episode(
     on_step : callable, optional
         Called as ``on_step(env, obs, info)`` after reset and after every step (e.g. to record
         a video).
+    max_steps : int, optional
+        Stop after this many steps; default: the env's registered limit (or 400).
     """
     obs, info = env.reset(seed=seed)
     policy.reset()
     if on_step is not None:
         on_step(env, obs, info)
     steps = 0
-    while True:
+    limit = max_steps or (env.spec.max_episode_steps if env.spec else None) or 400
+    while steps < limit:
         obs, _, terminated, truncated, info = env.step(policy.act(obs))
         steps += 1
         if on_step is not None:
@@ -145,7 +149,7 @@ def evaluate(
         raise ValueError(f"unknown policy {policy!r}; known policies: {', '.join(POLICIES)}")
     from tqdm import tqdm
 
-    env = gym.make(ENV_ID, **(env_kwargs or {"obs_mode": "state"}))
+    env = gym.make(ENV_ID, **{"obs_mode": "state", **(env_kwargs or {})})
     results: list[EpisodeResult] = []
     bar = tqdm(total=episodes, desc=f"evaluate {policy}", unit="ep", disable=not progress)
     try:

@@ -10,21 +10,32 @@ VENV="${VENV:-.venv}"
 EXTRAS="${EXTRAS:-all,dev}"
 TORCH_SPEC="${TORCH_SPEC:-torch==2.13.0}"
 
-# 1. System libraries for MUJOCO_GL=egl (Mesa's software EGL).
-egl_packages=(libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libgles2)
+# 1. System packages: Mesa's software EGL for MUJOCO_GL=egl, and venv support for Python.
 missing=()
-for pkg in "${egl_packages[@]}"; do
-    dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
-done
+if command -v dpkg-query >/dev/null; then
+    for pkg in libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libgles2; do
+        dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" \
+            || missing+=("$pkg")
+    done
+    "$PYTHON" -c "import ensurepip" 2>/dev/null || missing+=(python3-venv)
+else
+    echo "bootstrap: no dpkg here; make sure EGL (Mesa) and Python's venv module are installed" >&2
+fi
 if ((${#missing[@]})); then
     if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
-        echo "bootstrap: installing system packages for headless rendering: ${missing[*]}"
+        echo "bootstrap: installing system packages: ${missing[*]}"
         DEBIAN_FRONTEND=noninteractive apt-get update -qq
         DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}"
+    elif command -v sudo >/dev/null && sudo -n true 2>/dev/null; then
+        echo "bootstrap: installing system packages with sudo: ${missing[*]}"
+        sudo -n env DEBIAN_FRONTEND=noninteractive apt-get update -qq
+        sudo -n env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+            --no-install-recommends "${missing[@]}"
     else
-        echo "bootstrap: headless rendering needs these Debian packages: ${missing[*]}" >&2
+        echo "bootstrap: missing system packages: ${missing[*]}" >&2
         echo "bootstrap: install them with: sudo apt-get install ${missing[*]}" >&2
-        exit 1
+        echo "bootstrap: (rendering needs EGL; obs_mode='state' works without it)" >&2
+        [[ " ${missing[*]} " == *" python3-venv "* ]] && exit 1
     fi
 fi
 
@@ -36,9 +47,11 @@ if sys.version_info < (3, 11):
 PY
 
 # 3. Virtual environment; torch first (the CPU build on this machine), then the project.
-[ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
+# A venv whose pip is missing (an interrupted or failed creation) is built again.
+"$VENV/bin/python" -m pip --version >/dev/null 2>&1 || "$PYTHON" -m venv --clear "$VENV"
 stamp="$VENV/.installed"
-want="$(cat pyproject.toml scripts/bootstrap.sh | sha256sum | cut -d' ' -f1) $EXTRAS"
+want="$(cat pyproject.toml scripts/bootstrap.sh | sha256sum | cut -d' ' -f1) $EXTRAS $TORCH_SPEC"
+want="$want $("$VENV/bin/python" -V 2>&1)"
 if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
     exit 0
 fi

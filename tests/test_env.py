@@ -247,3 +247,44 @@ def test_scripted_grasp_lifts_the_garment_off_the_drum_floor(state_env):
             grasped_and_lifted = True
             break
     assert grasped_and_lifted, "the pinch should lift the whole garment off the drum floor"
+
+
+@pytest.mark.parametrize(
+    ("position", "velocity", "message"),
+    [
+        (np.full(8, np.nan), None, "position setpoint has non-finite"),
+        (np.zeros(7), None, r"position setpoint must have shape \(8,\)"),
+        (np.zeros(8), np.r_[np.zeros(7), np.inf], "velocity setpoint has non-finite"),
+    ],
+)
+def test_tick_rejects_bad_setpoints(state_env, position, velocity, message):
+    state_env.reset(seed=0)
+    before = state_env.data.qpos.copy()
+    with pytest.raises(ValueError, match=message):
+        state_env.tick(position, velocity)
+    assert np.array_equal(state_env.data.qpos, before), "a rejected setpoint changes nothing"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"reach_scale": 0.0}, "reach_scale"),
+        ({"success": float("nan")}, "success"),
+    ],
+)
+def test_bad_reward_config_raises(kwargs, message):
+    from dpl_aug_env.envs import RewardConfig
+
+    with pytest.raises(ValueError, match=message):
+        RewardConfig(**kwargs)
+
+
+def test_large_render_size_gets_a_framebuffer():
+    env = GarmentPickPlaceEnv(
+        render_mode="rgb_array",
+        obs_mode="state",
+        config=GarmentPickPlaceConfig(render_size=(720, 960), settle_time=0.0),
+    )
+    env.reset(seed=0)
+    assert env.render().shape == (720, 960, 3)
+    env.close()

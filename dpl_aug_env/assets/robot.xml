@@ -117,7 +117,7 @@
                       <body name="r_finger_left" pos="0 0.0045 -0.085" gravcomp="1">
                         <inertial pos="0 0.01 -0.03" mass="0.06" diaginertia="2e-5 2e-5 1e-5"/>
                         <joint name="finger_left" type="slide" axis="0 1 0" range="0 0.06"
-                               damping="10" armature="0.01"/>
+                               damping="10" armature="0.01" solreflimit="0.004 1"/>
                         <geom name="r_finger_left_link" type="box" pos="0 0.0085 -0.024"
                               size="0.012 0.004 0.024"/>
                         <geom name="r_finger_left_pad" class="finger_pad" pos="0 0.0 -0.026"
@@ -126,7 +126,7 @@
                       <body name="r_finger_right" pos="0 -0.0045 -0.085" gravcomp="1">
                         <inertial pos="0 -0.01 -0.03" mass="0.06" diaginertia="2e-5 2e-5 1e-5"/>
                         <joint name="finger_right" type="slide" axis="0 -1 0" range="0 0.06"
-                               damping="10" armature="0.01"/>
+                               damping="10" armature="0.01" solreflimit="0.004 1"/>
                         <geom name="r_finger_right_link" type="box" pos="0 -0.0085 -0.024"
                               size="0.012 0.004 0.024"/>
                         <geom name="r_finger_right_pad" class="finger_pad" pos="0 0.0 -0.026"

@@ -35,6 +35,8 @@ def run_env_benchmark(
     """
     from dpl_aug_env.envs.expert import ScriptedDemonstrator
 
+    if steps < 1 or repeats < 1:
+        raise ValueError(f"steps and repeats must be >= 1, got steps={steps}, repeats={repeats}")
     env = GarmentPickPlaceEnv(obs_mode=obs_mode, garment_resolution=garment_resolution)
     config: GarmentPickPlaceConfig = env.config
     env_times, raw_times = [], []
@@ -55,9 +57,12 @@ def run_env_benchmark(
 
         env._apply_setpoint = recording_apply  # type: ignore[method-assign]
         env.reset(seed=seed)
+        controls.clear()  # reset's own setpoint is not a tick
         for action in actions:
             env.step(action)
         del env._apply_setpoint
+        if len(controls) != steps * config.ticks_per_step:
+            raise RuntimeError(f"recorded {len(controls)} ticks, expected {steps} steps' worth")
         # Timed pass: the same episode through env.step.
         env.reset(seed=seed)
         start_data = mujoco.MjData(env.model)

@@ -107,6 +107,7 @@ class ScriptedDemonstrator:
         self._plan: np.ndarray = np.empty((0, N_ARM_JOINTS + 1))
         self._index = 0
         self.pinch_target: np.ndarray | None = None
+        self.ik_errors: list[float] = []
 
     # ------------------------------------------------------------------ planning
     def _pinch_point(self, vertices: np.ndarray) -> np.ndarray:
@@ -177,8 +178,17 @@ class ScriptedDemonstrator:
             _Keyframe("home", None, GRIPPER_OPEN, 1.6),  # type: ignore[arg-type]
         ]
 
-    def reset(self) -> None:
-        """Plan the episode from the environment's current (just reset) state."""
+    def reset(self, seed: int | None = None) -> None:
+        """Plan the episode from the environment's current (just reset) state.
+
+        Parameters
+        ----------
+        seed : int, optional
+            Re-seed the demonstrator's randomness, so that this episode's plan does not depend
+            on earlier episodes. Without it the stream of draws continues.
+        """
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
         env = self.env
         vertices = env.garment_vertices()
         pinch = self._pinch_point(vertices)
@@ -197,6 +207,7 @@ class ScriptedDemonstrator:
             elif frame.position is None:
                 target = q.copy()
                 target[-1] += frame.wrist_roll
+                np.clip(target, self.ik.lower, self.ik.upper, out=target)
             else:
                 target, error = self.ik.solve(
                     np.asarray(frame.position), frame.rotation, q, posture=q

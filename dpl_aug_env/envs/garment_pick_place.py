@@ -17,6 +17,7 @@ Two ways to drive the robot:
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
@@ -39,6 +40,11 @@ gripper state; ``state``: ``agent_pos`` and the privileged state, no image (fast
 
 HOME_POSTURE = np.array([-0.4, 0.25, 0.0, 1.7, 0.0, -1.3, 0.0, 0.0])
 """Arm posture at the start and end of an episode [rad]: hand down, clear of the machine."""
+
+
+def _is_real(value: object) -> bool:
+    """Whether ``value`` is a real number (bools are not)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True)
@@ -72,6 +78,16 @@ class RewardConfig:
     success: float = 10.0
     reach_scale: float = 0.10
     place_scale: float = 0.20
+
+    def __post_init__(self) -> None:
+        for name in ("reach", "grasp", "lift", "place", "success"):
+            value = getattr(self, name)
+            if not (_is_real(value) and np.isfinite(value)):
+                raise ValueError(f"reward weight {name} must be a finite number, got {value!r}")
+        for name in ("reach_scale", "place_scale"):
+            value = getattr(self, name)
+            if not (_is_real(value) and np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive length [m], got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -120,10 +136,20 @@ class GarmentPickPlaceConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
 
     def __post_init__(self) -> None:
-        for name in ("physics_timestep", "control_period", "policy_period"):
+        for name in ("physics_timestep", "control_period", "policy_period", "rest_speed"):
             value = getattr(self, name)
-            if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number of seconds, got {value!r}")
+            if not (_is_real(value) and np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        if not (_is_real(self.settle_time) and np.isfinite(self.settle_time)):
+            raise ValueError(
+                f"settle_time must be a finite number of seconds, got {self.settle_time}"
+            )
+        if len(self.spawn_offset) != 2 or not all(
+            _is_real(v) and np.isfinite(v) and v >= 0 for v in self.spawn_offset
+        ):
+            raise ValueError(
+                f"spawn_offset must be two finite values >= 0 [m], got {self.spawn_offset}"
+            )
         ratio = self.control_period / self.physics_timestep
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(
@@ -211,7 +237,10 @@ class GarmentPickPlaceEnv(gym.Env):
                 f"config must be a GarmentPickPlaceConfig, got {type(config).__name__}"
             )
         if image_size is not None:
-            size = (image_size, image_size) if isinstance(image_size, int) else tuple(image_size)
+            if isinstance(image_size, numbers.Integral):
+                size = (int(image_size), int(image_size))
+            else:
+                size = tuple(image_size)
             config = replace(config, image_size=size)
         if garment_resolution is not None:
             config = replace(config, garment=replace(config.garment, resolution=garment_resolution))
@@ -227,7 +256,8 @@ class GarmentPickPlaceEnv(gym.Env):
         self.obs_mode = obs_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / config.policy_period)}
 
-        self.model = scene.build_model(config.garment, config.physics_timestep)
+        framebuffer = tuple(map(max, config.image_size, config.render_size))
+        self.model = scene.build_model(config.garment, config.physics_timestep, framebuffer)
         self.data = mujoco.MjData(self.model)
         self._index_model()
 
@@ -240,7 +270,8 @@ class GarmentPickPlaceEnv(gym.Env):
             self._action_high.astype(np.float32),
             dtype=np.float32,
         )
-        margin = np.append(np.full(N_ARM_JOINTS, 0.2), 0.02)
+        # Joint and finger limits are soft constraints: leave room for what contacts push through.
+        margin = np.append(np.full(N_ARM_JOINTS, 0.5), 0.1)
         obs_spaces: dict[str, spaces.Space] = {}
         if obs_mode in ("pixels", "privileged"):
             obs_spaces["pixels"] = spaces.Box(0, 255, (*config.image_size, 3), dtype=np.uint8)
@@ -362,8 +393,7 @@ class GarmentPickPlaceEnv(gym.Env):
         if self.render_mode != "rgb_array":
             return None
         if self._scene_renderer is None:
-            height, width = self.config.render_size
-            self._scene_renderer = mujoco.Renderer(self.model, height, width)
+            self._scene_renderer = self._make_renderer(*self.config.render_size)
         self._scene_renderer.update_scene(self.data, camera="scene_camera")
         return self._scene_renderer.render()
 
@@ -422,12 +452,19 @@ class GarmentPickPlaceEnv(gym.Env):
         gripper : float, optional
             Gripper opening target [m]; unchanged when omitted.
 
+        Raises
+        ------
+        ValueError
+            A setpoint of the wrong shape or with NaN/inf entries.
+
         Notes
         -----
         The servo is MuJoCo's: per joint, ``kp (theta* - theta) + kv (theta_dot* - theta_dot)``
         plus gravity compensation, clamped to the torque limit, evaluated every physics step.
-        Inputs are not validated here (the hot path); wrappers validate their own inputs.
         """
+        self._check_setpoint(position, "position")
+        if velocity is not None:
+            self._check_setpoint(velocity, "velocity")
         np.clip(
             position,
             self.arm_limits.position_min,
@@ -450,6 +487,16 @@ class GarmentPickPlaceEnv(gym.Env):
         self._apply_setpoint()
         mujoco.mj_step(self.model, self.data, self.config.substeps)
         self._ticks += 1
+
+    @staticmethod
+    def _check_setpoint(value: np.ndarray, name: str) -> None:
+        array = np.asarray(value)
+        if array.shape != (N_ARM_JOINTS,):
+            raise ValueError(
+                f"{name} setpoint must have shape ({N_ARM_JOINTS},), got {array.shape}"
+            )
+        if not np.isfinite(array).all():
+            raise ValueError(f"{name} setpoint has non-finite entries: {array}")
 
     def measured_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Return the measured arm joint angles (8,) [rad] and speeds (8,) [rad/s] (copies)."""
@@ -490,6 +537,16 @@ class GarmentPickPlaceEnv(gym.Env):
         return self._observation(), reward, terminated, False, self._info(terms)
 
     # ------------------------------------------------------------------ internals
+    def _make_renderer(self, height: int, width: int) -> mujoco.Renderer:
+        try:
+            return mujoco.Renderer(self.model, height, width)
+        except mujoco.FatalError as error:
+            raise RuntimeError(
+                f"MuJoCo could not create an OpenGL context ({error}). Headless rendering needs "
+                "MUJOCO_GL=egl set before mujoco is first imported (importing dpl_aug_env first "
+                "sets it) and Mesa's EGL installed; obs_mode='state' needs no rendering."
+            ) from error
+
     def _apply_setpoint(self) -> None:
         ctrl = self.data.ctrl
         ctrl[self._pos_actuators] = self._setpoint_position
@@ -592,8 +649,7 @@ class GarmentPickPlaceEnv(gym.Env):
         obs: dict[str, np.ndarray] = {}
         if self.obs_mode in ("pixels", "privileged"):
             if self._camera_renderer is None:
-                height, width = self.config.image_size
-                self._camera_renderer = mujoco.Renderer(self.model, height, width)
+                self._camera_renderer = self._make_renderer(*self.config.image_size)
             self._camera_renderer.update_scene(
                 self.data, camera="head_camera", scene_option=self._camera_option
             )

@@ -48,7 +48,7 @@ class GarmentConfig:
         Contact radius of the vertices and the cloth's half thickness [m].
     friction : float
         Sliding friction coefficient of the cloth. A contact takes the larger of the two
-        geoms' coefficients, so the gripper pads (1.8) grip and the rest of the robot (0.3) and
+        geoms' coefficients, so the gripper pads (1.2) grip and the rest of the robot (0.3) and
         the steel drum (0.35) let it slide.
     edge_damping : float
         Damping of the edge-length constraints [N s/m].
@@ -91,7 +91,9 @@ GARMENT_SPAWN_POS = (0.58, DRUM_AXIS_Y, 0.72)
 """Where the flat garment is compiled [m]; every reset moves it from here into the drum."""
 
 
-def scene_xml(garment: GarmentConfig, timestep: float) -> str:
+def scene_xml(
+    garment: GarmentConfig, timestep: float, framebuffer: tuple[int, int] = (480, 640)
+) -> str:
     """Return the MJCF text of the whole scene with the garment.
 
     Parameters
@@ -100,6 +102,8 @@ def scene_xml(garment: GarmentConfig, timestep: float) -> str:
         The cloth to add.
     timestep : float
         Physics timestep [s].
+    framebuffer : tuple of int
+        Smallest offscreen framebuffer (height, width) [px] the renderers need.
 
     Returns
     -------
@@ -110,6 +114,10 @@ def scene_xml(garment: GarmentConfig, timestep: float) -> str:
     option = root.find("option")
     assert option is not None
     option.set("timestep", repr(float(timestep)))
+    offscreen = root.find("visual/global")
+    assert offscreen is not None
+    offscreen.set("offheight", str(max(480, framebuffer[0])))
+    offscreen.set("offwidth", str(max(640, framebuffer[1])))
     worldbody = root.find("worldbody")
     assert worldbody is not None
     spacing = f"{garment.spacing:.6f}"
@@ -144,7 +152,11 @@ def scene_xml(garment: GarmentConfig, timestep: float) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
-def build_model(garment: GarmentConfig | None = None, timestep: float = 0.0025) -> mujoco.MjModel:
+def build_model(
+    garment: GarmentConfig | None = None,
+    timestep: float = 0.0025,
+    framebuffer: tuple[int, int] = (480, 640),
+) -> mujoco.MjModel:
     """Compile the scene with the given garment.
 
     Parameters
@@ -153,6 +165,8 @@ def build_model(garment: GarmentConfig | None = None, timestep: float = 0.0025) 
         The cloth; the default is a 9 x 9 garment.
     timestep : float
         Physics timestep [s].
+    framebuffer : tuple of int
+        Smallest offscreen framebuffer (height, width) [px].
 
     Returns
     -------
@@ -161,4 +175,5 @@ def build_model(garment: GarmentConfig | None = None, timestep: float = 0.0025) 
     """
     garment = garment or GarmentConfig()
     assets = {ROBOT_FILE.name: ROBOT_FILE.read_bytes()}
-    return mujoco.MjModel.from_xml_string(scene_xml(garment, timestep), assets=assets)
+    xml = scene_xml(garment, timestep, framebuffer)
+    return mujoco.MjModel.from_xml_string(xml, assets=assets)
