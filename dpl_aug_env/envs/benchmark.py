@@ -96,6 +96,5 @@ def run_env_benchmark(
         "repeats": repeats,
         "mujoco": mujoco.__version__,
         "machine": platform.machine(),
-        "threads": 1,
         "baseline_state_drift": drift,
     }

@@ -23,6 +23,8 @@ from dpl_aug_env.envs.kinematics import ArmIK
 from dpl_aug_env.robot import GRIPPER_OPENING_RANGE, N_ARM_JOINTS
 
 STYLES = ("human", "clean")
+HOME = "home"
+"""Keyframe position meaning the arm's home posture."""
 
 GRIPPER_OPEN = 0.09
 """Gripper opening while approaching the garment [m]."""
@@ -49,10 +51,11 @@ def _pitch(angle: float) -> np.ndarray:
 class _Keyframe:
     """A pose to reach: pinch position [m], orientation, gripper opening [m], durations [s].
 
-    A keyframe without position keeps the arm where it is, turned by ``wrist_roll`` [rad].
+    A keyframe without position keeps the arm where it is, turned by ``wrist_roll`` [rad];
+    ``position=HOME`` returns to the home posture.
     """
 
-    position: tuple[float, float, float] | None
+    position: tuple[float, float, float] | str | None
     rotation: np.ndarray | None
     gripper: float
     move_time: float
@@ -175,7 +178,7 @@ class ScriptedDemonstrator:
             _Keyframe(None, None, GRIPPER_RELEASE, 0.6, wrist_roll=0.9),
             _Keyframe(above_basket, release_rot, GRIPPER_RELEASE, 1.6),
             _Keyframe(clear_of_door, carry_rot, GRIPPER_OPEN, 1.4),
-            _Keyframe("home", None, GRIPPER_OPEN, 1.6),  # type: ignore[arg-type]
+            _Keyframe(HOME, None, GRIPPER_OPEN, 1.6),
         ]
 
     def reset(self, seed: int | None = None) -> None:
@@ -202,7 +205,7 @@ class ScriptedDemonstrator:
         careful: list[bool] = []
         period = env.config.policy_period
         for frame in self._keyframes(pinch):
-            if frame.position == "home":
+            if frame.position == HOME:
                 target = HOME_POSTURE.copy()
             elif frame.position is None:
                 target = q.copy()

@@ -295,8 +295,6 @@ class GarmentPickPlaceEnv(gym.Env):
         self._setpoint_position = HOME_POSTURE.copy()
         self._setpoint_velocity = np.zeros(N_ARM_JOINTS)
         self._gripper_target = GRIPPER_OPENING_RANGE[1]
-        self._ticks = 0
-        self._was_success = False
 
     # ------------------------------------------------------------------ model indices
     def _index_model(self) -> None:
@@ -325,15 +323,10 @@ class GarmentPickPlaceEnv(gym.Env):
         )
         self._pinch_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "pinch")
         self._pad_geoms = (geom("r_finger_left_pad"), geom("r_finger_right_pad"))
-        self._finger_bodies = {
-            m.geom_bodyid[geom("r_finger_left_pad")],
-            m.geom_bodyid[geom("r_finger_right_pad")],
-        }
         flex = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_FLEX, "garment")
         start, count = m.flex_vertadr[flex], m.flex_vertnum[flex]
         self._garment_flex = flex
         self._garment_bodies = m.flex_vertbodyid[start : start + count].copy()
-        self._garment_body_set = set(self._garment_bodies.tolist())
         self._garment_qpos = np.array(
             [m.jnt_qposadr[m.body_jntadr[b]] for b in self._garment_bodies]
         )
@@ -365,8 +358,6 @@ class GarmentPickPlaceEnv(gym.Env):
         for _ in range(round(self.config.settle_time / self.config.physics_timestep)):
             mujoco.mj_step(m, d)
         d.time = 0.0
-        self._ticks = 0
-        self._was_success = False
         return self._observation(), self._info(self._reward_terms())
 
     def step(
@@ -486,7 +477,6 @@ class GarmentPickPlaceEnv(gym.Env):
             )
         self._apply_setpoint()
         mujoco.mj_step(self.model, self.data, self.config.substeps)
-        self._ticks += 1
 
     @staticmethod
     def _check_setpoint(value: np.ndarray, name: str) -> None:
