@@ -1,0 +1,236 @@
+"""SARNN checkpoints: weights, model config, joint normalisation and training metadata.
+
+A checkpoint is a ``torch.save`` of a plain dict (tensors, numbers, strings, lists, dicts), so
+it loads with ``torch.load(weights_only=True)``: no pickled code runs on load. Layout::
+
+    {"format": "dpl_aug_env.sarnn", "version": 1,
+     "model_config": {...},            # SARNNConfig.to_dict()
+     "state_dict": {name: tensor},
+     "normalization": {"low": [...], "high": [...]},   # per joint, physical units
+     "metadata": {...}}                # training: data, epochs, seed, losses, wall time, ...
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from dpl_aug_env.policies.normalization import JointNormalizer
+from dpl_aug_env.policies.sarnn import SARNN, SARNNConfig
+
+FORMAT = "dpl_aug_env.sarnn"
+VERSION = 1
+CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
+DEFAULT_CHECKPOINT_NAME = "sarnn_garment.pt"
+_COMPILED_PREFIX = "_orig_mod."
+
+
+class CheckpointError(ValueError):
+    """A file is not a usable SARNN checkpoint (corrupt, another format, or mismatched)."""
+
+
+@dataclass
+class Checkpoint:
+    """A loaded checkpoint.
+
+    Attributes
+    ----------
+    model_config : SARNNConfig
+        Architecture.
+    state_dict : dict of str to torch.Tensor
+        Weights, checked against ``model_config``.
+    normalizer : JointNormalizer
+        Per-joint bounds of the training data.
+    metadata : dict
+        Training metadata (free-form, plain values).
+    path : pathlib.Path or None
+        Where it was loaded from.
+    """
+
+    model_config: SARNNConfig
+    state_dict: dict[str, torch.Tensor]
+    normalizer: JointNormalizer
+    metadata: dict[str, Any] = field(default_factory=dict)
+    path: Path | None = None
+
+    def build_model(self) -> SARNN:
+        """Return a :class:`SARNN` with these weights, in eval mode."""
+        model = SARNN(self.model_config)
+        model.load_state_dict(self.state_dict)
+        return model.eval()
+
+
+def default_checkpoint_path() -> Path:
+    """Return the path of the checkpoint shipped in the package (``policies/checkpoints``)."""
+    return CHECKPOINT_DIR / DEFAULT_CHECKPOINT_NAME
+
+
+def _plain(value: Any) -> Any:
+    """Convert metadata to types ``torch.load(weights_only=True)`` accepts."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    if value is None:
+        return None
+    for kind in (bool, int, float, str):  # exact types: e.g. torch's version string is a subclass
+        if isinstance(value, kind):
+            return kind(value)
+    if isinstance(value, torch.Tensor):
+        return value.detach().cpu().clone()
+    raise TypeError(f"cannot store {type(value).__name__} in checkpoint metadata")
+
+
+def save_checkpoint(
+    path: str | Path,
+    model: SARNN,
+    normalizer: JointNormalizer,
+    metadata: dict[str, Any] | None = None,
+) -> Path:
+    """Write a checkpoint atomically (a temporary file, then a rename).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Output file; parent folders are created.
+    model : SARNN
+        The model (its config and weights are stored).
+    normalizer : JointNormalizer
+        The joint normalisation the model was trained with.
+    metadata : dict, optional
+        Plain values (numbers, strings, lists, dicts, numpy arrays).
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+    """
+    if normalizer.dim != model.config.joint_dim:
+        raise ValueError(
+            f"normaliser has {normalizer.dim} joints, the model {model.config.joint_dim}"
+        )
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": FORMAT,
+        "version": VERSION,
+        "model_config": model.config.to_dict(),
+        "state_dict": {
+            k: v.detach().cpu().contiguous().clone() for k, v in model.state_dict().items()
+        },
+        "normalization": normalizer.to_dict(),
+        "metadata": _plain(metadata or {}),
+    }
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        torch.save(payload, tmp)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def _check_state_dict(config: SARNNConfig, state: dict[str, Any], where: str) -> None:
+    expected = {k: tuple(v.shape) for k, v in SARNN(config).state_dict().items()}
+    found = {k: tuple(v.shape) for k, v in state.items() if isinstance(v, torch.Tensor)}
+    problems = []
+    not_tensors = sorted(k for k, v in state.items() if not isinstance(v, torch.Tensor))
+    if not_tensors:
+        problems.append(f"not tensors: {not_tensors}")
+    missing = sorted(set(expected) - set(found) - set(not_tensors))
+    unexpected = sorted(set(found) - set(expected))
+    if missing:
+        problems.append(f"missing: {missing}")
+    if unexpected:
+        problems.append(f"unexpected: {unexpected}")
+    wrong = [
+        f"{k} {found[k]} (expected {expected[k]})"
+        for k in sorted(set(expected) & set(found))
+        if found[k] != expected[k]
+    ]
+    if wrong:
+        problems.append(f"wrong shapes: {', '.join(wrong)}")
+    if problems:
+        raise CheckpointError(
+            f"{where}: weights do not match the SARNN config {config.to_dict()}: "
+            + "; ".join(problems)
+        )
+    bad = sorted(k for k, v in state.items() if not bool(torch.isfinite(v).all()))
+    if bad:
+        raise CheckpointError(f"{where}: weights contain NaN or inf: {bad}")
+
+
+def load_checkpoint(path: str | Path | None = None) -> Checkpoint:
+    """Load and validate a checkpoint safely (``torch.load(weights_only=True)``).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path, optional
+        The file; the packaged checkpoint (:func:`default_checkpoint_path`) if omitted.
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file.
+    CheckpointError
+        The file is corrupt or not a torch file, is another format or a newer version, or its
+        weights do not match its model config (names, shapes, finiteness), or its
+        normalisation does not match the joint count.
+    """
+    path = Path(path) if path is not None else default_checkpoint_path()
+    if not path.is_file():
+        hint = ""
+        if path == default_checkpoint_path():
+            hint = " (the packaged checkpoint is missing: train one, see docs/policies.md)"
+        raise FileNotFoundError(f"no SARNN checkpoint at {path}{hint}")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:
+        raise CheckpointError(
+            f"{path} is not a readable SARNN checkpoint (corrupt, truncated, or not saved by "
+            f"dpl_aug_env): {type(error).__name__}: {str(error).splitlines()[0][:200]}"
+        ) from error
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        kind = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+        raise CheckpointError(
+            f"{path} is not a SARNN checkpoint of dpl_aug_env (format {kind!r}, expected "
+            f"{FORMAT!r}); a bare state_dict is not enough: it lacks the config and normalisation"
+        )
+    version = payload.get("version")
+    if not isinstance(version, int) or version > VERSION:
+        raise CheckpointError(
+            f"{path}: checkpoint version {version!r} is not supported (this code reads <= "
+            f"{VERSION})"
+        )
+    for key in ("model_config", "state_dict", "normalization"):
+        if not isinstance(payload.get(key), dict):
+            raise CheckpointError(f"{path}: checkpoint lacks its {key!r} entry")
+    try:
+        config = SARNNConfig.from_dict(payload["model_config"])
+    except (TypeError, ValueError) as error:
+        raise CheckpointError(f"{path}: invalid model config: {error}") from error
+    state = {k.removeprefix(_COMPILED_PREFIX): v for k, v in payload["state_dict"].items()}
+    _check_state_dict(config, state, str(path))
+    try:
+        normalizer = JointNormalizer.from_dict(payload["normalization"])
+    except (KeyError, TypeError, ValueError) as error:
+        raise CheckpointError(f"{path}: invalid normalisation: {error}") from error
+    if normalizer.dim != config.joint_dim:
+        raise CheckpointError(
+            f"{path}: normalisation has {normalizer.dim} joints, the model {config.joint_dim}"
+        )
+    metadata = payload.get("metadata") or {}
+    if not isinstance(metadata, dict):
+        raise CheckpointError(f"{path}: metadata must be a dict")
+    return Checkpoint(config, state, normalizer, metadata, path)

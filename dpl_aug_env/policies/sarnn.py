@@ -1,0 +1,386 @@
+"""SARNN: spatial attention with a recurrent neural network (deep predictive learning).
+
+The model of Ichiwara et al. (ICRA 2022) as the ``ogata-lab/eipl`` reference implementation
+builds it (facts in ``notes/sarnn.md``; the code here is written from those facts):
+
+1. a *position encoder* (three 3x3 convolutions, no padding) whose last feature maps end in a
+   spatial softmax: k attention points (x, y) in [0, 1], x along columns, y along rows;
+2. an *image encoder* of the same shape (its own weights) that keeps k feature maps;
+3. an LSTM cell on ``[points (2k), joints (J)]``;
+4. a joint head and a point head on the LSTM's hidden state: the next step's joints and
+   attention points;
+5. a Gaussian heatmap around the predicted points gates the image features, and three 3x3
+   transposed convolutions (written as fully padded convolutions) decode the next image.
+
+All tensors are normalised: images in [0, 1] (channel-first RGB), joints by per-joint min/max
+(see :class:`~dpl_aug_env.policies.normalization.JointNormalizer`).
+
+Differences from the reference, on purpose: the joint head and the image decoder end without
+an activation (the reference ends both in a LeakyReLU; ``RoboManipBaselines`` removes it too),
+and the whole-sequence pass :meth:`SARNN.forward_sequence` runs the convolutions of all time
+steps in one batch (the LSTM alone is recurrent, so this is exactly the step-by-step
+unrolling, only faster).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import torch
+from torch import nn
+
+LSTMState = tuple[torch.Tensor, torch.Tensor]
+"""The LSTM cell's ``(h, c)``, each (B, hidden)."""
+
+
+@dataclass(frozen=True)
+class SARNNConfig:
+    """Architecture of a :class:`SARNN`.
+
+    Attributes
+    ----------
+    joint_dim : int
+        Joints in and out (8 arm joints + gripper opening = 9).
+    k_dim : int
+        Attention points (and image-feature channels).
+    rec_dim : int
+        LSTM hidden size.
+    image_size : tuple of int
+        Input image (height, width) [px].
+    channels : tuple of int
+        Channels of the first two convolutions of each encoder (the third has ``k_dim``).
+    kernel_size : int
+        Convolution kernel size (odd); each convolution shrinks the map by ``kernel_size - 1``.
+    temperature : float
+        Spatial-softmax temperature (1e-4: close to an argmax).
+    heatmap_size : float
+        Heatmap width: ``exp(-d^2 / heatmap_size)`` with d in normalised map units.
+    negative_slope : float
+        Slope of the LeakyReLU activations.
+    """
+
+    joint_dim: int = 9
+    k_dim: int = 5
+    rec_dim: int = 50
+    image_size: tuple[int, int] = (64, 64)
+    channels: tuple[int, int] = (16, 32)
+    kernel_size: int = 3
+    temperature: float = 1e-4
+    heatmap_size: float = 0.1
+    negative_slope: float = 0.3
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "image_size", tuple(int(v) for v in self.image_size))
+        object.__setattr__(self, "channels", tuple(int(v) for v in self.channels))
+        for name in ("joint_dim", "k_dim", "rec_dim", "kernel_size"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+        if self.kernel_size % 2 != 1:
+            raise ValueError(f"kernel_size must be odd, got {self.kernel_size}")
+        if len(self.image_size) != 2 or len(self.channels) != 2:
+            raise ValueError(
+                f"image_size and channels must have two entries, got {self.image_size!r} "
+                f"and {self.channels!r}"
+            )
+        if min(self.channels) < 1:
+            raise ValueError(f"channels must be >= 1, got {self.channels!r}")
+        if min(self.feature_size) < 2:
+            raise ValueError(
+                f"image_size {self.image_size} is too small for three {self.kernel_size}x"
+                f"{self.kernel_size} convolutions"
+            )
+        for name in ("temperature", "heatmap_size", "negative_slope"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value < 0 or (value == 0 and name != "negative_slope"):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+
+    @property
+    def feature_size(self) -> tuple[int, int]:
+        """Height and width of the encoders' feature maps [px] (58 x 58 for 64 x 64)."""
+        shrink = 3 * (self.kernel_size - 1)
+        return (self.image_size[0] - shrink, self.image_size[1] - shrink)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return plain Python values (lists for tuples): safe for ``torch.load(weights_only)``."""
+        out = asdict(self)
+        out["image_size"] = list(self.image_size)
+        out["channels"] = list(self.channels)
+        return out
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> SARNNConfig:
+        """Build from :meth:`to_dict`'s output.
+
+        Raises
+        ------
+        ValueError
+            Unknown keys or invalid values.
+        """
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown SARNN config keys {unknown}; known: {sorted(known)}")
+        return cls(**values)
+
+
+def _grid(n: int, device: torch.device | None = None) -> torch.Tensor:
+    """Normalised pixel coordinates ``linspace(0, 1, n)``, shape (n,)."""
+    return torch.linspace(0.0, 1.0, n, device=device)
+
+
+class SpatialSoftmax(nn.Module):
+    """Feature maps to attention points: the expected pixel position under a softmax.
+
+    Parameters
+    ----------
+    height, width : int
+        Feature-map size [px].
+    temperature : float
+        The logits are divided by it before the softmax over all pixels of a channel.
+
+    Notes
+    -----
+    Input (B, k, H, W); output (B, k, 2) as (x, y) in [0, 1]: x along the columns, y along the
+    rows (``linspace(0, 1, .)`` over the pixel centres). Each point is a convex combination of
+    the grid, so it always lies inside [0, 1].
+    """
+
+    def __init__(self, height: int, width: int, temperature: float) -> None:
+        super().__init__()
+        self.height, self.width = height, width
+        self.inv_temperature = 1.0 / temperature
+        self.register_buffer("grid_x", _grid(width), persistent=False)
+        self.register_buffer("grid_y", _grid(height), persistent=False)
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        """Return the attention points (B, k, 2) of ``features`` (B, k, H, W)."""
+        b, k, h, w = features.shape
+        if (h, w) != (self.height, self.width):
+            raise ValueError(
+                f"feature maps must be {self.height}x{self.width}, got {h}x{w} (the image size "
+                "must match the model's image_size)"
+            )
+        attention = torch.softmax(features.reshape(b, k, h * w) * self.inv_temperature, dim=-1)
+        attention = attention.reshape(b, k, h, w)
+        x = (attention.sum(dim=2) * self.grid_x).sum(dim=-1)
+        y = (attention.sum(dim=3) * self.grid_y).sum(dim=-1)
+        return torch.stack((x, y), dim=-1)
+
+
+class PointHeatmap(nn.Module):
+    """Attention points to unnormalised Gaussian maps: ``exp(-|pos - p|^2 / size)``, peak 1.
+
+    Parameters
+    ----------
+    height, width : int
+        Map size [px], on the same normalised grid as :class:`SpatialSoftmax`.
+    size : float
+        ``heatmap_size`` (equals 2 sigma^2 in normalised units).
+
+    Notes
+    -----
+    Input (B, k, 2) points (x, y); output (B, k, H, W). The Gaussian is separable, so it is
+    built as the outer product of a row and a column profile.
+    """
+
+    def __init__(self, height: int, width: int, size: float) -> None:
+        super().__init__()
+        self.inv_size = 1.0 / size
+        self.register_buffer("grid_x", _grid(width), persistent=False)
+        self.register_buffer("grid_y", _grid(height), persistent=False)
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        """Return the heatmaps (B, k, H, W) of ``points`` (B, k, 2)."""
+        gx = torch.exp(-((self.grid_x - points[..., 0:1]) ** 2) * self.inv_size)
+        gy = torch.exp(-((self.grid_y - points[..., 1:2]) ** 2) * self.inv_size)
+        return gy.unsqueeze(-1) * gx.unsqueeze(-2)
+
+
+def _channels_last(x: torch.Tensor) -> torch.Tensor:
+    return x.contiguous(memory_format=torch.channels_last)
+
+
+def _encoder(cfg: SARNNConfig, act: nn.Module) -> nn.Sequential:
+    c1, c2 = cfg.channels
+    ks = cfg.kernel_size
+    return nn.Sequential(
+        nn.Conv2d(3, c1, ks),
+        act,
+        nn.Conv2d(c1, c2, ks),
+        act,
+        nn.Conv2d(c2, cfg.k_dim, ks),
+        act,
+    )
+
+
+class SARNN(nn.Module):
+    """Spatial-attention RNN: predicts the next image, joints and attention points.
+
+    Parameters
+    ----------
+    config : SARNNConfig, optional
+        Architecture; the defaults (64 x 64 RGB, k = 5, hidden 50, 9 joints) have 34,766
+        parameters.
+    **overrides
+        Fields of :class:`SARNNConfig`, applied over ``config``.
+
+    Notes
+    -----
+    One step, :meth:`forward`: image (B, 3, H, W) in [0, 1] and joints (B, J) normalised, plus
+    the LSTM state or ``None`` (zeros). Returns the predicted next image (B, 3, H, W), next
+    joints (B, J), the attention points extracted from the input image ``enc_pts`` (B, k, 2),
+    the predicted next points ``dec_pts`` (B, k, 2) and the new state.
+    """
+
+    def __init__(self, config: SARNNConfig | None = None, **overrides: Any) -> None:
+        super().__init__()
+        cfg = config or SARNNConfig()
+        if overrides:
+            cfg = SARNNConfig(**{**cfg.to_dict(), **overrides})
+        self.config = cfg
+        k, rec, joints = cfg.k_dim, cfg.rec_dim, cfg.joint_dim
+        c1, c2 = cfg.channels
+        ks = cfg.kernel_size
+        act = nn.LeakyReLU(cfg.negative_slope)
+        fh, fw = cfg.feature_size
+        self.pos_encoder = _encoder(cfg, act)
+        self.spatial_softmax = SpatialSoftmax(fh, fw, cfg.temperature)
+        self.im_encoder = _encoder(cfg, act)
+        self.rec = nn.LSTMCell(2 * k + joints, rec)
+        self.joint_decoder = nn.Linear(rec, joints)
+        self.point_decoder = nn.Sequential(nn.Linear(rec, 2 * k), act)
+        self.heatmap = PointHeatmap(fh, fw, cfg.heatmap_size)
+        # A stride-1 transposed convolution is a convolution with full padding (its weights
+        # flipped and transposed); the convolution form runs faster on CPU (oneDNN).
+        pad = ks - 1
+        self.im_decoder = nn.Sequential(
+            nn.Conv2d(k, c2, ks, padding=pad),
+            act,
+            nn.Conv2d(c2, c1, ks, padding=pad),
+            act,
+            nn.Conv2d(c1, 3, ks, padding=pad),
+        )
+        self.reset_parameters()
+        # oneDNN runs these small convolutions 1.5-2x faster on channels-last tensors.
+        self.to(memory_format=torch.channels_last)
+
+    def reset_parameters(self) -> None:
+        """Initialise like Keras (as the reference implementation).
+
+        Xavier-uniform weights, orthogonal recurrent weights, zero biases.
+        """
+        for module in self.modules():
+            if isinstance(module, nn.LSTMCell):
+                nn.init.xavier_uniform_(module.weight_ih)
+                nn.init.orthogonal_(module.weight_hh)
+                nn.init.zeros_(module.bias_ih)
+                nn.init.zeros_(module.bias_hh)
+            elif isinstance(module, nn.Conv2d | nn.Linear):
+                nn.init.xavier_uniform_(module.weight)
+                if module.bias is not None:
+                    nn.init.zeros_(module.bias)
+
+    # ------------------------------------------------------------------ building blocks
+    def encode_points(self, image: torch.Tensor) -> torch.Tensor:
+        """Attention points (B, k, 2) in [0, 1] of images (B, 3, H, W)."""
+        return self.spatial_softmax(self.pos_encoder(_channels_last(image)))
+
+    def encode_features(self, image: torch.Tensor) -> torch.Tensor:
+        """Image features (B, k, H', W') of images (B, 3, H, W)."""
+        return self.im_encoder(_channels_last(image))
+
+    def recurrent_step(
+        self, points: torch.Tensor, joints: torch.Tensor, state: LSTMState | None
+    ) -> tuple[torch.Tensor, torch.Tensor, LSTMState]:
+        """One LSTM step: points (B, k, 2) and joints (B, J) to next joints, next points, state.
+
+        Returns
+        -------
+        y_joint : torch.Tensor
+            (B, J) the predicted next joints (normalised).
+        dec_pts : torch.Tensor
+            (B, k, 2) the predicted next attention points.
+        state : tuple of torch.Tensor
+            The new ``(h, c)``.
+        """
+        x = torch.cat((points.flatten(1), joints), dim=-1)
+        h, c = self.rec(x, state)
+        y_joint = self.joint_decoder(h)
+        dec_pts = self.point_decoder(h).view(points.shape)
+        return y_joint, dec_pts, (h, c)
+
+    def decode_image(self, features: torch.Tensor, dec_pts: torch.Tensor) -> torch.Tensor:
+        """Next image (B, 3, H, W) from image features (B, k, H', W') gated around ``dec_pts``."""
+        return self.im_decoder(_channels_last(features * self.heatmap(dec_pts)))
+
+    # ------------------------------------------------------------------ passes
+    def forward(
+        self, image: torch.Tensor, joints: torch.Tensor, state: LSTMState | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, LSTMState]:
+        """One step; see the class notes for shapes."""
+        enc_pts = self.encode_points(image)
+        features = self.encode_features(image)
+        y_joint, dec_pts, state = self.recurrent_step(enc_pts, joints, state)
+        y_image = self.decode_image(features, dec_pts)
+        return y_image, y_joint, enc_pts, dec_pts, state
+
+    def forward_sequence(
+        self,
+        images: torch.Tensor,
+        joints: torch.Tensor,
+        state: LSTMState | None = None,
+        decode_images: bool = True,
+    ) -> tuple[torch.Tensor | None, torch.Tensor, torch.Tensor, torch.Tensor, LSTMState]:
+        """Unroll over whole sequences with teacher forcing (inputs given at every step).
+
+        Parameters
+        ----------
+        images : torch.Tensor
+            (B, T, 3, H, W) in [0, 1].
+        joints : torch.Tensor
+            (B, T, J) normalised.
+        state : tuple of torch.Tensor, optional
+            Initial LSTM state (zeros if omitted).
+        decode_images : bool
+            Also run the image encoder and decoder (skip them when no image loss is needed).
+
+        Returns
+        -------
+        y_image : torch.Tensor or None
+            (B, T, 3, H, W): step t's prediction of frame t + 1 (None without ``decode_images``).
+        y_joint : torch.Tensor
+            (B, T, J): step t's prediction of the joints at t + 1.
+        enc_pts, dec_pts : torch.Tensor
+            (B, T, k, 2): points extracted from frame t, and predicted for t + 1.
+        state : tuple of torch.Tensor
+            The state after the last step.
+
+        Notes
+        -----
+        The convolutions of all B x T frames run as one batch: only the LSTM depends on the
+        previous step, so this equals calling :meth:`forward` step by step.
+        """
+        b, t = images.shape[:2]
+        flat = images.reshape(b * t, *images.shape[2:])
+        enc_pts = self.encode_points(flat).view(b, t, self.config.k_dim, 2)
+        hs = []
+        for i in range(t):
+            state = self.rec(torch.cat((enc_pts[:, i].flatten(1), joints[:, i]), dim=-1), state)
+            hs.append(state[0])
+        hidden = torch.stack(hs, dim=1)
+        y_joint = self.joint_decoder(hidden)
+        dec_pts = self.point_decoder(hidden).view(b, t, self.config.k_dim, 2)
+        y_image = None
+        if decode_images:
+            features = self.encode_features(flat)
+            y_image = self.decode_image(features, dec_pts.reshape(b * t, -1, 2))
+            y_image = y_image.view(b, t, *y_image.shape[1:])
+        return y_image, y_joint, enc_pts, dec_pts, state  # type: ignore[return-value]
+
+
+def count_parameters(model: nn.Module) -> int:
+    """Return the number of trainable parameters of ``model``."""
+    return sum(p.numel() for p in model.parameters() if p.requires_grad)

@@ -1,0 +1,680 @@
+"""Training of SARNN on demonstration episodes (full BPTT, teacher forcing).
+
+The data interface is in memory: a list of :class:`Episode` (images (T, H, W, 3) uint8 and
+joints (T, J) float32, optionally the joint targets that were commanded). Any loader can
+produce it (``dpl_aug_env.data`` for Minari datasets, synthetic arrays in tests).
+
+Per step t the model sees the augmented frame t and the noisy joints t, and is trained to
+predict the clean frame t + 1, the joint target of step t (the commanded targets when the
+episodes carry them, else the joints at t + 1) and, through the point loss, the attention
+points that its position encoder extracts from frame t + 1 (``notes/sarnn.md`` section 2).
+The point loss is ramped in with an s-curve over the first epochs, so the convolutions learn
+image features first.
+
+Episodes are run one at a time through :meth:`SARNN.forward_sequence` (whole-episode BPTT) and
+their gradients accumulate over a batch: that is the batch gradient exactly (the losses are
+normalised by the batch's totals), without padding and with a memory peak of one episode
+(about 1 GB for 175 frames of 64 x 64).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from dpl_aug_env.policies.augment import ImageAugmentation, augment_images
+from dpl_aug_env.policies.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from dpl_aug_env.policies.normalization import JointNormalizer
+from dpl_aug_env.policies.sarnn import SARNN, SARNNConfig
+
+TARGET_MODES = ("auto", "targets", "next_joints")
+"""Where the joint targets come from: ``targets`` (the episodes' commanded targets),
+``next_joints`` (the observed joints one step later), ``auto`` (targets when every episode has
+them)."""
+
+
+@dataclass
+class Episode:
+    """One demonstration, sampled at the policy period (10 Hz).
+
+    Attributes
+    ----------
+    images : numpy.ndarray
+        (T, H, W, 3) uint8 RGB camera frames.
+    joints : numpy.ndarray
+        (T, J) float32 observed joints (8 arm angles [rad] + gripper opening [m]).
+    targets : numpy.ndarray or None
+        (T - 1, J) joint targets commanded at steps 0 .. T - 2 (the env's actions), or None.
+    name : str
+        Where it comes from (for metadata and messages).
+    """
+
+    images: np.ndarray
+    joints: np.ndarray
+    targets: np.ndarray | None = None
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        self.images = np.asarray(self.images)
+        self.joints = np.asarray(self.joints, dtype=np.float32)
+        label = f"episode {self.name!r}" if self.name else "episode"
+        if self.images.ndim != 4 or self.images.shape[-1] != 3 or self.images.dtype != np.uint8:
+            raise ValueError(
+                f"{label}: images must be (T, H, W, 3) uint8, got {self.images.shape} "
+                f"{self.images.dtype}"
+            )
+        if self.joints.ndim != 2 or len(self.joints) != len(self.images):
+            raise ValueError(
+                f"{label}: joints must be (T, J) with T = {len(self.images)} frames, got "
+                f"{self.joints.shape}"
+            )
+        if len(self.images) < 2:
+            raise ValueError(f"{label}: needs at least 2 frames, got {len(self.images)}")
+        if not np.all(np.isfinite(self.joints)):
+            raise ValueError(f"{label}: joints contain NaN or inf")
+        if self.targets is not None:
+            self.targets = np.asarray(self.targets, dtype=np.float32)
+            expected = (len(self.joints) - 1, self.joints.shape[1])
+            if self.targets.shape != expected:
+                raise ValueError(
+                    f"{label}: targets must be (T - 1, J) = {expected}, got {self.targets.shape}"
+                )
+            if not np.all(np.isfinite(self.targets)):
+                raise ValueError(f"{label}: targets contain NaN or inf")
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyperparameters of :func:`train_sarnn`.
+
+    Attributes
+    ----------
+    epochs : int
+        Passes over the training episodes.
+    batch_size : int
+        Episodes per optimiser step.
+    lr, lr_final : float
+        Adam learning rate, decayed along a cosine from ``lr`` to ``lr_final`` over the epochs.
+    adam_eps : float
+        Adam's epsilon (1e-7, the reference's).
+    image_weight, joint_weight, point_weight : float
+        Loss weights (0.1, 1, 0.1: the reference's).
+    point_ramp_epochs : int or None
+        Epochs over which the point-loss weight rises along an s-curve from 0 to
+        ``point_weight``; None: a quarter of ``epochs`` (fresh training) or 0 (``init``).
+    joint_noise : float
+        Standard deviation of the Gaussian noise on the input joints (normalised units).
+    image_augmentation : ImageAugmentation or None
+        Colour jitter, erasing and noise on the input images; None: none.
+    val_fraction : float
+        Fraction of episodes held out (by episode) when no validation episodes are given.
+    val_every : int
+        Evaluate the held-out loss every this many epochs (and at the last).
+    seed : int
+        Seed of initialisation, split, shuffling, noise and augmentation.
+    threads : int or None
+        Torch intra-op threads; None: the CPUs this process may use (at most 4).
+    norm_margin : float
+        Margin of the per-joint min/max normalisation (fraction of each range, each side).
+    targets : str
+        One of :data:`TARGET_MODES`.
+    grad_clip : float or None
+        Clip the gradient's global norm to this (None: no clipping, as the reference).
+    time_limit_s : float or None
+        Stop after the epoch during which this wall time [s] is exceeded.
+    """
+
+    epochs: int = 300
+    batch_size: int = 5
+    lr: float = 1e-3
+    lr_final: float = 1e-4
+    adam_eps: float = 1e-7
+    image_weight: float = 0.1
+    joint_weight: float = 1.0
+    point_weight: float = 0.1
+    point_ramp_epochs: int | None = None
+    joint_noise: float = 0.1
+    image_augmentation: ImageAugmentation | None = field(default_factory=ImageAugmentation)
+    val_fraction: float = 0.2
+    val_every: int = 1
+    seed: int = 0
+    threads: int | None = None
+    norm_margin: float = 0.05
+    targets: str = "auto"
+    grad_clip: float | None = None
+    time_limit_s: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size", "val_every"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+        if self.targets not in TARGET_MODES:
+            raise ValueError(f"targets must be one of {TARGET_MODES}, got {self.targets!r}")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
+        for name in ("lr", "lr_final"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.threads is not None and self.threads < 1:
+            raise ValueError(f"threads must be >= 1, got {self.threads}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain values for checkpoint metadata."""
+        return asdict(self)
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train_sarnn` returns.
+
+    Attributes
+    ----------
+    model : SARNN
+        The model with the best held-out loss (eval mode).
+    normalizer : JointNormalizer
+        The joint normalisation used.
+    history : dict of str to list of float
+        Per epoch: ``epoch``, ``lr``, ``point_weight``, ``train_loss``, ``train_image``,
+        ``train_joint``, ``train_point`` (weighted as trained), ``val_loss``,
+        ``val_image``, ``val_joint``, ``val_point`` (unweighted MSEs; ``val_loss`` is the
+        selection loss with the full point weight; NaN when not evaluated) and
+        ``epoch_time_s``.
+    best_epoch : int
+        Epoch (1-based) of the kept weights.
+    best_loss : float
+        Its selection loss (held-out, or training loss without held-out episodes).
+    wall_time_s : float
+        Training wall time [s].
+    checkpoint : pathlib.Path or None
+        Where the best weights were written.
+    metadata : dict
+        The training metadata stored in the checkpoint.
+    """
+
+    model: SARNN
+    normalizer: JointNormalizer
+    history: dict[str, list[float]]
+    best_epoch: int
+    best_loss: float
+    wall_time_s: float
+    checkpoint: Path | None = None
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+
+def default_threads() -> int:
+    """CPUs this process may run on, at most 4 (more threads hardly speed up these convs)."""
+    try:
+        available = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        available = os.cpu_count() or 1
+    return max(1, min(4, available))
+
+
+@contextlib.contextmanager
+def torch_threads(n: int | None) -> Iterator[int]:
+    """Set torch's intra-op thread count for a block and restore it afterwards."""
+    previous = torch.get_num_threads()
+    n = n or default_threads()
+    torch.set_num_threads(n)
+    try:
+        yield n
+    finally:
+        torch.set_num_threads(previous)
+
+
+def point_loss_weight(epoch: int, ramp_epochs: int, weight: float) -> float:
+    """Point-loss weight at ``epoch`` (0-based): an s-curve ``t - sin(2 pi t) / (2 pi)``.
+
+    It rises from 0 at epoch 0 to ``weight`` at ``ramp_epochs`` with zero slope at both ends;
+    ``ramp_epochs = 0`` gives the full weight from the start.
+    """
+    if ramp_epochs <= 0 or epoch >= ramp_epochs:
+        return weight
+    t = epoch / ramp_epochs
+    return weight * (t - math.sin(2 * math.pi * t) / (2 * math.pi))
+
+
+def cosine_lr(epoch: int, epochs: int, lr: float, lr_final: float) -> float:
+    """Learning rate at ``epoch`` (0-based) along a cosine from ``lr`` to ``lr_final``."""
+    if epochs <= 1:
+        return lr
+    t = epoch / (epochs - 1)
+    return lr_final + 0.5 * (lr - lr_final) * (1 + math.cos(math.pi * t))
+
+
+def split_episodes(
+    episodes: Sequence[Episode], val_fraction: float, seed: int
+) -> tuple[list[Episode], list[Episode]]:
+    """Split episodes into training and held-out ones, by whole episode.
+
+    ``round(val_fraction * n)`` episodes are held out (at least 1 when the fraction is > 0 and
+    n >= 2), chosen at random under ``seed``.
+    """
+    n = len(episodes)
+    n_val = round(val_fraction * n)
+    if val_fraction > 0 and n >= 2:
+        n_val = min(max(n_val, 1), n - 1)
+    else:
+        n_val = 0
+    order = np.random.default_rng(seed).permutation(n)
+    val = sorted(order[:n_val].tolist())
+    return [episodes[i] for i in range(n) if i not in val], [episodes[i] for i in val]
+
+
+@dataclass
+class _Prepared:
+    """An episode as tensors: images uint8 (T, 3, H, W), joints and targets normalised."""
+
+    images: torch.Tensor
+    joints: torch.Tensor
+    targets: torch.Tensor
+
+
+def _prepare(
+    episodes: Sequence[Episode], normalizer: JointNormalizer, use_targets: bool
+) -> list[_Prepared]:
+    out = []
+    for ep in episodes:
+        images = torch.from_numpy(np.ascontiguousarray(ep.images)).permute(0, 3, 1, 2)
+        joints = torch.from_numpy(normalizer.normalize(ep.joints))
+        raw_targets = ep.targets if use_targets and ep.targets is not None else ep.joints[1:]
+        targets = torch.from_numpy(normalizer.normalize(raw_targets))
+        out.append(_Prepared(images.contiguous(), joints, targets))
+    return out
+
+
+def _episode_losses(
+    model: SARNN,
+    ep: _Prepared,
+    joint_noise: float,
+    augmentation: ImageAugmentation | None,
+    generator: torch.Generator | None,
+) -> dict[str, torch.Tensor]:
+    """Return the summed squared errors of one episode: ``image``, ``joint``, ``point``."""
+    clean = ep.images.to(torch.float32).mul_(1.0 / 255.0)
+    images, joints = clean, ep.joints
+    if generator is not None:
+        if augmentation is not None:
+            images = augment_images(clean, generator, augmentation)
+        if joint_noise > 0:
+            noise = torch.randn(joints.shape, generator=generator, dtype=joints.dtype)
+            joints = joints + joint_noise * noise
+    y_image, y_joint, enc_pts, dec_pts, _ = model.forward_sequence(images[None], joints[None])
+    assert y_image is not None
+    return {
+        "image": (y_image[0, :-1] - clean[1:]).pow(2).sum(),
+        "joint": (y_joint[0, :-1] - ep.targets).pow(2).sum(),
+        "point": (dec_pts[0, :-1] - enc_pts[0, 1:]).pow(2).sum(),
+    }
+
+
+def _element_counts(ep: _Prepared, model: SARNN) -> dict[str, int]:
+    steps = len(ep.joints) - 1
+    cfg = model.config
+    return {
+        "image": steps * int(np.prod(ep.images.shape[1:])),
+        "joint": steps * cfg.joint_dim,
+        "point": steps * cfg.k_dim * 2,
+    }
+
+
+def _evaluate_losses(model: SARNN, episodes: Sequence[_Prepared]) -> dict[str, float]:
+    """Unweighted MSEs (``image``, ``joint``, ``point``) over episodes, without augmentation."""
+    sums = {"image": 0.0, "joint": 0.0, "point": 0.0}
+    counts = {"image": 0, "joint": 0, "point": 0}
+    with torch.no_grad():
+        for ep in episodes:
+            losses = _episode_losses(model, ep, 0.0, None, None)
+            for key, n in _element_counts(ep, model).items():
+                sums[key] += float(losses[key])
+                counts[key] += n
+    return {key: sums[key] / max(counts[key], 1) for key in sums}
+
+
+def _resolve_targets(episodes: Sequence[Episode], mode: str) -> bool:
+    have = [ep.targets is not None for ep in episodes]
+    if mode == "targets" and not all(have):
+        raise ValueError("targets='targets' but some episodes carry no joint targets")
+    return mode == "targets" or (mode == "auto" and all(have))
+
+
+def train_sarnn(
+    episodes: Sequence[Episode],
+    config: TrainConfig | None = None,
+    *,
+    val_episodes: Sequence[Episode] | None = None,
+    model_config: SARNNConfig | None = None,
+    init: str | Path | Checkpoint | None = None,
+    normalizer: JointNormalizer | None = None,
+    out: str | Path | None = None,
+    plot: bool = True,
+    progress: bool = True,
+    metadata: dict[str, Any] | None = None,
+) -> TrainResult:
+    """Train a SARNN (or fine-tune one: continual learning) and keep the best weights.
+
+    Parameters
+    ----------
+    episodes : sequence of Episode
+        Training episodes; when ``val_episodes`` is None, ``config.val_fraction`` of them are
+        held out by episode.
+    config : TrainConfig, optional
+        Hyperparameters.
+    val_episodes : sequence of Episode, optional
+        Held-out episodes (e.g. a dataset's own split).
+    model_config : SARNNConfig, optional
+        Architecture of a fresh model (default :class:`SARNNConfig` with J from the data, image
+        size from the data). Not allowed with ``init``.
+    init : path or Checkpoint, optional
+        Start from this checkpoint's weights, config and normalisation (fine-tuning).
+    normalizer : JointNormalizer, optional
+        Joint normalisation; default: ``init``'s, else fitted on all given episodes.
+    out : path, optional
+        Checkpoint file, rewritten whenever the selection loss improves; the loss curves go
+        beside it as ``<stem>.losses.png`` when ``plot``.
+    plot : bool
+        Write the loss-curve PNG (needs matplotlib).
+    progress : bool
+        Show a progress bar (tqdm).
+    metadata : dict, optional
+        Extra entries for the checkpoint's metadata (e.g. the data sets' names).
+
+    Returns
+    -------
+    TrainResult
+
+    Raises
+    ------
+    ValueError
+        No episodes, images or joints that do not fit the model, or invalid options.
+
+    Notes
+    -----
+    Bit-identical under ``config.seed`` for the same data, thread count and torch build.
+    """
+    config = config or TrainConfig()
+    episodes = list(episodes)
+    if not episodes:
+        raise ValueError("no training episodes")
+    start = time.perf_counter()
+    init_ckpt = load_checkpoint(init) if isinstance(init, str | Path) else init
+    if val_episodes is None:
+        train_eps, val_eps = split_episodes(episodes, config.val_fraction, config.seed)
+    else:
+        train_eps, val_eps = episodes, list(val_episodes)
+    joint_dims = {ep.joints.shape[1] for ep in train_eps + val_eps}
+    image_sizes = {ep.images.shape[1:3] for ep in train_eps + val_eps}
+    if len(joint_dims) != 1 or len(image_sizes) != 1:
+        raise ValueError(
+            f"episodes differ in joint count {sorted(joint_dims)} or image size "
+            f"{sorted(image_sizes)}"
+        )
+    joint_dim, image_size = joint_dims.pop(), image_sizes.pop()
+    if init_ckpt is not None:
+        if model_config is not None:
+            raise ValueError("model_config cannot be given with init (the init fixes it)")
+        model_config = init_ckpt.model_config
+        normalizer = normalizer or init_ckpt.normalizer
+    else:
+        model_config = model_config or SARNNConfig(joint_dim=joint_dim, image_size=image_size)
+    if model_config.joint_dim != joint_dim or tuple(model_config.image_size) != image_size:
+        raise ValueError(
+            f"data have {joint_dim} joints and {image_size} images; the model expects "
+            f"{model_config.joint_dim} joints and {tuple(model_config.image_size)} images"
+        )
+    if normalizer is None:
+        normalizer = JointNormalizer.fit(
+            [ep.joints for ep in train_eps + val_eps]
+            + [ep.targets for ep in train_eps + val_eps if ep.targets is not None],
+            margin=config.norm_margin,
+        )
+    ramp = config.point_ramp_epochs
+    if ramp is None:
+        ramp = 0 if init_ckpt is not None else config.epochs // 4
+    use_targets = _resolve_targets(train_eps + val_eps, config.targets)
+    train_data = _prepare(train_eps, normalizer, use_targets)
+    val_data = _prepare(val_eps, normalizer, use_targets)
+
+    with torch_threads(config.threads) as threads, torch.random.fork_rng(devices=[]):
+        torch.manual_seed(config.seed)
+        model = SARNN(model_config)
+        if init_ckpt is not None:
+            model.load_state_dict(init_ckpt.state_dict)
+        generator = torch.Generator().manual_seed(config.seed + 1)
+        rng = np.random.default_rng(config.seed + 2)
+        optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, eps=config.adam_eps)
+        history: dict[str, list[float]] = {k: [] for k in _HISTORY_KEYS}
+        best_loss, best_epoch, best_state = math.inf, 0, None
+        base_meta = {
+            "data": metadata or {},
+            "train_config": config.to_dict(),
+            "train_episodes": [ep.name for ep in train_eps],
+            "val_episodes": [ep.name for ep in val_eps],
+            "train_frames": int(sum(len(ep) for ep in train_eps)),
+            "targets": "targets" if use_targets else "next_joints",
+            "point_ramp_epochs": ramp,
+            "init": str(init_ckpt.path) if init_ckpt is not None and init_ckpt.path else None,
+            "threads": threads,
+            "torch_version": torch.__version__,
+        }
+        bar = _progress(config.epochs, progress)
+        epoch = 0
+        try:
+            for epoch in range(config.epochs):
+                tic = time.perf_counter()
+                lr = cosine_lr(epoch, config.epochs, config.lr, config.lr_final)
+                for group in optimizer.param_groups:
+                    group["lr"] = lr
+                w_pt = point_loss_weight(epoch, ramp, config.point_weight)
+                weights = {
+                    "image": config.image_weight,
+                    "joint": config.joint_weight,
+                    "point": w_pt,
+                }
+                train_terms = _train_epoch(
+                    model, optimizer, train_data, rng, generator, config, weights
+                )
+                last = epoch == config.epochs - 1 or _out_of_time(start, config)
+                val = {"image": math.nan, "joint": math.nan, "point": math.nan}
+                if val_data and ((epoch + 1) % config.val_every == 0 or last):
+                    val = _evaluate_losses(model, val_data)
+                full = {**weights, "point": config.point_weight}
+                if val_data:
+                    selection = sum(full[k] * val[k] for k in full)
+                else:
+                    selection = sum(full[k] * train_terms[k] for k in full)
+                row = {
+                    "epoch": epoch + 1,
+                    "lr": lr,
+                    "point_weight": w_pt,
+                    "train_loss": sum(weights[k] * train_terms[k] for k in weights),
+                    "train_image": train_terms["image"],
+                    "train_joint": train_terms["joint"],
+                    "train_point": train_terms["point"],
+                    "val_loss": selection if val_data else math.nan,
+                    "val_image": val["image"],
+                    "val_joint": val["joint"],
+                    "val_point": val["point"],
+                    "epoch_time_s": time.perf_counter() - tic,
+                }
+                for key in _HISTORY_KEYS:
+                    history[key].append(float(row[key]))
+                if math.isfinite(selection) and selection <= best_loss:
+                    best_loss, best_epoch = selection, epoch + 1
+                    best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+                    if out is not None:
+                        save_checkpoint(
+                            out,
+                            model,
+                            normalizer,
+                            _metadata(base_meta, history, best_epoch, best_loss, start),
+                        )
+                bar.update(1)
+                bar.set_postfix(
+                    train=f"{row['train_loss']:.4f}",
+                    val=f"{row['val_loss']:.4f}",
+                    best=best_epoch,
+                )
+                if last:
+                    break
+        finally:
+            bar.close()
+    if best_state is None:
+        raise RuntimeError("training diverged: no finite loss in any epoch")
+    model.load_state_dict(best_state)
+    model.eval()
+    wall = time.perf_counter() - start
+    meta = _metadata(base_meta, history, best_epoch, best_loss, start)
+    path = None
+    if out is not None:
+        path = save_checkpoint(out, model, normalizer, meta)
+        if plot:
+            from dpl_aug_env.policies.visualize import plot_losses
+
+            plot_losses(history, loss_plot_path(path))
+    return TrainResult(model, normalizer, history, best_epoch, best_loss, wall, path, meta)
+
+
+_HISTORY_KEYS = (
+    "epoch",
+    "lr",
+    "point_weight",
+    "train_loss",
+    "train_image",
+    "train_joint",
+    "train_point",
+    "val_loss",
+    "val_image",
+    "val_joint",
+    "val_point",
+    "epoch_time_s",
+)
+
+
+def loss_plot_path(checkpoint: str | Path) -> Path:
+    """Where :func:`train_sarnn` writes the loss curves of ``checkpoint``: ``<stem>.losses.png``."""
+    checkpoint = Path(checkpoint)
+    return checkpoint.with_name(checkpoint.stem + ".losses.png")
+
+
+def _out_of_time(start: float, config: TrainConfig) -> bool:
+    return config.time_limit_s is not None and time.perf_counter() - start > config.time_limit_s
+
+
+def _metadata(
+    base: dict[str, Any],
+    history: dict[str, list[float]],
+    best_epoch: int,
+    best_loss: float,
+    start: float,
+) -> dict[str, Any]:
+    return {
+        **base,
+        "epochs_run": len(history["epoch"]),
+        "best_epoch": best_epoch,
+        "best_loss": best_loss,
+        "wall_time_s": time.perf_counter() - start,
+        "history": {k: list(v) for k, v in history.items()},
+    }
+
+
+def _train_epoch(
+    model: SARNN,
+    optimizer: torch.optim.Optimizer,
+    data: list[_Prepared],
+    rng: np.random.Generator,
+    generator: torch.Generator,
+    config: TrainConfig,
+    weights: dict[str, float],
+) -> dict[str, float]:
+    """One pass in random batches; returns the epoch's unweighted MSEs."""
+    model.train()
+    order = rng.permutation(len(data))
+    sums = {"image": 0.0, "joint": 0.0, "point": 0.0}
+    counts = {"image": 0, "joint": 0, "point": 0}
+    for first in range(0, len(order), config.batch_size):
+        batch = [data[i] for i in order[first : first + config.batch_size]]
+        batch_counts = {k: 0 for k in sums}
+        for ep in batch:
+            for key, n in _element_counts(ep, model).items():
+                batch_counts[key] += n
+        optimizer.zero_grad(set_to_none=True)
+        for ep in batch:
+            losses = _episode_losses(
+                model, ep, config.joint_noise, config.image_augmentation, generator
+            )
+            total = sum(weights[k] * losses[k] / batch_counts[k] for k in losses)
+            total.backward()
+            for key in sums:
+                sums[key] += float(losses[key].detach())
+        for key in counts:
+            counts[key] += batch_counts[key]
+        if config.grad_clip is not None:
+            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+        optimizer.step()
+    model.eval()
+    return {k: sums[k] / max(counts[k], 1) for k in sums}
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def set_postfix(self, **kwargs: Any) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress(total: int, enabled: bool) -> Any:
+    if not enabled:
+        return _NoBar()
+    try:
+        from tqdm import tqdm
+    except ImportError:  # tqdm is optional for this sub-package
+        return _NoBar()
+    return tqdm(total=total, desc="train SARNN", unit="epoch")
+
+
+def episodes_from_arrays(
+    images: Sequence[np.ndarray],
+    joints: Sequence[np.ndarray],
+    targets: Sequence[np.ndarray | None] | None = None,
+    names: Sequence[str] | None = None,
+) -> list[Episode]:
+    """Build :class:`Episode` objects from parallel lists of arrays (validating each)."""
+    if len(images) != len(joints):
+        raise ValueError(f"{len(images)} image sequences but {len(joints)} joint sequences")
+    targets = list(targets) if targets is not None else [None] * len(images)
+    names = list(names) if names is not None else [str(i) for i in range(len(images))]
+    return [Episode(i, j, t, n) for i, j, t, n in zip(images, joints, targets, names, strict=True)]
+
+
+__all__ = [
+    "TARGET_MODES",
+    "Episode",
+    "TrainConfig",
+    "TrainResult",
+    "cosine_lr",
+    "default_threads",
+    "episodes_from_arrays",
+    "loss_plot_path",
+    "point_loss_weight",
+    "split_episodes",
+    "torch_threads",
+    "train_sarnn",
+]

@@ -1,0 +1,429 @@
+"""SARNN model, training, checkpoints and the policy wrapper (tiny models, synthetic data)."""
+
+from __future__ import annotations
+
+import itertools
+import pickle
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from dpl_aug_env.policies import (
+    SARNN,
+    CheckpointError,
+    Episode,
+    JointNormalizer,
+    SARNNConfig,
+    SARNNPolicy,
+    TrainConfig,
+    count_parameters,
+    load_checkpoint,
+    save_checkpoint,
+    train_sarnn,
+)
+from dpl_aug_env.policies.augment import augment_images
+from dpl_aug_env.policies.sarnn import PointHeatmap, SpatialSoftmax
+from dpl_aug_env.policies.train import loss_plot_path, point_loss_weight, split_episodes
+from dpl_aug_env.policies.visualize import attention_frame, draw_points
+
+TINY = SARNNConfig(joint_dim=3, k_dim=3, rec_dim=8, image_size=(16, 16), channels=(4, 6))
+FAST = TrainConfig(epochs=2, batch_size=2, threads=1, image_augmentation=None, val_fraction=0.25)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
+def synthetic_episodes(n: int = 4, length: int = 12, size: int = 16, seed: int = 0):
+    """Episodes where a bright square moves across the frame and 3 joints follow it."""
+    rng = np.random.default_rng(seed)
+    episodes = []
+    for i in range(n):
+        start = rng.uniform(0.1, 0.4)
+        t = np.linspace(0, 1, length)
+        pos = start + 0.4 * t
+        images = np.full((length, size, size, 3), 40, dtype=np.uint8)
+        for k, p in enumerate(pos):
+            c = int(p * (size - 4))
+            images[k, c : c + 4, c : c + 4] = (250, 200, 30)
+        joints = np.stack([pos, np.sin(3 * t + i), 0.05 * t], axis=1).astype(np.float32)
+        targets = joints[1:] + 0.01
+        episodes.append(Episode(images, joints, targets, name=f"synthetic-{i}"))
+    return episodes
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    path = tmp_path_factory.mktemp("ckpt") / "tiny.pt"
+    torch.manual_seed(3)
+    model = SARNN(TINY)
+    normalizer = JointNormalizer.fit([ep.joints for ep in synthetic_episodes()])
+    save_checkpoint(path, model, normalizer, {"note": "tiny"})
+    return path
+
+
+def obs_of(episode: Episode, t: int) -> dict[str, np.ndarray]:
+    return {"pixels": episode.images[t], "agent_pos": episode.joints[t]}
+
+
+# ---------------------------------------------------------------------------- model
+def test_default_model_has_the_reference_size_and_shapes():
+    model = SARNN()
+    cfg = model.config
+    assert (cfg.joint_dim, cfg.k_dim, cfg.rec_dim, cfg.image_size) == (9, 5, 50, (64, 64))
+    # Two encoders 6533 each, LSTM (19 -> 50) 14200, heads 459 + 510, decoder 6531.
+    assert count_parameters(model) == 34_766
+    with torch.no_grad():
+        y_image, y_joint, enc, dec, (h, c) = model(torch.rand(2, 3, 64, 64), torch.rand(2, 9))
+    assert y_image.shape == (2, 3, 64, 64)
+    assert y_joint.shape == (2, 9)
+    assert enc.shape == dec.shape == (2, 5, 2)
+    assert h.shape == c.shape == (2, 50)
+    assert cfg.feature_size == (58, 58)
+
+
+def test_spatial_softmax_points_lie_in_the_unit_square_and_find_the_peak():
+    torch.manual_seed(0)
+    softmax = SpatialSoftmax(10, 12, temperature=1e-4)
+    points = softmax(100 * torch.randn(8, 5, 10, 12))
+    assert torch.all((points >= 0) & (points <= 1))
+    features = torch.zeros(1, 1, 10, 12)
+    features[0, 0, 7, 3] = 1.0  # row 7, column 3
+    x, y = softmax(features)[0, 0].tolist()
+    assert x == pytest.approx(3 / 11) and y == pytest.approx(7 / 9)
+    model = SARNN(TINY)
+    enc = model.encode_points(torch.rand(4, 3, 16, 16))
+    assert torch.all((enc >= 0) & (enc <= 1))
+
+
+def test_heatmap_peaks_at_the_point_with_value_one():
+    heat = PointHeatmap(11, 11, size=0.1)(torch.tensor([[[0.3, 0.8]]]))
+    assert heat.shape == (1, 1, 11, 11)
+    row, col = divmod(int(heat.flatten().argmax()), 11)
+    assert (row, col) == (8, 3)
+    assert float(heat.max()) == pytest.approx(1.0)
+
+
+def test_sequence_pass_equals_step_by_step_unrolling():
+    torch.manual_seed(1)
+    model = SARNN(TINY)
+    images, joints = torch.rand(2, 5, 3, 16, 16), torch.rand(2, 5, 3)
+    y_image, y_joint, enc, dec, state = model.forward_sequence(images, joints)
+    step_state = None
+    for t in range(5):
+        yi, yj, e, d, step_state = model(images[:, t], joints[:, t], step_state)
+        torch.testing.assert_close(yi, y_image[:, t], rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(yj, y_joint[:, t], rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(e, enc[:, t])
+        torch.testing.assert_close(d, dec[:, t], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(step_state[0], state[0], rtol=1e-5, atol=1e-5)
+
+
+def test_image_decoder_is_the_reference_transposed_convolution():
+    conv = SARNN(TINY).im_decoder[0]
+    x = torch.rand(2, 3, 10, 10)
+    transposed = F.conv_transpose2d(x, conv.weight.transpose(0, 1).flip(-1, -2), conv.bias)
+    torch.testing.assert_close(conv(x), transposed, rtol=1e-5, atol=1e-5)
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="kernel_size"):
+        SARNNConfig(kernel_size=4)
+    with pytest.raises(ValueError, match="too small"):
+        SARNNConfig(image_size=(6, 6))
+    with pytest.raises(ValueError, match="unknown SARNN config"):
+        SARNNConfig.from_dict({"joint_dim": 9, "bogus": 1})
+    assert SARNNConfig.from_dict(TINY.to_dict()) == TINY
+
+
+# ---------------------------------------------------------------------------- data pieces
+def test_normalizer_round_trip_and_constant_joints():
+    joints = [np.array([[0.0, 1.0, 5.0], [2.0, 3.0, 5.0]])]
+    norm = JointNormalizer.fit(joints, margin=0.0)
+    np.testing.assert_allclose(norm.normalize(joints[0])[:, :2], [[0, 0], [1, 1]])
+    assert norm.high[2] - norm.low[2] == pytest.approx(1e-3)  # no division by zero
+    np.testing.assert_allclose(norm.denormalize(norm.normalize(joints[0])), joints[0], atol=1e-6)
+    again = JointNormalizer.from_dict(norm.to_dict())
+    np.testing.assert_array_equal(again.low, norm.low)
+    np.testing.assert_array_equal(again.high, norm.high)
+    with pytest.raises(ValueError, match="NaN"):
+        JointNormalizer.fit([np.array([[np.nan, 0.0]])])
+
+
+def test_episode_validation():
+    images = np.zeros((5, 16, 16, 3), dtype=np.uint8)
+    with pytest.raises(ValueError, match="uint8"):
+        Episode(images.astype(np.float32), np.zeros((5, 3)))
+    with pytest.raises(ValueError, match="T = 5"):
+        Episode(images, np.zeros((4, 3)))
+    with pytest.raises(ValueError, match="targets"):
+        Episode(images, np.zeros((5, 3)), targets=np.zeros((5, 3)))
+
+
+def test_augmentation_is_reproducible_and_keeps_the_range():
+    images = torch.rand(6, 3, 16, 16)
+    a = augment_images(images, torch.Generator().manual_seed(5))
+    b = augment_images(images, torch.Generator().manual_seed(5))
+    c = augment_images(images, torch.Generator().manual_seed(6))
+    torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert not torch.equal(a, c)
+    assert a.shape == images.shape
+    assert float(a.min()) > -0.2 and float(a.max()) < 1.2  # clamped, then small noise
+    assert not torch.equal(images, a)
+
+
+def test_point_loss_ramp_is_an_s_curve():
+    weights = [point_loss_weight(e, 10, 0.1) for e in range(12)]
+    assert weights[0] == 0.0
+    assert weights[10] == weights[11] == 0.1
+    assert all(b >= a for a, b in itertools.pairwise(weights))
+    assert weights[5] == pytest.approx(0.05)
+    assert point_loss_weight(0, 0, 0.1) == 0.1
+
+
+def test_split_is_by_episode_and_seeded():
+    eps = synthetic_episodes(5)
+    train, val = split_episodes(eps, 0.2, seed=0)
+    assert len(train) == 4 and len(val) == 1
+    assert {e.name for e in train} | {e.name for e in val} == {e.name for e in eps}
+    assert [e.name for e in split_episodes(eps, 0.2, seed=0)[1]] == [e.name for e in val]
+
+
+# ---------------------------------------------------------------------------- training
+def test_training_reduces_the_loss_on_a_tiny_dataset(tmp_path):
+    eps = synthetic_episodes(4)
+    config = TrainConfig(
+        epochs=25, batch_size=2, lr=1e-2, lr_final=3e-3, threads=1, joint_noise=0.0,
+        image_augmentation=None, val_fraction=0.0,
+    )  # fmt: skip
+    result = train_sarnn(eps, config, model_config=TINY, out=tmp_path / "m.pt", progress=False)
+    losses = result.history["train_loss"]
+    joint = result.history["train_joint"]
+    assert losses[-1] < 0.5 * losses[0]
+    assert joint[-1] < 0.5 * joint[0]
+    assert loss_plot_path(tmp_path / "m.pt").is_file()
+    ckpt = load_checkpoint(tmp_path / "m.pt")
+    assert ckpt.metadata["targets"] == "targets"
+    assert ckpt.metadata["best_epoch"] == result.best_epoch
+    assert len(ckpt.metadata["history"]["train_loss"]) == 25
+
+
+def test_training_is_bit_identical_under_a_seed():
+    eps = synthetic_episodes(4)
+    config = TrainConfig(epochs=2, batch_size=2, threads=1, val_fraction=0.25, seed=7)
+    runs = [
+        train_sarnn(eps, config, model_config=TINY, progress=False, plot=False) for _ in range(2)
+    ]
+    for key, value in runs[0].model.state_dict().items():
+        assert torch.equal(value, runs[1].model.state_dict()[key]), key
+    assert runs[0].history["train_loss"] == runs[1].history["train_loss"]
+    other = train_sarnn(
+        eps, TrainConfig(epochs=2, batch_size=2, threads=1, val_fraction=0.25, seed=8),
+        model_config=TINY, progress=False, plot=False,
+    )  # fmt: skip
+    assert other.history["train_loss"] != runs[0].history["train_loss"]
+
+
+def test_fine_tuning_starts_from_the_init_checkpoint(tmp_path, tiny_checkpoint):
+    eps = synthetic_episodes(3, seed=1)
+    config = TrainConfig(epochs=1, batch_size=3, threads=1, val_fraction=0.0, lr=1e-12)
+    result = train_sarnn(eps, config, init=tiny_checkpoint, progress=False, plot=False)
+    init = load_checkpoint(tiny_checkpoint)
+    assert result.model.config == init.model_config
+    np.testing.assert_array_equal(result.normalizer.low, init.normalizer.low)
+    for key, value in init.state_dict.items():  # a vanishing step leaves the weights in place
+        torch.testing.assert_close(result.model.state_dict()[key], value, rtol=1e-6, atol=1e-6)
+    assert result.metadata["point_ramp_epochs"] == 0
+    with pytest.raises(ValueError, match="model_config cannot"):
+        train_sarnn(eps, config, init=tiny_checkpoint, model_config=TINY, progress=False)
+
+
+def test_training_rejects_data_that_do_not_fit_the_model():
+    eps = synthetic_episodes(2)
+    with pytest.raises(ValueError, match="the model expects"):
+        train_sarnn(eps, FAST, model_config=SARNNConfig(joint_dim=3), progress=False)
+    with pytest.raises(ValueError, match="no training episodes"):
+        train_sarnn([], FAST)
+
+
+# ---------------------------------------------------------------------------- checkpoints
+def test_checkpoint_round_trip(tmp_path):
+    torch.manual_seed(0)
+    model = SARNN(TINY)
+    norm = JointNormalizer(np.zeros(3), np.array([1.0, 2.0, 0.1]))
+    path = save_checkpoint(tmp_path / "sub" / "c.pt", model, norm, {"a": [1, 2], "b": np.ones(2)})
+    ckpt = load_checkpoint(path)
+    assert ckpt.model_config == TINY
+    np.testing.assert_array_equal(ckpt.normalizer.high, norm.high)
+    assert ckpt.metadata == {"a": [1, 2], "b": [1.0, 1.0]}
+    rebuilt = ckpt.build_model()
+    x, j = torch.rand(1, 3, 16, 16), torch.rand(1, 3)
+    with torch.no_grad():
+        for a, b in zip(model(x, j)[:4], rebuilt(x, j)[:4], strict=True):
+            assert torch.equal(a, b)
+
+
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
+def test_bad_checkpoints_get_clear_errors(tmp_path, tiny_checkpoint):
+    with pytest.raises(FileNotFoundError, match="no SARNN checkpoint"):
+        load_checkpoint(tmp_path / "missing.pt")
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(CheckpointError, match="not a readable SARNN checkpoint"):
+        load_checkpoint(garbage)
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(tiny_checkpoint.read_bytes()[:500])
+    with pytest.raises(CheckpointError, match="not a readable"):
+        load_checkpoint(truncated)
+    bare = tmp_path / "bare.pt"
+    torch.save(SARNN(TINY).state_dict(), bare)
+    with pytest.raises(CheckpointError, match="bare state_dict"):
+        load_checkpoint(bare)
+    code = tmp_path / "code.pt"
+    with open(code, "wb") as f:  # a pickle that would run code: weights_only refuses it
+        pickle.dump(Episode, f)
+    with pytest.raises(CheckpointError, match="not a readable"):
+        load_checkpoint(code)
+    payload = torch.load(tiny_checkpoint, weights_only=True)
+    payload["model_config"]["rec_dim"] = 9  # weights no longer fit the config
+    wrong = tmp_path / "wrong.pt"
+    torch.save(payload, wrong)
+    with pytest.raises(CheckpointError, match=r"wrong shapes: .*rec\.weight_hh"):
+        load_checkpoint(wrong)
+    payload = torch.load(tiny_checkpoint, weights_only=True)
+    payload["state_dict"]["rec.bias_ih"][0] = float("nan")
+    torch.save(payload, wrong)
+    with pytest.raises(CheckpointError, match="NaN"):
+        load_checkpoint(wrong)
+    payload = torch.load(tiny_checkpoint, weights_only=True)
+    payload["version"] = 99
+    torch.save(payload, wrong)
+    with pytest.raises(CheckpointError, match="version 99"):
+        load_checkpoint(wrong)
+    with pytest.raises(CheckpointError):
+        SARNNPolicy(garbage)
+
+
+# ---------------------------------------------------------------------------- policy
+def test_act_is_the_model_step_and_skips_the_image_path(tiny_checkpoint):
+    policy = SARNNPolicy(tiny_checkpoint, threads=None)
+    ckpt = load_checkpoint(tiny_checkpoint)
+    model = ckpt.build_model()
+    low, scale = ckpt.normalizer.torch_scale()
+    ep = synthetic_episodes(1)[0]
+    policy.reset()
+    state = None
+    for t in range(4):
+        action = policy.act(obs_of(ep, t))
+        image = torch.from_numpy(ep.images[t]).permute(2, 0, 1)[None].float() / 255
+        joints = (torch.from_numpy(ep.joints[t])[None] - low) / scale
+        with torch.no_grad():
+            _, y_joint, _, dec, state = model(image, joints, state)
+        expected = (y_joint.clamp(0, 1) * scale + low)[0].numpy()
+        np.testing.assert_allclose(action, expected, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(policy.last_dec_points, dec[0].numpy(), rtol=1e-5, atol=1e-6)
+        assert action.dtype == np.float32 and action.shape == (3,)
+    assert policy.last_image is None  # image decoder skipped
+    assert np.all((policy.last_enc_points >= 0) & (policy.last_enc_points <= 1))
+
+
+def test_reference_in_image_mode_equals_repeated_act_on_its_own_predictions(tiny_checkpoint):
+    ep = synthetic_episodes(1)[0]
+    options = {"joint_mix": 0.6, "image_mix": 0.5, "threads": None}
+    ref_policy = SARNNPolicy(tiny_checkpoint, **options)
+    act_policy = SARNNPolicy(tiny_checkpoint, **options)
+    for policy in (ref_policy, act_policy):  # some history, so the carried state matters
+        for t in range(3):
+            policy.act(obs_of(ep, t))
+    reference = ref_policy.reference(obs_of(ep, 3), 5, mode="image")
+    obs = obs_of(ep, 3)
+    for i in range(5):
+        target = act_policy.act(obs)
+        np.testing.assert_allclose(reference[i], target, rtol=1e-4, atol=1e-5)
+        obs = {"pixels": act_policy.last_image, "agent_pos": target}
+
+
+def test_reference_leaves_the_state_alone_unless_advanced(tiny_checkpoint):
+    ep = synthetic_episodes(1)[0]
+    a, b = SARNNPolicy(tiny_checkpoint), SARNNPolicy(tiny_checkpoint)
+    a.act(obs_of(ep, 0))
+    b.act(obs_of(ep, 0))
+    for mode in ("points", "image"):
+        ref = a.reference(obs_of(ep, 1), 4, mode=mode)
+        assert ref.shape == (4, 3) and ref.dtype == np.float32
+        assert np.all(np.isfinite(ref))
+    advanced = a.reference(obs_of(ep, 1), 3, advance=True)
+    step = b.act(obs_of(ep, 1))
+    np.testing.assert_allclose(advanced[0], step, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(a.act(obs_of(ep, 2)), b.act(obs_of(ep, 2)), rtol=1e-6, atol=1e-7)
+
+
+def test_points_reference_recurses_on_predicted_points(tiny_checkpoint):
+    ep = synthetic_episodes(1)[0]
+    policy = SARNNPolicy(tiny_checkpoint)
+    ref = policy.reference(obs_of(ep, 0), 4, mode="points")
+    model, norm = policy.model, policy.normalizer
+    image = torch.from_numpy(ep.images[0]).permute(2, 0, 1)[None].float() / 255
+    joints = torch.from_numpy(norm.normalize(ep.joints[0]))[None]
+    with torch.no_grad():
+        y, dec, state = model.recurrent_step(model.encode_points(image), joints, None)
+        expected = [y.clamp(0, 1)]
+        for _ in range(3):
+            y, dec, state = model.recurrent_step(dec, expected[-1], state)
+            expected.append(y.clamp(0, 1))
+    expected_np = norm.denormalize(torch.cat(expected).numpy())
+    np.testing.assert_allclose(ref, expected_np, rtol=1e-5, atol=1e-6)
+
+
+def test_predict_is_sb3_style_and_matches_act(tiny_checkpoint):
+    eps = synthetic_episodes(2)
+    policy = SARNNPolicy(tiny_checkpoint, joint_mix=0.7)
+    actor = SARNNPolicy(tiny_checkpoint, joint_mix=0.7)
+    state = None
+    for t in range(3):
+        batch = {
+            "pixels": np.stack([eps[0].images[t], eps[1].images[t]]),
+            "agent_pos": np.stack([eps[0].joints[t], eps[1].joints[t]]),
+        }
+        actions, state = policy.predict(batch, state, episode_start=np.array([t == 0] * 2))
+        assert actions.shape == (2, 3)
+        np.testing.assert_allclose(actions[0], actor.act(obs_of(eps[0], t)), rtol=1e-5, atol=1e-6)
+    single, _ = policy.predict(obs_of(eps[0], 0))
+    actor.reset()
+    np.testing.assert_allclose(single, actor.act(obs_of(eps[0], 0)), rtol=1e-5, atol=1e-6)
+    restarted, _ = policy.predict(obs_of(eps[0], 0), state=tuple(s[:1] for s in state),
+                                  episode_start=np.array([True]))  # fmt: skip
+    np.testing.assert_allclose(restarted, single, rtol=1e-6, atol=1e-7)
+
+
+def test_policy_rejects_bad_observations_and_options(tiny_checkpoint):
+    policy = SARNNPolicy(tiny_checkpoint)
+    good = obs_of(synthetic_episodes(1)[0], 0)
+    with pytest.raises(ValueError, match=r"\(16, 16, 3\)"):
+        policy.act({**good, "pixels": np.zeros((64, 64, 3), np.uint8)})
+    with pytest.raises(ValueError, match="agent_pos must have 3"):
+        policy.act({**good, "agent_pos": np.zeros(9)})
+    with pytest.raises(ValueError, match="obs_mode"):
+        policy.act({"agent_pos": good["agent_pos"]})
+    with pytest.raises(ValueError, match="horizon"):
+        policy.reference(good, 0)
+    with pytest.raises(ValueError, match="joint_mix"):
+        SARNNPolicy(tiny_checkpoint, joint_mix=1.5)
+
+
+def test_attention_points_are_drawn_where_they_are():
+    image = np.zeros((16, 16, 3), dtype=np.uint8)
+    drawn = draw_points(image, np.array([[0.0, 1.0]]), radius=2)
+    ys, xs = np.nonzero(drawn.any(axis=-1))
+    assert xs.min() == 0 and ys.max() == 15  # x along columns, y along rows
+    frame = attention_frame(image, np.array([[0.5, 0.5]]), np.array([[0.5, 0.5]]), scale=4,
+                            feature_size=(10, 10))  # fmt: skip
+    assert frame.shape == (64, 64, 3)
+    ys, xs = np.nonzero(frame.any(axis=-1))
+    assert abs(ys.mean() - 31.5) < 1.0 and abs(xs.mean() - 31.5) < 1.0
