@@ -1,0 +1,476 @@
+"""The paper's Table I: how smooth a sped-up motion is under each smoother.
+
+A policy's 10 Hz waypoints are executed through :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`
+under several conditions (smoother, speed, MPC joint set) on the same seeds, and the measured
+joint motion of each episode goes through :func:`dpl_aug_env.metrics.motion_metrics`.
+
+Protocol of one episode (:func:`run_episode_motion`):
+
+1. ``env.reset(seed)``; the policy is reset (the scripted demonstrator plans from the settled
+   garment, seeded with the same seed, so every condition sees the same waypoints).
+2. Each wrapper step takes the policy's next waypoint, or with ``preview = P > 1`` the next P
+   waypoints (:meth:`~dpl_aug_env.envs.expert.ScriptedDemonstrator.reference`), the reference the
+   MPC tracks over its horizon.
+3. The *motion window* is the policy's plan: the steps until ``policy.done`` (for a policy without
+   a plan, the whole episode). After it the last waypoint is held until the task succeeds or the
+   time limit ends the episode, so that success has time to settle.
+4. Metrics are over the motion window, on the measured joint angles at the control period (5 ms),
+   for the MPC joints of the condition and for all 8 joints. Tracking RMSE is against the linear
+   interpolation of the waypoints at the executed speed (the reference track the smoothers see).
+   Success is ``info["is_success"]`` at any step; task time is the simulated time of the first
+   success [s].
+
+Aggregates are means over episodes (each episode weighs the same); success rate is over all
+episodes, task time over the successful ones.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from dpl_aug_env.metrics import motion_metrics
+from dpl_aug_env.robot import N_ARM_JOINTS, PAPER_MPC_JOINTS
+from dpl_aug_env.wrappers import SpeedSmoothingWrapper, stack_tick_logs
+
+ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
+
+METRIC_KEYS = (
+    "mean_abs_vel",
+    "mean_abs_acc",
+    "mean_abs_jerk",
+    "peak_abs_acc",
+    "peak_abs_jerk",
+    "sparc",
+    "ldlj",
+    "tracking_rmse",
+)
+"""Motion metrics averaged over episodes in each condition (see :mod:`dpl_aug_env.metrics`)."""
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One row of the table.
+
+    Attributes
+    ----------
+    smoother : str
+        Smoother name (:func:`dpl_aug_env.smoothing.list_smoothers`).
+    speed : float
+        Speed multiplier s [-].
+    mpc_joints : tuple of int or None
+        For ``mpc``: the joints it smooths (the others follow linear interpolation); None: all.
+    options : dict
+        Further smoother options (e.g. weights).
+    """
+
+    smoother: str
+    speed: float
+    mpc_joints: tuple[int, ...] | None = None
+    options: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def label(self) -> str:
+        """A short name, e.g. ``mpc[0-4] 2x``."""
+        name = self.smoother
+        if self.smoother == "mpc" and self.mpc_joints is not None:
+            joints = self.mpc_joints
+            if joints == tuple(range(joints[0], joints[-1] + 1)):
+                name += f"[{joints[0]}-{joints[-1]}]"
+            else:
+                name += "[" + ",".join(map(str, joints)) + "]"
+        return f"{name} {self.speed:g}x"
+
+    @property
+    def metric_joints(self) -> tuple[int, ...]:
+        """The joints whose motion the condition's headline metrics cover."""
+        if self.smoother == "mpc" and self.mpc_joints is not None:
+            return self.mpc_joints
+        return tuple(range(N_ARM_JOINTS))
+
+    def smoother_options(self) -> dict[str, Any]:
+        """Keyword arguments for the wrapper's smoother."""
+        options = dict(self.options)
+        if self.smoother == "mpc" and self.mpc_joints is not None:
+            options["mpc_joints"] = list(self.mpc_joints)
+        return options
+
+
+def default_conditions(speeds: Sequence[float] = (1.0, 2.0)) -> list[Condition]:
+    """Return the paper's four conditions, its 5-joint MPC and the other smoothers per speed."""
+    rows: list[Condition] = []
+    for speed in speeds:
+        rows += [
+            Condition("linear", speed),
+            Condition("mpc", speed),
+            Condition("mpc", speed, mpc_joints=PAPER_MPC_JOINTS),
+            Condition("zoh", speed),
+            Condition("minjerk", speed),
+            Condition("ruckig", speed),
+        ]
+    return rows
+
+
+def _reference_at(times: np.ndarray, start: np.ndarray, waypoints: np.ndarray, period: float):
+    """Linear interpolation through ``start`` at t=0 and ``waypoints[i]`` at ``(i+1) period``."""
+    knots = period * np.arange(waypoints.shape[0] + 1)
+    values = np.vstack([start, waypoints])
+    return np.column_stack([np.interp(times, knots, values[:, j]) for j in range(values.shape[1])])
+
+
+def run_episode_motion(
+    wrapper: SpeedSmoothingWrapper,
+    policy: Any,
+    seed: int,
+    max_steps: int | None = None,
+) -> dict[str, Any]:
+    """Run one episode by the module's protocol; return the dense log and the outcome.
+
+    Parameters
+    ----------
+    wrapper : SpeedSmoothingWrapper
+        Over a ``GarmentPickPlace`` env; its ``preview`` sets how many waypoints each step takes.
+    policy
+        Has ``reset(seed=...)`` or ``reset()``, ``act(obs)``; optionally ``reference(obs, P)``
+        (needed for ``preview > 1``) and ``done`` (the end of its plan).
+    seed : int
+        Seed of the env's reset and the policy's reset.
+    max_steps : int, optional
+        Step limit; default the wrapper's ``max_episode_steps`` (or 400).
+
+    Returns
+    -------
+    dict
+        ``log`` (stacked tick log of the motion window), ``reference`` (T, 8) [rad],
+        ``window_steps``, ``steps``, ``success``, ``task_time_s`` (NaN without success),
+        ``smoother_stats``.
+    """
+    limit = max_steps or wrapper.max_episode_steps or 400
+    obs, _ = wrapper.reset(seed=seed)
+    try:
+        policy.reset(seed=seed)
+    except TypeError:
+        policy.reset()
+    start = wrapper.base_env.setpoint[0]
+    preview = wrapper.preview
+    logs: list[dict[str, np.ndarray]] = []
+    waypoints: list[np.ndarray] = []
+    success, task_time = False, math.nan
+    window_steps = None
+    steps = 0
+    has_plan = hasattr(policy, "done")
+    for steps in range(1, limit + 1):
+        if preview > 1:
+            chunk = np.asarray(policy.reference(obs, preview), dtype=np.float64)
+            chunk[0] = policy.act(obs)
+            action = chunk
+            waypoints.append(chunk[0, :N_ARM_JOINTS])
+        else:
+            action = policy.act(obs)
+            waypoints.append(np.asarray(action, dtype=np.float64)[:N_ARM_JOINTS])
+        obs, _, terminated, truncated, info = wrapper.step(action)
+        if window_steps is None:
+            logs.append(info["ticks"])
+        if info["is_success"] and not success:
+            success, task_time = True, float(info["task_time"])
+        if window_steps is None and has_plan and policy.done:
+            window_steps = steps
+        if window_steps is not None and success:
+            break
+        if truncated or (terminated and window_steps is not None):
+            break
+    if window_steps is None:
+        window_steps = steps
+    log = stack_tick_logs(logs[:window_steps])
+    elapsed = log["time"] - (log["time"][0] - wrapper.control_period)
+    reference = _reference_at(
+        elapsed, start, np.asarray(waypoints[:window_steps]), wrapper.waypoint_period
+    )
+    return {
+        "log": log,
+        "reference": reference,
+        "window_steps": window_steps,
+        "steps": steps,
+        "success": success,
+        "task_time_s": task_time,
+        "smoother_stats": wrapper.smoother.stats_summary(),
+    }
+
+
+def _mean(values: list[float | None]) -> float:
+    kept = [v for v in values if v is not None and math.isfinite(v)]
+    return float(np.mean(kept)) if kept else math.nan
+
+
+def run_condition(
+    condition: Condition,
+    seeds: Sequence[int],
+    make_policy: Callable[[gym.Env, int], Any],
+    preview: int = 5,
+    keep_log_for: int | None = None,
+    on_episode: Callable[[], None] | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Run one condition on ``seeds``; return its row (JSON-ready) and, optionally, one log.
+
+    Parameters
+    ----------
+    condition : Condition
+        The smoother, speed and joint set.
+    seeds : sequence of int
+        Episode seeds.
+    make_policy : callable
+        ``make_policy(env, seed)`` returns the policy for one episode.
+    preview : int
+        Waypoints per wrapper step.
+    keep_log_for : int, optional
+        A seed whose dense log and reference are returned under ``"trace"`` (for the figures).
+    on_episode : callable, optional
+        Called after each episode (progress).
+    env_kwargs : dict, optional
+        Passed to ``gym.make`` (``obs_mode`` defaults to ``"state"``).
+    """
+    env = gym.make(ENV_ID, **{"obs_mode": "state", **(env_kwargs or {})})
+    wrapper = SpeedSmoothingWrapper(
+        env,
+        speed=condition.speed,
+        smoother=condition.smoother,
+        preview=preview,
+        **condition.smoother_options(),
+    )
+    dt = wrapper.control_period
+    episodes: list[dict[str, Any]] = []
+    trace = None
+    try:
+        for seed in seeds:
+            policy = make_policy(env, seed)
+            outcome = run_episode_motion(wrapper, policy, seed)
+            log = outcome["log"]
+            joints = condition.metric_joints
+            main = motion_metrics(
+                log["position"],
+                dt,
+                reference=outcome["reference"],
+                joints=joints,
+                task_time_s=outcome["task_time_s"],
+            )
+            every = motion_metrics(log["position"], dt, reference=outcome["reference"])
+            stats = outcome["smoother_stats"]
+            episodes.append(
+                {
+                    "seed": int(seed),
+                    "success": outcome["success"],
+                    "task_time_s": outcome["task_time_s"],
+                    "window_steps": outcome["window_steps"],
+                    "metrics": {key: getattr(main, key) for key in METRIC_KEYS},
+                    "metrics_all_joints": {key: getattr(every, key) for key in METRIC_KEYS},
+                    "per_joint": {
+                        key: every.per_joint[key].tolist()
+                        for key in ("mean_abs_vel", "mean_abs_acc", "mean_abs_jerk")
+                    },
+                    "tick_time_median_s": stats["solve_time_median_s"],
+                    "tick_time_p99_s": stats["solve_time_p99_s"],
+                    "qp_fraction": stats["qp_fraction"],
+                    "fallbacks": stats["fallbacks"],
+                }
+            )
+            if keep_log_for is not None and seed == keep_log_for:
+                trace = {"log": log, "reference": outcome["reference"]}
+            if on_episode is not None:
+                on_episode()
+    finally:
+        env.close()
+    row: dict[str, Any] = {
+        "label": condition.label,
+        "smoother": condition.smoother,
+        "speed": condition.speed,
+        "mpc_joints": list(condition.mpc_joints) if condition.mpc_joints is not None else None,
+        "metric_joints": list(condition.metric_joints),
+        "options": dict(condition.options),
+        "solver": getattr(wrapper.smoother, "solver", None),
+        "episodes": len(episodes),
+        "success_rate": float(np.mean([e["success"] for e in episodes])),
+        "mean_task_time_s": _mean([e["task_time_s"] for e in episodes if e["success"]]),
+        "tick_time_median_s": _mean([e["tick_time_median_s"] for e in episodes]),
+        "tick_time_p99_s": _mean([e["tick_time_p99_s"] for e in episodes]),
+        "fallbacks": int(sum(e["fallbacks"] for e in episodes)),
+    }
+    for key in METRIC_KEYS:
+        row[key] = _mean([e["metrics"][key] for e in episodes])
+    row["all_joints"] = {
+        key: _mean([e["metrics_all_joints"][key] for e in episodes]) for key in METRIC_KEYS
+    }
+    row["per_episode"] = episodes
+    return {"row": row, "trace": trace}
+
+
+def reductions(rows: Sequence[dict[str, Any]], speed: float) -> dict[str, Any]:
+    """Relative change of each smoother's mean |v|, |a|, |j| against linear at ``speed``.
+
+    Returns ``{label: {"vel": ..., "acc": ..., "jerk": ..., "success_delta": ...}}`` with
+    ``(x - x_linear) / x_linear`` (negative: lower than linear), comparing on the joints of the
+    row (a 5-joint MPC row is compared with linear on the same 5 joints, from the per-episode
+    all-joint figures where needed).
+    """
+    linear = next(
+        (r for r in rows if r["smoother"] == "linear" and math.isclose(r["speed"], speed)), None
+    )
+    if linear is None:
+        return {}
+    out = {}
+    for row in rows:
+        if row is linear or not math.isclose(row["speed"], speed):
+            continue
+        base = linear
+        if row["metric_joints"] != linear["metric_joints"]:
+            base = _restricted(linear, row["metric_joints"])
+        out[row["label"]] = {
+            "vel": row["mean_abs_vel"] / base["mean_abs_vel"] - 1,
+            "acc": row["mean_abs_acc"] / base["mean_abs_acc"] - 1,
+            "jerk": row["mean_abs_jerk"] / base["mean_abs_jerk"] - 1,
+            "success_delta": row["success_rate"] - linear["success_rate"],
+        }
+    return out
+
+
+def _restricted(row: dict[str, Any], joints: Sequence[int]) -> dict[str, float]:
+    """Mean |v|, |a|, |j| of ``row`` over ``joints`` only, from its per-joint episode figures."""
+    values = {}
+    for key in ("mean_abs_vel", "mean_abs_acc", "mean_abs_jerk"):
+        per_episode = [
+            np.mean(np.asarray(e["per_joint"][key])[list(joints)]) for e in row["per_episode"]
+        ]
+        values[key] = float(np.mean(per_episode))
+    return values
+
+
+TABLE_COLUMNS = (
+    ("condition", "label", "{}"),
+    ("joints", "metric_joints", "{}"),
+    ("mean |v| [rad/s]", "mean_abs_vel", "{:.3f}"),
+    ("mean |a| [rad/s²]", "mean_abs_acc", "{:.3f}"),
+    ("mean |j| [rad/s³]", "mean_abs_jerk", "{:.2f}"),
+    ("SPARC", "sparc", "{:.2f}"),
+    ("success", "success_rate", "{:.0%}"),
+    ("task time [s]", "mean_task_time_s", "{:.2f}"),
+    ("tracking RMSE [rad]", "tracking_rmse", "{:.4f}"),
+    ("tick median [µs]", "tick_time_median_s", "{:.0f}"),
+)
+
+
+def run_table1(
+    policy: str = "expert",
+    episodes: int = 20,
+    first_seed: int = 0,
+    conditions: Sequence[Condition] | None = None,
+    preview: int = 5,
+    progress: bool = True,
+    env_kwargs: dict[str, Any] | None = None,
+) -> tuple[dict[str, Any], dict[str, dict[str, np.ndarray]]]:
+    """Run every condition on seeds ``first_seed .. first_seed + episodes - 1``.
+
+    Parameters
+    ----------
+    policy : str
+        A name of :data:`dpl_aug_env.evaluation.POLICIES`.
+    episodes : int
+        Seeds per condition (≥ 1).
+    first_seed : int
+        First seed.
+    conditions : sequence of Condition, optional
+        Default :func:`default_conditions`.
+    preview : int
+        Waypoints per wrapper step (the reference preview).
+    progress : bool
+        Show a progress bar.
+    env_kwargs : dict, optional
+        Passed to ``gym.make``.
+
+    Returns
+    -------
+    result : dict
+        JSON-ready: ``conditions`` (one row per condition: ``smoother``, ``speed``,
+        ``mpc_joints``, ``mean_abs_vel``, ``mean_abs_acc``, ``mean_abs_jerk`` [rad/s, rad/s²,
+        rad/s³], ``success_rate``, ``mean_task_time_s``, ``tracking_rmse`` [rad], SPARC, LDLJ,
+        tick times, ``all_joints`` figures, ``per_episode``), ``reductions`` per speed against
+        linear, and the protocol's parameters.
+    traces : dict
+        ``{label: {"log": ..., "reference": ...}}`` of the first seed, for the figures.
+    """
+    from tqdm import tqdm
+
+    from dpl_aug_env.evaluation import POLICIES
+    from dpl_aug_env.evaluation import make_policy as make_named_policy
+
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be an int >= 1, got {episodes!r}")
+    if policy not in POLICIES:
+        raise ValueError(f"unknown policy {policy!r}; known policies: {', '.join(POLICIES)}")
+    conditions = list(conditions) if conditions is not None else default_conditions()
+    seeds = list(range(first_seed, first_seed + episodes))
+    bar = tqdm(total=len(conditions) * episodes, desc="table1", unit="ep", disable=not progress)
+    rows, traces = [], {}
+    try:
+        for condition in conditions:
+            bar.set_postfix_str(condition.label)
+            out = run_condition(
+                condition,
+                seeds,
+                lambda env, seed: make_named_policy(policy, env, seed=seed),
+                preview=preview,
+                keep_log_for=seeds[0],
+                on_episode=lambda: bar.update(1),
+                env_kwargs=env_kwargs,
+            )
+            rows.append(out["row"])
+            traces[condition.label] = out["trace"]
+    finally:
+        bar.close()
+    speeds = sorted({row["speed"] for row in rows})
+    result = {
+        "policy": policy,
+        "episodes": episodes,
+        "seeds": seeds,
+        "preview": preview,
+        "control_period_s": 0.005,
+        "metrics_scheme": "measured joint angles every control period; central differences "
+        "(numpy.gradient, edge_order=2) three times; motion window = the policy's plan",
+        "conditions": rows,
+        "reductions": {f"{speed:g}x": reductions(rows, speed) for speed in speeds},
+    }
+    return result, traces
+
+
+def format_table1(result: dict[str, Any]) -> str:
+    """Format a :func:`run_table1` result as a Markdown table and the reductions per speed."""
+    lines = [
+        "| " + " | ".join(title for title, _, _ in TABLE_COLUMNS) + " |",
+        "|" + "---|" * len(TABLE_COLUMNS),
+    ]
+    for row in result["conditions"]:
+        cells = []
+        for _, key, fmt in TABLE_COLUMNS:
+            value = row[key]
+            if key == "tick_time_median_s" and value is not None:
+                value = value * 1e6
+            if key == "metric_joints":
+                value = "all" if len(value) == N_ARM_JOINTS else f"{value[0]}-{value[-1]}"
+            if value is None or (isinstance(value, float) and not math.isfinite(value)):
+                cells.append("n/a")
+            else:
+                cells.append(fmt.format(value))
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    for speed, table in result["reductions"].items():
+        for label, change in table.items():
+            lines.append(
+                f"- {label} vs linear {speed}: |v| {100 * change['vel']:+.1f} %, "
+                f"|a| {100 * change['acc']:+.1f} %, |j| {100 * change['jerk']:+.1f} %, "
+                f"success {100 * change['success_delta']:+.0f} points"
+            )
+    return "\n".join(lines)
