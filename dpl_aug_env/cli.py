@@ -296,6 +296,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="PATH")
     p.set_defaults(func=_cmd_video)
+    from dpl_aug_env.data.commands import add_subcommands as add_data_subcommands
+
+    add_data_subcommands(sub, bench_sub)  # demos, augment, bench collect
     return parser
 
 

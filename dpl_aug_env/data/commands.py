@@ -1,0 +1,221 @@
+"""The ``dpl-aug demos``, ``dpl-aug augment`` and ``dpl-aug bench collect`` subcommands.
+
+Argument parsing only: each command calls :func:`dpl_aug_env.data.collect` or
+:func:`dpl_aug_env.data.benchmark.run_collect_benchmark`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from typing import Any
+
+from dpl_aug_env.cli import _positive_int, _write_json
+
+DEMOS_ID = "dpl_aug_env/demos-v0"
+JSON_KEYS = (
+    "dataset_id, root (use it as MINARI_DATASETS_PATH), episodes (in the dataset), requested, "
+    "added, resumed_from, attempts, successes, success_rate, complete, dataset_steps, "
+    "elapsed_s, workers, backend"
+)
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def _option(text: str) -> tuple[str, Any]:
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+def _add_common(p: argparse.ArgumentParser, default_seed: int = 0) -> None:
+    p.add_argument("--episodes", type=_positive_int, default=20, help="episodes in the dataset")
+    p.add_argument(
+        "--out",
+        default="data",
+        help="datasets directory (MINARI_DATASETS_PATH), created if missing (default: data)",
+    )
+    p.add_argument("--seed", type=int, default=default_seed, help="seed of the first attempt")
+    p.add_argument(
+        "--keep",
+        choices=("success", "all"),
+        default="success",
+        help="keep only successful episodes (default) or all",
+    )
+    p.add_argument(
+        "--max-attempts",
+        type=_positive_int,
+        help="cap on attempts (default: episodes with --keep all, else 3 x episodes)",
+    )
+    p.add_argument("--max-steps", type=_positive_int, help="cap on policy steps per episode")
+    p.add_argument("--workers", type=_positive_int, default=1, help="parallel rollouts")
+    p.add_argument(
+        "--backend",
+        choices=("process", "ray"),
+        default="process",
+        help="process pool (default) or Ray tasks (pip install 'dpl-aug-env[ray]')",
+    )
+    p.add_argument("--image-size", type=_positive_int, default=64, help="camera image [px]")
+    p.add_argument("--garment-resolution", type=_positive_int, default=9)
+    p.add_argument("--dataset-period", type=_positive_float, default=0.1, help="[s]")
+    p.add_argument("--overwrite", action="store_true", help="replace a dataset already at the path")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--json", metavar="PATH")
+
+
+def _collect(args: argparse.Namespace, **settings: Any) -> int:
+    from dpl_aug_env.data import collect
+
+    result = collect(
+        dataset_id=args.dataset_id,
+        root=args.out,
+        episodes=args.episodes,
+        first_seed=args.seed,
+        env_kwargs={
+            "obs_mode": "pixels",
+            "image_size": args.image_size,
+            "garment_resolution": args.garment_resolution,
+        },
+        dataset_period=args.dataset_period,
+        keep=args.keep,
+        max_attempts=args.max_attempts,
+        max_steps=args.max_steps,
+        workers=args.workers,
+        backend=args.backend,
+        overwrite=args.overwrite,
+        progress=not args.no_progress,
+        **settings,
+    )
+    rate = result.success_rate
+    print(
+        f"dataset {result.dataset_id} in {result.root}: {result.episodes} episodes "
+        f"({result.added} added"
+        + (f", resumed from {result.resumed_from}" if result.resumed_from else "")
+        + f"), {result.dataset_steps} steps; {result.attempts} attempts, "
+        + ("success n/a" if math.isnan(rate) else f"{rate:.0%} success")
+        + f"; {result.elapsed_s:.1f} s"
+    )
+    if not result.complete:
+        print(f"only {result.episodes} of {result.requested} episodes: --max-attempts ran out")
+    print(f"load it with: MINARI_DATASETS_PATH={result.root} minari show {result.dataset_id}")
+    _write_json(args.json, result.to_json())
+    return 0 if result.complete else 1
+
+
+def _cmd_demos(args: argparse.Namespace) -> int:
+    return _collect(args, policy=args.policy)
+
+
+def _cmd_augment(args: argparse.Namespace) -> int:
+    options = dict(args.option or [])
+    if args.solver is not None:
+        options["solver"] = args.solver
+    if args.dataset_id is None:
+        args.dataset_id = f"dpl_aug_env/augmented-{args.speed:g}x-{args.smoother}-v0"
+    return _collect(
+        args,
+        policy=args.policy,
+        speed=args.speed,
+        smoother=args.smoother,
+        smoother_options=options,
+        preview=args.preview,
+    )
+
+
+def _cmd_bench_collect(args: argparse.Namespace) -> int:
+    from dpl_aug_env.data.benchmark import format_collect_benchmark, run_collect_benchmark
+
+    result = run_collect_benchmark(
+        episodes=args.episodes,
+        workers=args.workers,
+        first_seed=args.seed,
+        image_size=args.image_size,
+        garment_resolution=args.garment_resolution,
+        max_steps=args.max_steps,
+    )
+    print(format_collect_benchmark(result))
+    _write_json(args.json, result)
+    return 0
+
+
+def add_subcommands(
+    subparsers: argparse._SubParsersAction,
+    bench_subparsers: argparse._SubParsersAction | None = None,
+) -> None:
+    """Add ``demos`` and ``augment`` to ``dpl-aug`` (and ``collect`` under ``bench``).
+
+    Parameters
+    ----------
+    subparsers
+        The top-level sub-parsers of ``dpl-aug``.
+    bench_subparsers
+        The sub-parsers of ``dpl-aug bench``, if any.
+    """
+    from dpl_aug_env.evaluation import POLICIES
+
+    p = subparsers.add_parser(
+        "demos",
+        help="record demonstrations (scripted demonstrator, 1x) as a Minari dataset",
+        description="Run the scripted demonstrator at 1x and write a Minari dataset of "
+        "(image, joints) at the dataset period under OUT. A rerun with the same arguments "
+        f"resumes an interrupted collection. --json writes {{{JSON_KEYS}}}.",
+    )
+    p.add_argument("--policy", choices=POLICIES, default="expert")
+    p.add_argument("--dataset-id", default=DEMOS_ID, help=f"default: {DEMOS_ID}")
+    _add_common(p)
+    p.set_defaults(func=_cmd_demos)
+
+    p = subparsers.add_parser(
+        "augment",
+        help="record augmented data: a policy played faster through the smoother",
+        description="Run a policy through SpeedSmoothingWrapper (speed, smoother) and write "
+        "the executed motion, resampled to the dataset period, as a Minari dataset under OUT "
+        "(successful episodes only by default). A rerun with the same arguments resumes. "
+        f"--json writes {{{JSON_KEYS}}}.",
+    )
+    p.add_argument(
+        "--policy",
+        required=True,
+        help=f"a SARNN checkpoint path, or one of {', '.join(POLICIES)}",
+    )
+    p.add_argument("--speed", type=_positive_float, default=2.0, help="speed multiplier")
+    p.add_argument("--smoother", default="mpc", help="smoother name (default: mpc)")
+    p.add_argument("--solver", help="QP backend of the mpc smoother (qpsolvers name)")
+    p.add_argument(
+        "--option",
+        type=_option,
+        action="append",
+        metavar="KEY=VALUE",
+        help="smoother option (VALUE parsed as JSON if it can be), repeatable",
+    )
+    p.add_argument("--preview", type=_positive_int, default=1, help="waypoints per action")
+    p.add_argument("--dataset-id", help="default: dpl_aug_env/augmented-{speed}x-{smoother}-v0")
+    _add_common(p)
+    p.set_defaults(func=_cmd_augment)
+
+    if bench_subparsers is not None:
+        p = bench_subparsers.add_parser(
+            "collect",
+            help="collection overhead over a bare rollout, and parallel speedup",
+            description="Roll out the demonstrator bare, then collect the same episodes with "
+            "1 worker and with N workers, in one process. --json writes {overhead, speedup, "
+            "identical, bare_s, collect_s, parallel_s, load_average, ...}.",
+        )
+        p.add_argument("--episodes", type=_positive_int, default=8)
+        p.add_argument("--workers", type=_positive_int, default=2)
+        p.add_argument("--seed", type=int, default=5, help="seed of the first episode")
+        p.add_argument("--image-size", type=_positive_int, default=64)
+        p.add_argument("--garment-resolution", type=_positive_int, default=9)
+        p.add_argument("--max-steps", type=_positive_int)
+        p.add_argument("--json", metavar="PATH")
+        p.set_defaults(func=_cmd_bench_collect)

@@ -1,0 +1,329 @@
+"""Read collected datasets for training: (image, joints) sequences split by episode.
+
+:func:`load_sequences` reads one or several datasets (demonstrations and augmented data) written
+by :func:`dpl_aug_env.data.collect`, checks that they fit together (same dataset period, same
+image and joint shapes), splits them **by episode** (whole episodes go to training or to
+validation, never single frames: neighbouring frames are nearly equal, so a frame split would
+leak), and computes per-joint min/max over the training episodes (the normalisation SARNN uses,
+:meth:`TrainingData.normalize`).
+
+Example::
+
+    from dpl_aug_env.data import load_sequences
+
+    data = load_sequences(["dpl_aug_env/demos-v0", "dpl_aug_env/augmented-2x-mpc-v0"],
+                          root="data", validation_fraction=0.2)
+    images, joints, lengths = data.stack("train")      # (N, T, H, W, 3), (N, T, 9), (N,)
+    x = data.normalize(joints)                          # per joint to [0, 1]
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dpl_aug_env.data.store import (
+    DatasetError,
+    episode_metadata,
+    open_dataset,
+    package_metadata,
+    resolve_root,
+)
+
+SPLITS = ("train", "validation")
+
+
+@dataclass
+class EpisodeSequence:
+    """One episode at the dataset period.
+
+    Attributes
+    ----------
+    dataset_id : str
+        The dataset it comes from.
+    episode_id : int
+        Its index in that dataset.
+    seed : int or None
+        Seed of its ``env.reset``.
+    images : numpy.ndarray
+        uint8 (T, H, W, 3): the head camera.
+    joints : numpy.ndarray
+        float32 (T, D): ``agent_pos`` (8 arm joints [rad] + gripper opening [m]).
+    metadata : dict
+        The episode's metadata (speed, smoother, success, task time, ...).
+    """
+
+    dataset_id: str
+    episode_id: int
+    seed: int | None
+    images: np.ndarray
+    joints: np.ndarray
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.joints)
+
+
+@dataclass
+class TrainingData:
+    """Training and validation episodes with the joint statistics of the training split.
+
+    Attributes
+    ----------
+    train, validation : list of EpisodeSequence
+    joint_min, joint_max : numpy.ndarray
+        float32 (D,): per-joint minimum and maximum over the training episodes (the validation
+        episodes are not looked at, so nothing leaks).
+    period : float
+        Dataset period [s] shared by every dataset.
+    dataset_ids : list of str
+    """
+
+    train: list[EpisodeSequence]
+    validation: list[EpisodeSequence]
+    joint_min: np.ndarray
+    joint_max: np.ndarray
+    period: float
+    dataset_ids: list[str]
+
+    def split(self, name: str) -> list[EpisodeSequence]:
+        """Return the episodes of ``"train"`` or ``"validation"``."""
+        if name not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {name!r}")
+        return self.train if name == "train" else self.validation
+
+    def normalize(self, joints: np.ndarray, low: float = 0.0, high: float = 1.0) -> np.ndarray:
+        """Map joints per joint from [joint_min, joint_max] to [low, high] (float32).
+
+        A joint that never moved (max == min) maps to ``low``.
+        """
+        span = self.joint_max - self.joint_min
+        scale = np.where(span > 0, span, 1.0)
+        out = (np.asarray(joints, dtype=np.float64) - self.joint_min) / scale
+        return (low + (high - low) * out).astype(np.float32)
+
+    def denormalize(self, values: np.ndarray, low: float = 0.0, high: float = 1.0) -> np.ndarray:
+        """Inverse of :meth:`normalize` (float32)."""
+        span = self.joint_max - self.joint_min
+        unit = (np.asarray(values, dtype=np.float64) - low) / (high - low)
+        return (self.joint_min + unit * span).astype(np.float32)
+
+    def stack(
+        self, split: str = "train", pad: str = "last"
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Stack a split's episodes into arrays padded to the longest one.
+
+        Parameters
+        ----------
+        split : {"train", "validation"}
+        pad : {"last", "zero"}
+            Pad by repeating the last frame (as EIPL's SARNN training does) or with zeros.
+
+        Returns
+        -------
+        images : numpy.ndarray
+            uint8 (N, T, H, W, 3).
+        joints : numpy.ndarray
+            float32 (N, T, D).
+        lengths : numpy.ndarray
+            int64 (N,): the true length of each episode.
+        """
+        episodes = self.split(split)
+        if pad not in ("last", "zero"):
+            raise ValueError(f"pad must be 'last' or 'zero', got {pad!r}")
+        if not episodes:
+            raise ValueError(f"the {split} split is empty")
+        length = max(len(e) for e in episodes)
+        first = episodes[0]
+        images = np.zeros((len(episodes), length, *first.images.shape[1:]), dtype=np.uint8)
+        joints = np.zeros((len(episodes), length, first.joints.shape[1]), dtype=np.float32)
+        for i, e in enumerate(episodes):
+            n = len(e)
+            images[i, :n] = e.images
+            joints[i, :n] = e.joints
+            if pad == "last":
+                images[i, n:] = e.images[-1]
+                joints[i, n:] = e.joints[-1]
+        lengths = np.array([len(e) for e in episodes], dtype=np.int64)
+        return images, joints, lengths
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready counts and statistics."""
+        return {
+            "dataset_ids": self.dataset_ids,
+            "period_s": self.period,
+            "train_episodes": len(self.train),
+            "validation_episodes": len(self.validation),
+            "train_frames": int(sum(len(e) for e in self.train)),
+            "validation_frames": int(sum(len(e) for e in self.validation)),
+            "joint_min": self.joint_min.tolist(),
+            "joint_max": self.joint_max.tolist(),
+        }
+
+
+def check_dataset_matches_env(dataset: Any, env: Any) -> None:
+    """Check that a dataset's observation and action spaces are those of ``env``.
+
+    Raises
+    ------
+    DatasetError
+        Naming the space that differs and both values.
+    """
+    from minari.serialization import serialize_space
+
+    base = env.unwrapped
+    for name, have, want in (
+        ("observation", dataset.observation_space, env.observation_space),
+        ("action", dataset.action_space, base.action_space),
+    ):
+        if serialize_space(have) != serialize_space(want):
+            raise DatasetError(
+                f"the {name} space of dataset {dataset.spec.dataset_id!r} ({have}) does not "
+                f"match the env's ({want})"
+            )
+
+
+def _check_layout(dataset: Any, dataset_id: str, image_key: str, joint_key: str) -> None:
+    from gymnasium import spaces
+
+    space = dataset.observation_space
+    if not isinstance(space, spaces.Dict):
+        raise DatasetError(f"dataset {dataset_id!r} has no Dict observations ({space})")
+    for key, ndim in ((image_key, 3), (joint_key, 1)):
+        sub = space.spaces.get(key)
+        if not isinstance(sub, spaces.Box) or len(sub.shape) != ndim:
+            raise DatasetError(
+                f"dataset {dataset_id!r} has no {key!r} observation of {ndim} dimension(s) "
+                f"(observation keys: {sorted(space.spaces)}); collect it with "
+                "env_kwargs={'obs_mode': 'pixels'}"
+            )
+
+
+def load_sequences(
+    dataset_ids: str | Sequence[str],
+    root: str | os.PathLike | None = None,
+    *,
+    validation_fraction: float = 0.2,
+    seed: int = 0,
+    image_key: str = "pixels",
+    joint_key: str = "agent_pos",
+    env: Any = None,
+) -> TrainingData:
+    """Load datasets as (image, joints) sequences split by episode.
+
+    Parameters
+    ----------
+    dataset_ids : str or sequence of str
+        One or several dataset ids under ``root``.
+    root : path, optional
+        The datasets directory (default ``$MINARI_DATASETS_PATH`` or ``~/.minari/datasets``).
+    validation_fraction : float
+        In [0, 1): the share of each dataset's episodes held out (rounded; at least one when
+        the fraction is positive and the dataset has two episodes or more). Episodes are drawn
+        at random with ``seed``, per dataset, so every dataset is represented in both splits.
+    seed : int
+        Seed of the split.
+    image_key, joint_key : str
+        Observation keys of the images and joints.
+    env : gymnasium.Env, optional
+        If given, every dataset's spaces must match this env's.
+
+    Returns
+    -------
+    TrainingData
+
+    Raises
+    ------
+    DatasetError
+        A dataset is missing, corrupt, not written by :mod:`dpl_aug_env.data`, empty, lacks the
+        image or joint observations, or does not fit the others (period, shapes) or ``env``.
+    ValueError
+        Bad arguments.
+    """
+    ids = [dataset_ids] if isinstance(dataset_ids, str) else list(dataset_ids)
+    if not ids:
+        raise ValueError("give at least one dataset id")
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"dataset ids repeat: {ids}")
+    if not (
+        isinstance(validation_fraction, int | float)
+        and not isinstance(validation_fraction, bool)
+        and 0 <= validation_fraction < 1
+    ):
+        raise ValueError(f"validation_fraction must be in [0, 1), got {validation_fraction!r}")
+    base = resolve_root(root)
+    rng = np.random.default_rng(seed)
+    train: list[EpisodeSequence] = []
+    validation: list[EpisodeSequence] = []
+    period: float | None = None
+    shapes: tuple[tuple[int, ...], tuple[int, ...]] | None = None
+    for dataset_id in ids:
+        dataset = open_dataset(dataset_id, base)
+        ours = package_metadata(dataset)
+        if env is not None:
+            check_dataset_matches_env(dataset, env)
+        _check_layout(dataset, dataset_id, image_key, joint_key)
+        this_period = float(ours["dataset_period"])
+        if period is None:
+            period = this_period
+        elif not math.isclose(period, this_period, rel_tol=1e-9):
+            raise DatasetError(
+                f"dataset {dataset_id!r} has period {this_period} s, {ids[0]!r} has {period} s: "
+                "datasets trained together must share one period"
+            )
+        space = dataset.observation_space.spaces
+        this_shapes = (space[image_key].shape, space[joint_key].shape)
+        if shapes is None:
+            shapes = this_shapes
+        elif this_shapes != shapes:
+            raise DatasetError(
+                f"dataset {dataset_id!r} has images {this_shapes[0]} and joints "
+                f"{this_shapes[1]}, {ids[0]!r} has {shapes[0]} and {shapes[1]}"
+            )
+        if dataset.total_episodes == 0:
+            raise DatasetError(f"dataset {dataset_id!r} holds no episodes")
+        metas = episode_metadata(dataset)
+        episodes = []
+        for index, (episode, meta) in enumerate(
+            zip(dataset.iterate_episodes(), metas, strict=True)
+        ):
+            episodes.append(
+                EpisodeSequence(
+                    dataset_id=dataset_id,
+                    episode_id=index,
+                    seed=meta.get("seed"),
+                    images=np.asarray(episode.observations[image_key], dtype=np.uint8),
+                    joints=np.asarray(episode.observations[joint_key], dtype=np.float32),
+                    metadata=meta,
+                )
+            )
+        n = len(episodes)
+        n_validation = round(validation_fraction * n)
+        if validation_fraction > 0 and n >= 2:
+            n_validation = max(1, n_validation)
+        n_validation = min(n_validation, n - 1)
+        held_out = set(rng.permutation(n)[:n_validation].tolist())
+        for index, episode in enumerate(episodes):
+            (validation if index in held_out else train).append(episode)
+    stacked = np.concatenate([e.joints for e in train])
+    return TrainingData(
+        train=train,
+        validation=validation,
+        joint_min=stacked.min(axis=0),
+        joint_max=stacked.max(axis=0),
+        period=float(period),
+        dataset_ids=ids,
+    )
+
+
+__all__ = [
+    "EpisodeSequence",
+    "TrainingData",
+    "check_dataset_matches_env",
+    "load_sequences",
+]
