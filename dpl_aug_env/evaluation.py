@@ -10,8 +10,11 @@ import gymnasium as gym
 import numpy as np
 
 ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
-POLICIES = ("expert", "expert-clean")
-"""Policies :func:`make_policy` knows: the scripted demonstrator in its two styles."""
+POLICIES = ("expert", "expert-clean", "sarnn")
+"""Policies :func:`make_policy` knows: the scripted demonstrator in its two styles, and the
+SARNN policy (the packaged checkpoint, or ``checkpoint=``)."""
+PIXEL_POLICIES = frozenset({"sarnn"})
+"""Policies that see the head camera: :func:`evaluate` renders it for them."""
 
 
 @dataclass
@@ -60,14 +63,20 @@ class EvaluationResult:
         }
 
 
-def make_policy(name: str, env: gym.Env, seed: int | None = None):
+def make_policy(name: str, env: gym.Env, seed: int | None = None, checkpoint: str | None = None):
     """Return a policy object with ``reset()`` and ``act(obs)`` for ``env``.
+
+    ``checkpoint`` (a path) selects the SARNN weights; default: the packaged checkpoint.
 
     Raises
     ------
     ValueError
         Unknown name; the message lists :data:`POLICIES`.
     """
+    if name == "sarnn":
+        from dpl_aug_env.policies import SARNNPolicy
+
+        return SARNNPolicy(checkpoint)
     from dpl_aug_env.envs.expert import ScriptedDemonstrator
 
     if name == "expert":
@@ -127,6 +136,7 @@ def evaluate(
     first_seed: int = 0,
     progress: bool = True,
     env_kwargs: dict[str, Any] | None = None,
+    checkpoint: str | None = None,
 ) -> EvaluationResult:
     """Evaluate a policy over ``episodes`` seeds ``first_seed, first_seed + 1, ...``.
 
@@ -141,7 +151,9 @@ def evaluate(
     progress : bool
         Show a progress bar.
     env_kwargs : dict, optional
-        Passed to ``gym.make``.
+        Passed to ``gym.make`` (``obs_mode`` becomes ``"pixels"`` for :data:`PIXEL_POLICIES`).
+    checkpoint : str, optional
+        SARNN checkpoint for ``policy="sarnn"`` (default: the packaged one).
     """
     if not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be an int >= 1, got {episodes!r}")
@@ -149,12 +161,15 @@ def evaluate(
         raise ValueError(f"unknown policy {policy!r}; known policies: {', '.join(POLICIES)}")
     from tqdm import tqdm
 
-    env = gym.make(ENV_ID, **{"obs_mode": "state", **(env_kwargs or {})})
+    kwargs = {"obs_mode": "state", **(env_kwargs or {})}
+    if policy in PIXEL_POLICIES and kwargs["obs_mode"] == "state":
+        kwargs["obs_mode"] = "pixels"  # the policy sees the head camera
+    env = gym.make(ENV_ID, **kwargs)
     results: list[EpisodeResult] = []
     bar = tqdm(total=episodes, desc=f"evaluate {policy}", unit="ep", disable=not progress)
     try:
         for seed in range(first_seed, first_seed + episodes):
-            agent = make_policy(policy, env, seed=seed)
+            agent = make_policy(policy, env, seed=seed, checkpoint=checkpoint)
             results.append(run_episode(env, agent, seed))
             bar.update(1)
             bar.set_postfix(success=f"{np.mean([r.success for r in results]):.0%}")

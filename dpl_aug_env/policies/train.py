@@ -381,7 +381,8 @@ def train_sarnn(
     init : path or Checkpoint, optional
         Start from this checkpoint's weights, config and normalisation (fine-tuning).
     normalizer : JointNormalizer, optional
-        Joint normalisation; default: ``init``'s, else fitted on all given episodes.
+        Joint normalisation; default: ``init``'s, else fitted on the training episodes' joints
+        and targets (held-out ones are not looked at).
     out : path, optional
         Checkpoint file, rewritten whenever the selection loss improves; the loss curves go
         beside it as ``<stem>.losses.png`` when ``plot``.
@@ -390,7 +391,7 @@ def train_sarnn(
     progress : bool
         Show a progress bar (tqdm).
     metadata : dict, optional
-        Extra entries for the checkpoint's metadata (e.g. the data sets' names).
+        Extra entries for the checkpoint's metadata (e.g. the data sets' names, the command).
 
     Returns
     -------
@@ -437,8 +438,8 @@ def train_sarnn(
         )
     if normalizer is None:
         normalizer = JointNormalizer.fit(
-            [ep.joints for ep in train_eps + val_eps]
-            + [ep.targets for ep in train_eps + val_eps if ep.targets is not None],
+            [ep.joints for ep in train_eps]
+            + [ep.targets for ep in train_eps if ep.targets is not None],
             margin=config.norm_margin,
         )
     ramp = config.point_ramp_epochs
@@ -459,7 +460,7 @@ def train_sarnn(
         history: dict[str, list[float]] = {k: [] for k in _HISTORY_KEYS}
         best_loss, best_epoch, best_state = math.inf, 0, None
         base_meta = {
-            "data": metadata or {},
+            **(metadata or {}),
             "train_config": config.to_dict(),
             "train_episodes": [ep.name for ep in train_eps],
             "val_episodes": [ep.name for ep in val_eps],
@@ -664,6 +665,37 @@ def episodes_from_arrays(
     return [Episode(i, j, t, n) for i, j, t, n in zip(images, joints, targets, names, strict=True)]
 
 
+def load_npz_episodes(path: str | Path, successful_only: bool = True) -> list[Episode]:
+    """Read episodes from an ``.npz`` archive (a simple exchange format, e.g. for tests).
+
+    Keys ``images_<name>`` (T, H, W, 3) uint8 and ``joints_<name>`` (T, J), optionally
+    ``actions_<name>`` (T - 1, J) (the joint targets) and ``success_<name>`` (bool; failed
+    episodes are skipped when ``successful_only``). Episodes come in sorted name order.
+
+    Raises
+    ------
+    ValueError
+        No episodes, or an ``images_`` key without its ``joints_``.
+    """
+    path = Path(path)
+    with np.load(path) as archive:
+        names = sorted(k.removeprefix("images_") for k in archive.files if k.startswith("images_"))
+        episodes = []
+        for name in names:
+            if f"joints_{name}" not in archive.files:
+                raise ValueError(f"{path}: images_{name} has no joints_{name}")
+            if successful_only and f"success_{name}" in archive.files:
+                if not bool(archive[f"success_{name}"]):
+                    continue
+            targets = archive[f"actions_{name}"] if f"actions_{name}" in archive.files else None
+            episodes.append(
+                Episode(archive[f"images_{name}"], archive[f"joints_{name}"], targets, name)
+            )
+    if not episodes:
+        raise ValueError(f"{path} holds no (successful) episodes")
+    return episodes
+
+
 __all__ = [
     "TARGET_MODES",
     "Episode",
@@ -672,6 +704,7 @@ __all__ = [
     "cosine_lr",
     "default_threads",
     "episodes_from_arrays",
+    "load_npz_episodes",
     "loss_plot_path",
     "point_loss_weight",
     "split_episodes",

@@ -156,6 +156,34 @@ def frame_strip(frames: Sequence[np.ndarray], columns: int = 8) -> np.ndarray:
     return canvas
 
 
+def write_frames(path: str | Path, frames: Sequence[np.ndarray], fps: int = 10) -> Path:
+    """Write frames as an mp4 (imageio + ffmpeg) or, for ``.png``, a contact sheet of every 5th.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        ``.mp4`` or ``.png``; parent folders are created.
+    frames : sequence of numpy.ndarray
+        Equal-size (H, W, 3) uint8 frames.
+    fps : int
+        Frame rate of the video (10: the policy rate, real time).
+    """
+    path = Path(path)
+    if not frames:
+        raise ValueError("no frames to write")
+    if path.suffix.lower() == ".png":
+        return save_png(path, frame_strip(list(frames)[::5], columns=8))
+    if path.suffix.lower() != ".mp4":
+        raise ValueError(f"write .mp4 or .png, got {path.name!r}")
+    import imageio.v2 as imageio
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    imageio.mimsave(tmp, list(frames), fps=fps, macro_block_size=1)
+    tmp.replace(path)
+    return path
+
+
 def plot_losses(history: dict[str, list[float]], path: str | Path) -> Path:
     """Write the training curves (log scale) of :func:`~dpl_aug_env.policies.train_sarnn`.
 

@@ -1,0 +1,98 @@
+"""The policy subcommands (``train``, ``bench policy``) and the ``sarnn`` evaluation policy."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from dpl_aug_env.cli import main
+from dpl_aug_env.policies import SARNNPolicy, load_checkpoint
+
+
+@pytest.fixture(autouse=True)
+def _restore_threads():
+    previous = torch.get_num_threads()
+    yield
+    torch.set_num_threads(previous)
+
+
+def write_npz(path, n=3, length=8, size=16):
+    rng = np.random.default_rng(0)
+    arrays = {}
+    for i in range(n):
+        arrays[f"images_{i}"] = rng.integers(0, 256, (length, size, size, 3), dtype=np.uint8)
+        joints = rng.normal(size=(length, 9)).astype(np.float32)
+        arrays[f"joints_{i}"] = joints
+        arrays[f"actions_{i}"] = joints[1:] + 0.01
+        arrays[f"success_{i}"] = np.array(True)
+    arrays["images_bad"] = arrays["images_0"]
+    arrays["joints_bad"] = arrays["joints_0"]
+    arrays["success_bad"] = np.array(False)  # failed episodes are skipped
+    np.savez(path, **arrays)
+    return path
+
+
+def test_train_command_writes_checkpoint_plot_and_json(tmp_path, capsys):
+    data = write_npz(tmp_path / "demos.npz")
+    out = tmp_path / "model.pt"
+    code = main(
+        ["train", "--data", str(data), "--out", str(out), "--epochs", "2", "--threads", "1",
+         "--quiet", "--json", str(tmp_path / "train.json")]
+    )  # fmt: skip
+    assert code == 0
+    report = json.loads((tmp_path / "train.json").read_text())
+    assert report["epochs_run"] == 2 and report["train_episodes"] == 2
+    assert report["val_episodes"] == 1 and report["targets"] == "targets"
+    assert (tmp_path / "model.losses.png").is_file()
+    ckpt = load_checkpoint(out)
+    assert ckpt.model_config.image_size == (16, 16)
+    assert ckpt.metadata["command"].startswith("dpl-aug")
+    # Fine-tuning from it (continual learning) keeps its config and normalisation.
+    code = main(
+        ["train", "--data", str(data), "--out", str(tmp_path / "tuned.pt"), "--init", str(out),
+         "--epochs", "1", "--threads", "1", "--quiet"]
+    )  # fmt: skip
+    assert code == 0
+    tuned = load_checkpoint(tmp_path / "tuned.pt")
+    np.testing.assert_array_equal(tuned.normalizer.low, ckpt.normalizer.low)
+    assert tuned.metadata["init"] == str(out)
+    assert "trained on 2 episodes" in capsys.readouterr().out
+
+
+def test_train_command_reports_bad_input(tmp_path, capsys):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"junk")
+    data = write_npz(tmp_path / "demos.npz")
+    code = main(["train", "--data", str(data), "--out", str(tmp_path / "m.pt"),
+                 "--init", str(bad), "--quiet"])  # fmt: skip
+    assert code == 2
+    assert "not a readable SARNN checkpoint" in capsys.readouterr().err
+
+
+def test_bench_policy_reports_the_fast_path_against_plain_eager(tmp_path):
+    report = tmp_path / "bench.json"
+    code = main(["bench", "policy", "--repeats", "5", "--json", str(report)])
+    assert code == 0
+    result = json.loads(report.read_text())
+    for key in ("act_median_s", "reference_median_s", "plain_act_median_s", "act_speedup"):
+        assert result[key] > 0
+    assert result["max_abs_diff_act"] < 1e-4  # the same network on both paths
+    assert result["threads"] == 1 and result["horizon"] == 5
+
+
+def test_make_policy_knows_sarnn(tmp_path):
+    from dpl_aug_env.evaluation import POLICIES, make_policy
+
+    data = write_npz(tmp_path / "demos.npz")
+    out = tmp_path / "m.pt"
+    assert main(["train", "--data", str(data), "--out", str(out), "--epochs", "1",
+                 "--threads", "1", "--quiet"]) == 0  # fmt: skip
+    assert "sarnn" in POLICIES
+    policy = make_policy("sarnn", env=None, checkpoint=str(out))
+    assert isinstance(policy, SARNNPolicy)
+    policy.reset()
+    action = policy.act({"pixels": np.zeros((16, 16, 3), np.uint8), "agent_pos": np.zeros(9)})
+    assert action.shape == (9,)
