@@ -126,6 +126,77 @@ def _cmd_video(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_table1(args: argparse.Namespace) -> int:
+    from dpl_aug_env.table1 import Condition, default_conditions, format_table1, run_table1
+
+    conditions = default_conditions(args.speeds)
+    if args.smoothers:
+        wanted = set(args.smoothers)
+        unknown = wanted - {c.smoother for c in conditions} - {"mpc5"}
+        if unknown:
+            raise ValueError(
+                f"unknown smoothers {sorted(unknown)}; choose from linear, mpc, mpc5, zoh, "
+                "minjerk, ruckig"
+            )
+        conditions = [
+            c
+            for c in conditions
+            if (c.smoother == "mpc" and c.mpc_joints is not None and "mpc5" in wanted)
+            or (c.smoother in wanted and not (c.smoother == "mpc" and c.mpc_joints is not None))
+        ]
+    if "linear" not in {c.smoother for c in conditions}:
+        conditions = [Condition("linear", s) for s in args.speeds] + conditions
+    result, traces = run_table1(
+        args.policy,
+        episodes=args.episodes,
+        first_seed=args.seed,
+        conditions=conditions,
+        preview=args.preview,
+    )
+    print(format_table1(result))
+    plots_dir = args.plots
+    if plots_dir is None and args.json is not None:
+        plots_dir = str(Path(args.json).parent)
+    if plots_dir is not None:
+        from dpl_aug_env.plots import plot_acc_jerk, plot_joint_angles
+
+        fast = max(args.speeds)
+        slow = min(args.speeds)
+        names = {c.label for c in conditions}
+        original, sped_mpc, sped_lin = f"linear {slow:g}x", f"mpc {fast:g}x", f"linear {fast:g}x"
+        written = []
+        if {original, sped_mpc} <= names:
+            written.append(
+                plot_joint_angles(
+                    traces[original],
+                    traces[sped_mpc],
+                    Path(plots_dir) / "figure4_joint_angles.png",
+                    labels=(original, sped_mpc),
+                )
+            )
+        if {sped_lin, sped_mpc} <= names:
+            written.append(
+                plot_acc_jerk(
+                    traces[sped_lin],
+                    traces[sped_mpc],
+                    Path(plots_dir) / "figure5_acc_jerk.png",
+                    labels=(sped_lin, sped_mpc),
+                )
+            )
+        for path in written:
+            print(f"wrote {path}")
+        result["figures"] = [str(path) for path in written]
+    _write_json(args.json, result)
+    return 0
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of ``dpl-aug``."""
     from dpl_aug_env.evaluation import POLICIES
@@ -178,6 +249,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_bench_mpc)
 
     p = sub.add_parser(
+        "table1",
+        help="the paper's Table I: smoothness of sped-up motion per smoother (+ Figures 4, 5)",
+        description="Run the policy's 10 Hz waypoints under {linear, mpc (8 joints), mpc on "
+        "joints 0-4 (the paper's set-up), zoh, minjerk, ruckig} x SPEEDS on the same seeds and "
+        "print a Markdown table. --json writes {conditions: [{smoother, speed, mpc_joints, "
+        "mean_abs_vel, mean_abs_acc, mean_abs_jerk, success_rate, mean_task_time_s, "
+        "tracking_rmse, ...}], reductions, ...}; the figures go to --plots DIR (default: the "
+        "JSON's folder).",
+    )
+    p.add_argument("--policy", choices=POLICIES, default="expert")
+    p.add_argument("--episodes", type=_positive_int, default=20)
+    p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    p.add_argument("--speeds", type=_positive_float, nargs="+", default=[1.0, 2.0])
+    p.add_argument(
+        "--smoothers",
+        nargs="+",
+        metavar="NAME",
+        help="subset of linear mpc mpc5 zoh minjerk ruckig (linear is always run)",
+    )
+    p.add_argument("--preview", type=_positive_int, default=5, help="waypoints per step")
+    p.add_argument("--plots", metavar="DIR")
+    p.add_argument("--json", metavar="PATH")
+    p.set_defaults(func=_cmd_table1)
+
+    p = sub.add_parser(
         "demo",
         help="the main job: a scripted expert rollout with a video and the task result",
         description="Run the scripted demonstrator once, write OUT/expert_rollout.mp4 and "
@@ -200,6 +296,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="PATH")
     p.set_defaults(func=_cmd_video)
+    from dpl_aug_env.data.commands import add_subcommands as add_data_subcommands
+
+    add_data_subcommands(sub, bench_sub)  # demos, augment, bench collect
     from dpl_aug_env.policies.commands import add_bench_subcommands, add_subcommands
 
     add_subcommands(sub)  # train, attention
