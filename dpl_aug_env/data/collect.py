@@ -68,6 +68,7 @@ from dpl_aug_env.data.store import (
     check_dataset_id,
     resolve_root,
 )
+from dpl_aug_env.robot import N_ARM_JOINTS
 
 ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
 KEEP_MODES = ("success", "all")
@@ -489,6 +490,17 @@ def _resample(
         "dataset_period": config.dataset_period,
         "dropped_tail_s": float(times[-1] - times[index[-1]]),
     }
+    joints = obs_out.get("agent_pos")
+    task_time = float(times[-1]) if success else None
+    if joints is not None:
+        figures = _motion_metrics(joints[:, :N_ARM_JOINTS], config.dataset_period, task_time)
+        if figures is not None:
+            metadata["motion_metrics"] = figures
+    if ticks:
+        period = base.config.control_period
+        figures = _motion_metrics(info_out["ticks"]["position"], period, task_time)
+        if figures is not None:
+            metadata["motion_metrics_dense"] = figures
     return EpisodeRecord(
         attempt=attempt,
         seed=seed,
@@ -501,6 +513,18 @@ def _resample(
         infos=info_out,
         metadata=metadata,
     )
+
+
+def _motion_metrics(
+    position: np.ndarray, period: float, task_time: float | None
+) -> dict[str, Any] | None:
+    """:func:`dpl_aug_env.metrics.motion_metrics` as JSON, or None for too short a motion."""
+    from dpl_aug_env.metrics import motion_metrics
+
+    try:
+        return motion_metrics(position, period, task_time_s=task_time).to_json()
+    except ValueError:
+        return None
 
 
 def _smoother_metadata(

@@ -1,0 +1,168 @@
+"""Augmented data: episodes through SpeedSmoothingWrapper, resampled to the dataset period."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from dpl_aug_env.cli import main
+from dpl_aug_env.data import collect, episode_metadata, load_sequences, open_dataset
+from dpl_aug_env.evaluation import make_policy
+from dpl_aug_env.wrappers import SpeedSmoothingWrapper, stack_tick_logs
+
+ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
+SMALL = {"image_size": 32, "garment_resolution": 7}
+FAST = {"env_kwargs": SMALL, "keep": "all", "progress": False}
+
+
+def _rollout(speed, smoother, steps, seed=0, **options):
+    """Every observation, info and action of the wrapper, step by step."""
+    env = SpeedSmoothingWrapper(
+        gym.make(ENV_ID, obs_mode="pixels", **SMALL), speed=speed, smoother=smoother, **options
+    )
+    try:
+        policy = make_policy("expert", env, seed=seed)
+        obs, info = env.reset(seed=seed)
+        policy.reset(seed=seed)
+        observations, infos, actions = [obs], [info], []
+        for _ in range(steps):
+            actions.append(policy.act(obs))
+            obs, _, _, _, info = env.step(actions[-1])
+            observations.append(obs)
+            infos.append(info)
+        return observations, infos, np.stack(actions)
+    finally:
+        env.close()
+
+
+@pytest.fixture(scope="module")
+def mpc_2x(tmp_path_factory):
+    """One episode of the demonstrator at 2x through the MPC, 16 wrapper steps."""
+    root = tmp_path_factory.mktemp("aug")
+    result = collect(
+        "expert",
+        "dpl_aug_env/aug-2x-v0",
+        root=root,
+        episodes=1,
+        speed=2.0,
+        smoother="mpc",
+        max_steps=16,
+        **FAST,
+    )
+    return root, result
+
+
+def test_2x_dataset_holds_every_second_real_frame_and_the_joints_at_that_instant(mpc_2x):
+    root, result = mpc_2x
+    assert result.dataset_steps == 8  # 16 waypoints of 50 ms: 0.8 s at 10 Hz
+    episode = open_dataset("dpl_aug_env/aug-2x-v0", root)[0]
+    observations, infos, actions = _rollout(2.0, "mpc", 16)
+    frames = np.stack([o["pixels"] for o in observations[::2]])
+    joints = np.stack([o["agent_pos"] for o in observations[::2]])
+    np.testing.assert_array_equal(episode.observations["pixels"], frames)
+    np.testing.assert_array_equal(episode.observations["agent_pos"], joints)
+    np.testing.assert_allclose(episode.infos["task_time"], np.arange(9) * 0.1, atol=1e-9)
+    np.testing.assert_array_equal(episode.infos["policy_step"], np.arange(0, 17, 2))
+    np.testing.assert_array_equal(episode.infos["waypoints"], actions)
+    # The dense log, whole: 16 steps of 10 ticks, and the frames sit at its grid ticks.
+    log = stack_tick_logs([i["ticks"] for i in infos[1:]])
+    ticks = episode.infos["ticks"]
+    for key in log:
+        if key != "solve_time":  # wall-clock time
+            np.testing.assert_array_equal(ticks[key], log[key])
+    np.testing.assert_array_equal(episode.infos["tick_index"], np.arange(9) * 20)
+    at = episode.infos["tick_index"][1:] - 1
+    np.testing.assert_allclose(ticks["time"][at], np.arange(1, 9) * 0.1, atol=1e-9)
+    np.testing.assert_array_equal(
+        episode.observations["agent_pos"][1:, :8], ticks["position"][at].astype(np.float32)
+    )
+    expected_actions = np.column_stack(
+        [ticks["setpoint_position"][at], ticks["gripper_target"][at]]
+    )
+    np.testing.assert_array_equal(episode.actions, expected_actions.astype(np.float32))
+
+
+def test_2x_episode_metadata(mpc_2x):
+    root, _ = mpc_2x
+    (meta,) = episode_metadata(open_dataset("dpl_aug_env/aug-2x-v0", root))
+    assert meta["speed"] == 2.0 and meta["smoother"] == "mpc" and meta["solver"] == "daqp"
+    assert meta["policy_steps"] == 16 and meta["dataset_steps"] == 8
+    assert meta["smoother_stats"]["ticks"] == 160
+    assert meta["motion_metrics"]["duration_s"] == pytest.approx(0.8)
+    assert meta["motion_metrics_dense"]["duration_s"] == pytest.approx(159 * 0.005)
+    assert len(meta["motion_metrics"]["per_joint"]["mean_abs_jerk"]) == 8
+
+
+def test_3x_keeps_every_third_frame_despite_fractional_tick_counts(tmp_path):
+    collect(
+        "expert",
+        "dpl_aug_env/aug-3x-v0",
+        root=tmp_path,
+        episodes=1,
+        speed=3.0,
+        smoother="linear",
+        max_steps=10,
+        **FAST,
+    )
+    episode = open_dataset("dpl_aug_env/aug-3x-v0", tmp_path)[0]
+    observations, infos, _ = _rollout(3.0, "linear", 10)
+    assert {i["n_ticks"] for i in infos[1:]} == {6, 7}
+    np.testing.assert_array_equal(episode.infos["policy_step"], [0, 3, 6, 9])
+    np.testing.assert_array_equal(
+        episode.observations["pixels"], np.stack([o["pixels"] for o in observations[:10:3]])
+    )
+    np.testing.assert_allclose(episode.infos["task_time"], [0.0, 0.1, 0.2, 0.3], atol=1e-9)
+    (meta,) = episode_metadata(open_dataset("dpl_aug_env/aug-3x-v0", tmp_path))
+    assert meta["dropped_tail_s"] == pytest.approx(1 / 30, abs=0.005)
+
+
+def test_preview_chunks_and_two_workers_give_the_serial_dataset(tmp_path):
+    settings = {
+        "episodes": 2,
+        "speed": 2.0,
+        "smoother": "mpc",
+        "preview": 3,
+        "max_steps": 6,
+        **FAST,
+    }
+    collect("expert", "dpl_aug_env/prev-v0", root=tmp_path / "a", **settings)
+    collect("expert", "dpl_aug_env/prev-v0", root=tmp_path / "b", workers=2, **settings)
+    a = open_dataset("dpl_aug_env/prev-v0", tmp_path / "a")
+    b = open_dataset("dpl_aug_env/prev-v0", tmp_path / "b")
+    for x, y in zip(a.iterate_episodes(), b.iterate_episodes(), strict=True):
+        assert x.infos["waypoints"].shape == (6, 3, 9)
+        np.testing.assert_array_equal(x.observations["pixels"], y.observations["pixels"])
+        np.testing.assert_array_equal(x.observations["agent_pos"], y.observations["agent_pos"])
+        np.testing.assert_array_equal(x.actions, y.actions)
+        np.testing.assert_array_equal(x.infos["ticks"]["position"], y.infos["ticks"]["position"])
+
+
+def test_cli_augment_and_loading_it_with_demonstrations(tmp_path):
+    out = tmp_path / "data"
+    common = ["--episodes", "1", "--keep", "all", "--max-steps", "4", "--out", str(out)]
+    small = ["--image-size", "32", "--garment-resolution", "7", "--no-progress"]
+    argv = ["augment", "--policy", "expert", "--speed", "2", "--smoother", "linear"]
+    assert main([*argv, *common, *small, "--json", str(tmp_path / "aug.json")]) == 0
+    payload = json.loads((tmp_path / "aug.json").read_text())
+    assert payload["dataset_id"] == "dpl_aug_env/augmented-2x-linear-v0"
+    assert payload["episodes"] == 1 and payload["dataset_steps"] == 2
+    assert main(["demos", *common, *small]) == 0
+    data = load_sequences(
+        ["dpl_aug_env/demos-v0", "dpl_aug_env/augmented-2x-linear-v0"],
+        out,
+        validation_fraction=0,
+    )
+    assert [len(e) for e in data.train] == [5, 3] and data.period == 0.1
+    slow = collect(
+        "expert",
+        "dpl_aug_env/slow-v0",
+        root=out,
+        episodes=1,
+        dataset_period=0.2,
+        max_steps=4,
+        **FAST,
+    )
+    assert slow.dataset_steps == 2  # every second 10 Hz frame
+    with pytest.raises(ValueError, match="share one period"):
+        load_sequences(["dpl_aug_env/demos-v0", "dpl_aug_env/slow-v0"], out)
