@@ -315,6 +315,7 @@ def test_loader_splits_by_episode_with_train_statistics(demos, tmp_path):
         assert {e.dataset_id for e in data.validation} >= {dataset_id}
     keys = {(e.dataset_id, e.episode_id) for e in data.train}
     assert keys.isdisjoint((e.dataset_id, e.episode_id) for e in data.validation)
+    assert all(e.actions.shape == (len(e) - 1, 9) for e in data.train)
     train_joints = np.concatenate([e.joints for e in data.train])
     np.testing.assert_array_equal(data.joint_min, train_joints.min(axis=0))
     np.testing.assert_array_equal(data.joint_max, train_joints.max(axis=0))

@@ -166,3 +166,28 @@ def test_cli_augment_and_loading_it_with_demonstrations(tmp_path):
     assert slow.dataset_steps == 2  # every second 10 Hz frame
     with pytest.raises(ValueError, match="share one period"):
         load_sequences(["dpl_aug_env/demos-v0", "dpl_aug_env/slow-v0"], out)
+
+
+def test_a_sarnn_checkpoint_collects_the_same_dataset_with_one_or_two_workers(tmp_path):
+    torch = pytest.importorskip("torch")
+    from dpl_aug_env.policies.checkpoint import save_checkpoint
+    from dpl_aug_env.policies.normalization import JointNormalizer
+    from dpl_aug_env.policies.sarnn import SARNN, SARNNConfig
+
+    env = gym.make(ENV_ID, obs_mode="pixels", **SMALL)
+    low, high = env.action_space.low, env.action_space.high
+    env.close()
+    torch.manual_seed(0)
+    model = SARNN(SARNNConfig(k_dim=3, rec_dim=8, image_size=(32, 32), channels=(4, 6)))
+    path = save_checkpoint(tmp_path / "tiny.pt", model, JointNormalizer(low, high))
+    settings = {"episodes": 2, "speed": 2.0, "smoother": "mpc", "max_steps": 6, **FAST}
+    collect(str(path), "dpl_aug_env/sarnn-v0", root=tmp_path / "a", **settings)
+    collect(str(path), "dpl_aug_env/sarnn-v0", root=tmp_path / "b", workers=2, **settings)
+    a = open_dataset("dpl_aug_env/sarnn-v0", tmp_path / "a")
+    b = open_dataset("dpl_aug_env/sarnn-v0", tmp_path / "b")
+    for x, y in zip(a.iterate_episodes(), b.iterate_episodes(), strict=True):
+        np.testing.assert_array_equal(x.infos["waypoints"], y.infos["waypoints"])
+        np.testing.assert_array_equal(x.observations["pixels"], y.observations["pixels"])
+        np.testing.assert_array_equal(x.observations["agent_pos"], y.observations["agent_pos"])
+    policy = episode_metadata(a)[0]["policy"]
+    assert policy["checkpoint"] == str(path.resolve()) and len(policy["sha256"]) == 64

@@ -107,6 +107,13 @@ def policy_identity(policy: PolicySpec) -> Any:
         from dpl_aug_env.evaluation import POLICIES
 
         if text in POLICIES:
+            if text == "sarnn":  # the packaged checkpoint: identified by its contents
+                from dpl_aug_env.policies.checkpoint import default_checkpoint_path
+
+                packaged = default_checkpoint_path()
+                if packaged.is_file():
+                    digest = hashlib.sha256(packaged.read_bytes()).hexdigest()
+                    return {"name": text, "checkpoint": str(packaged), "sha256": digest}
             return text
         path = Path(text).expanduser()
         if not path.is_file():
@@ -1051,7 +1058,10 @@ def _requirements() -> list[str]:
 
 def _algorithm_name(config: CollectionConfig) -> str:
     identity = config.policy_id
-    name = identity if isinstance(identity, str) else Path(identity.get("checkpoint", "x")).name
+    if isinstance(identity, str):
+        name = identity
+    else:
+        name = identity.get("name") or Path(identity.get("checkpoint", "policy")).name
     if config.wrapped:
         return f"{name} at {config.speed:g}x, {config.smoother} smoothing"
     return f"{name} at 1x"

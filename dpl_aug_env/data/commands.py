@@ -170,7 +170,7 @@ def add_subcommands(
         "(image, joints) at the dataset period under OUT. A rerun with the same arguments "
         f"resumes an interrupted collection. --json writes {{{JSON_KEYS}}}.",
     )
-    p.add_argument("--policy", choices=POLICIES, default="expert")
+    p.add_argument("--policy", choices=("expert", "expert-clean"), default="expert")
     p.add_argument("--dataset-id", default=DEMOS_ID, help=f"default: {DEMOS_ID}")
     _add_common(p)
     p.set_defaults(func=_cmd_demos)

@@ -54,6 +54,9 @@ class EpisodeSequence:
         uint8 (T, H, W, 3): the head camera.
     joints : numpy.ndarray
         float32 (T, D): ``agent_pos`` (8 arm joints [rad] + gripper opening [m]).
+    actions : numpy.ndarray
+        float32 (T - 1, 9): the joint targets commanded over each step (the dataset's actions:
+        the servo's setpoint at the end of the step).
     metadata : dict
         The episode's metadata (speed, smoother, success, task time, ...).
     """
@@ -63,6 +66,7 @@ class EpisodeSequence:
     seed: int | None
     images: np.ndarray
     joints: np.ndarray
+    actions: np.ndarray | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
 
     def __len__(self) -> int:
@@ -299,6 +303,7 @@ def load_sequences(
                     seed=meta.get("seed"),
                     images=np.asarray(episode.observations[image_key], dtype=np.uint8),
                     joints=np.asarray(episode.observations[joint_key], dtype=np.float32),
+                    actions=np.asarray(episode.actions, dtype=np.float32),
                     metadata=meta,
                 )
             )
