@@ -478,3 +478,18 @@ def test_cli_demos_writes_json_and_resumes(tmp_path, capsys, monkeypatch):
     assert "1 episodes (0 added, resumed from 1)" in capsys.readouterr().out
     assert main([*argv[:-2], "--max-steps", "2"]) == 2
     assert "other settings" in capsys.readouterr().err
+
+
+def test_signals_are_held_until_an_append_is_written():
+    import os
+    import signal
+
+    from dpl_aug_env.data.store import deferred_signals
+
+    reached = []
+    with pytest.raises(KeyboardInterrupt):
+        with deferred_signals():
+            os.kill(os.getpid(), signal.SIGINT)
+            reached.append("after the signal")
+    assert reached == ["after the signal"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -92,6 +92,12 @@ def test_2x_episode_metadata(mpc_2x):
     assert meta["motion_metrics"]["duration_s"] == pytest.approx(0.8)
     assert meta["motion_metrics_dense"]["duration_s"] == pytest.approx(159 * 0.005)
     assert len(meta["motion_metrics"]["per_joint"]["mean_abs_jerk"]) == 8
+    env = open_dataset("dpl_aug_env/aug-2x-v0", root).recover_environment()  # the wrapper too
+    try:
+        assert isinstance(env, SpeedSmoothingWrapper) and env.speed == 2.0
+        assert env.smoother_name == "mpc"
+    finally:
+        env.close()
 
 
 def test_3x_keeps_every_third_frame_despite_fractional_tick_counts(tmp_path):
