@@ -493,3 +493,12 @@ def test_signals_are_held_until_an_append_is_written():
             reached.append("after the signal")
     assert reached == ["after the signal"]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_file_that_is_no_checkpoint_fails_before_a_dataset_is_created(tmp_path):
+    pytest.importorskip("torch")
+    bogus = tmp_path / "notes.pt"
+    bogus.write_text("not a checkpoint")
+    with pytest.raises(ValueError):
+        collect(str(bogus), "dpl_aug_env/bogus-v0", root=tmp_path / "data", episodes=1, **SHORT)
+    assert not (tmp_path / "data").exists()

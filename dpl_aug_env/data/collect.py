@@ -154,7 +154,8 @@ class CollectionConfig:
     smoother_options : dict
         Passed to the wrapper (e.g. ``{"solver": "daqp"}``); JSON-ready.
     preview : int
-        Waypoints per action; ``> 1`` needs a policy with ``reference(obs, horizon)``.
+        Waypoints per action; ``> 1`` needs a policy with ``reference(obs, horizon)`` (the next
+        waypoints, without advancing) and ``act(obs)`` (which advances and gives the first).
     dataset_period : float
         Period of the dataset [s].
     keep : {"success", "all"}
@@ -846,8 +847,10 @@ def collect(
     Raises
     ------
     ValueError
-        Bad settings (:class:`~dpl_aug_env.data.store.DatasetError` for dataset problems).
-        Exceptions of the policy or env propagate; finished episodes stay in the dataset.
+        Bad settings, policies or checkpoints (checked before anything is written; the policy
+        is built once up front), and :class:`~dpl_aug_env.data.store.DatasetError` for dataset
+        problems. Exceptions of the policy or env during a rollout propagate; finished episodes
+        stay in the dataset and a rerun resumes.
     """
     import dpl_aug_env
 
@@ -896,6 +899,9 @@ def collect(
             "control_period": base.config.control_period,
             "requirements": _requirements(),
         }
+        # Build the policy once before anything is written: a bad checkpoint or factory fails
+        # here, not after the dataset was created.
+        build_policy(config.policy, env, config.first_seed)
         writer = DatasetWriter(
             root_path,
             dataset_id,
