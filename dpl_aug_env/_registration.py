@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-ENV_IDS = ("dpl_aug_env/GarmentPickPlace-v0",)
+ENV_IDS = ("dpl_aug_env/GarmentPickPlace-v0", "dpl_aug_env/GarmentPickPlaceSmooth-v0")
 """Every environment id this package registers."""
 
 
@@ -20,4 +20,12 @@ def register_envs() -> None:
             id="dpl_aug_env/GarmentPickPlace-v0",
             entry_point="dpl_aug_env.envs.garment_pick_place:GarmentPickPlaceEnv",
             max_episode_steps=400,
+        )
+    if "dpl_aug_env/GarmentPickPlaceSmooth-v0" not in registry:
+        # The same task played at a speed multiplier through a smoother (MPC by default).
+        gym.register(
+            id="dpl_aug_env/GarmentPickPlaceSmooth-v0",
+            entry_point="dpl_aug_env.wrappers.speed_smoothing:make_smoothed_env",
+            max_episode_steps=400,
+            kwargs={"speed": 2.0, "smoother": "mpc"},
         )

@@ -238,3 +238,24 @@ def test_step_before_reset_raises():
     with pytest.raises(RuntimeError, match="reset"):
         wrapper.step(np.zeros(9, dtype=np.float32))
     env.close()
+
+
+def test_registered_smooth_env_passes_gymnasium_checks():
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(
+        "dpl_aug_env/GarmentPickPlaceSmooth-v0",
+        speed=1.5,
+        smoother="linear",
+        obs_mode="state",
+        max_episode_steps=3,
+    )
+    inner = env
+    while not isinstance(inner, SpeedSmoothingWrapper):
+        inner = inner.env
+    assert inner.speed == 1.5 and inner.smoother_name == "linear"
+    check_env(inner, skip_render_check=True)
+    env.reset(seed=0)
+    flags = [env.step(env.action_space.sample())[3] for _ in range(3)]
+    assert flags == [False, False, True]  # gym.make's TimeLimit counts the wrapper's steps
+    env.close()

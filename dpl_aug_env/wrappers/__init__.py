@@ -10,7 +10,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from dpl_aug_env.wrappers.speed_smoothing import SPEED_RANGE, TICK_LOG_KEYS, SpeedSmoothingWrapper
+from dpl_aug_env.wrappers.speed_smoothing import (
+    SPEED_RANGE,
+    TICK_LOG_KEYS,
+    SpeedSmoothingWrapper,
+    make_smoothed_env,
+)
 
 
 def stack_tick_logs(logs: Sequence[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
@@ -40,4 +45,10 @@ def stack_tick_logs(logs: Sequence[dict[str, np.ndarray]]) -> dict[str, np.ndarr
     return {key: np.concatenate([log[key] for log in logs]) for key in TICK_LOG_KEYS}
 
 
-__all__ = ["SPEED_RANGE", "TICK_LOG_KEYS", "SpeedSmoothingWrapper", "stack_tick_logs"]
+__all__ = [
+    "SPEED_RANGE",
+    "TICK_LOG_KEYS",
+    "SpeedSmoothingWrapper",
+    "make_smoothed_env",
+    "stack_tick_logs",
+]

@@ -39,7 +39,7 @@ TICK_LOG_KEYS = (
     "setpoint_acceleration",
     "gripper_opening",
     "gripper_target",
-    "solve_time",
+    "qp_sent",
     "fallback",
 )
 """Keys of ``info["ticks"]``, the dense per-tick log of one step."""
@@ -115,9 +115,12 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     :data:`TICK_LOG_KEYS`): ``time`` (n,) [s] simulated time after the tick; measured
     ``position`` (n, 8) [rad] and ``velocity`` (n, 8) [rad/s]; the ``setpoint_position``,
     ``setpoint_velocity``, ``setpoint_acceleration`` (n, 8) sent; ``gripper_opening`` (n,) [m]
-    measured and ``gripper_target`` (n,) [m]; the smoother's ``solve_time`` (n,) [s] and
-    ``fallback`` (n,) bool. On the last step of an episode (terminated or truncated)
-    ``info["smoother_stats"]`` holds :meth:`Smoother.stats_summary`.
+    measured and ``gripper_target`` (n,) [m]; whether the smoother sent a QP (``qp_sent``) and
+    fell back (``fallback``), (n,) bool. The log is deterministic (no wall-clock times), so
+    seeded runs give identical logs; the smoother's per-tick solve times are in
+    ``wrapper.smoother.stats``. On the last step of an episode (terminated, or truncated by the
+    time limit the wrapper sees) ``info["smoother_stats"]`` holds
+    :meth:`Smoother.stats_summary`, wall-clock figures included.
 
     A failed QP solve is replaced by the smoother's fallback (counted in the statistics) and the
     episode goes on. :meth:`reset` clears every state: the smoother (warm start included) restarts
@@ -254,7 +257,7 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 log["setpoint_acceleration"][k] = setpoint.acceleration
                 log["gripper_opening"][k] = base.gripper_opening
                 log["gripper_target"][k] = base.gripper_target
-                log["solve_time"][k] = stats.solve_time
+                log["qp_sent"][k] = stats.qp_sent
                 log["fallback"][k] = stats.fallback
         obs, reward, terminated, truncated, info = base.finish_step()
         if self.max_episode_steps is not None and self._steps >= self.max_episode_steps:
@@ -308,6 +311,35 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             "setpoint_acceleration": np.empty(joints),
             "gripper_opening": np.empty(n),
             "gripper_target": np.empty(n),
-            "solve_time": np.empty(n),
+            "qp_sent": np.zeros(n, dtype=bool),
             "fallback": np.zeros(n, dtype=bool),
         }
+
+
+def make_smoothed_env(
+    speed: float = 2.0,
+    smoother: str = "mpc",
+    preview: int = 1,
+    smoother_options: Mapping[str, Any] | None = None,
+    **env_kwargs: Any,
+) -> SpeedSmoothingWrapper:
+    """Build a ``GarmentPickPlaceEnv`` wrapped in a :class:`SpeedSmoothingWrapper`.
+
+    The entry point of ``dpl_aug_env/GarmentPickPlaceSmooth-v0``, so that
+    ``gym.make("dpl_aug_env/GarmentPickPlaceSmooth-v0", speed=2.0, smoother="mpc")`` gives the
+    sped-up, smoothed task (``gym.make`` adds the time limit around it, in wrapper steps).
+
+    Parameters
+    ----------
+    speed, smoother, preview
+        See :class:`SpeedSmoothingWrapper`.
+    smoother_options : mapping, optional
+        Smoother options (e.g. ``{"solver": "osqp", "R1": 1.0}``).
+    **env_kwargs
+        Passed to :class:`~dpl_aug_env.envs.GarmentPickPlaceEnv` (``obs_mode``, ``image_size``,
+        ``render_mode``, ...).
+    """
+    env = GarmentPickPlaceEnv(**env_kwargs)
+    return SpeedSmoothingWrapper(
+        env, speed=speed, smoother=smoother, preview=preview, **dict(smoother_options or {})
+    )
