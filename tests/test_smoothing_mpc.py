@@ -290,7 +290,9 @@ def test_tracks_a_feasible_reference_with_small_error():
     traj = run_stream(s, waypoints, 0.05)
     at_waypoints = traj[9::10, 0][: len(waypoints) - 1]
     err = np.abs(at_waypoints - waypoints[1:])
-    assert err[5:-3].max() < 5e-3  # the last waypoints have no preview left
+    # The start transient settles within a few waypoints; the last have no preview left.
+    assert err[5:-3].max() < 1e-2
+    assert np.median(err[5:-3]) < 1e-3
     assert s.stats_summary()["fallbacks"] == 0
 
 

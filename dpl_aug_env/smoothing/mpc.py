@@ -108,12 +108,12 @@ DEFAULT_SOLVER_OPTIONS: dict[str, dict[str, Any]] = {
     "clarabel": {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9},
 }
 
-#: Default weights (see :class:`MPCSmoother`), chosen on the benchmark's jerky 10 Hz stream
-#: played at 2x (docs/smoothing.md, "Tuning"): about 2 mrad mean error at the waypoints.
+#: Default weights (see :class:`MPCSmoother`), tuned in closed loop on the scripted
+#: demonstrator at 2x (``benchmarks/tune_mpc_weights.py``; docs/smoothing.md, "Tuning").
 DEFAULT_WEIGHTS: dict[str, Any] = {
-    "S": (1e4, 1.0),
-    "Q": (1e4, 1.0),
-    "R1": 1e-1,
+    "S": (3e3, 1.0),
+    "Q": (3e3, 1.0),
+    "R1": 3.0,
     "R2": 1e-4,
 }
 
