@@ -26,6 +26,7 @@ episodes, task time over the successful ones.
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -136,8 +137,9 @@ def run_episode_motion(
     wrapper : SpeedSmoothingWrapper
         Over a ``GarmentPickPlace`` env; its ``preview`` sets how many waypoints each step takes.
     policy
-        Has ``reset(seed=...)`` or ``reset()``, ``act(obs)``; optionally ``reference(obs, P)``
-        (needed for ``preview > 1``) and ``done`` (the end of its plan).
+        Has ``reset(seed=...)`` or ``reset()``, ``act(obs)``; for ``preview = P > 1``,
+        ``reference(obs, P, advance=True)`` (the next P waypoints, moving on by one step);
+        optionally ``done`` (the end of its plan).
     seed : int
         Seed of the env's reset and the policy's reset.
     max_steps : int, optional
@@ -152,9 +154,9 @@ def run_episode_motion(
     """
     limit = max_steps or wrapper.max_episode_steps or 400
     obs, _ = wrapper.reset(seed=seed)
-    try:
+    if "seed" in inspect.signature(policy.reset).parameters:
         policy.reset(seed=seed)
-    except TypeError:
+    else:
         policy.reset()
     start = wrapper.base_env.setpoint[0]
     preview = wrapper.preview
@@ -166,10 +168,8 @@ def run_episode_motion(
     has_plan = hasattr(policy, "done")
     for steps in range(1, limit + 1):
         if preview > 1:
-            chunk = np.asarray(policy.reference(obs, preview), dtype=np.float64)
-            chunk[0] = policy.act(obs)
-            action = chunk
-            waypoints.append(chunk[0, :N_ARM_JOINTS])
+            action = np.asarray(policy.reference(obs, preview, advance=True), dtype=np.float64)
+            waypoints.append(action[0, :N_ARM_JOINTS])
         else:
             action = policy.act(obs)
             waypoints.append(np.asarray(action, dtype=np.float64)[:N_ARM_JOINTS])
@@ -215,6 +215,7 @@ def run_condition(
     keep_log_for: int | None = None,
     on_episode: Callable[[], None] | None = None,
     env_kwargs: dict[str, Any] | None = None,
+    max_steps: int | None = None,
 ) -> dict[str, Any]:
     """Run one condition on ``seeds``; return its row (JSON-ready) and, optionally, one log.
 
@@ -234,6 +235,8 @@ def run_condition(
         Called after each episode (progress).
     env_kwargs : dict, optional
         Passed to ``gym.make`` (``obs_mode`` defaults to ``"state"``).
+    max_steps : int, optional
+        Step limit per episode (default: the env's time limit).
     """
     env = gym.make(ENV_ID, **{"obs_mode": "state", **(env_kwargs or {})})
     wrapper = SpeedSmoothingWrapper(
@@ -249,7 +252,7 @@ def run_condition(
     try:
         for seed in seeds:
             policy = make_policy(env, seed)
-            outcome = run_episode_motion(wrapper, policy, seed)
+            outcome = run_episode_motion(wrapper, policy, seed, max_steps=max_steps)
             log = outcome["log"]
             joints = condition.metric_joints
             main = motion_metrics(
@@ -404,13 +407,15 @@ def run_table1(
     """
     from tqdm import tqdm
 
-    from dpl_aug_env.evaluation import POLICIES
+    from dpl_aug_env.evaluation import PIXEL_POLICIES, POLICIES
     from dpl_aug_env.evaluation import make_policy as make_named_policy
 
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be an int >= 1, got {episodes!r}")
     if policy not in POLICIES:
         raise ValueError(f"unknown policy {policy!r}; known policies: {', '.join(POLICIES)}")
+    if policy in PIXEL_POLICIES:
+        env_kwargs = {**(env_kwargs or {}), "obs_mode": "pixels"}
     conditions = list(conditions) if conditions is not None else default_conditions()
     seeds = list(range(first_seed, first_seed + episodes))
     bar = tqdm(total=len(conditions) * episodes, desc="table1", unit="ep", disable=not progress)

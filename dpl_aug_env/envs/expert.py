@@ -271,18 +271,21 @@ class ScriptedDemonstrator:
         self._index += 1
         return row.astype(np.float32)
 
-    def reference(self, observation=None, horizon: int = 1) -> np.ndarray:
-        """Return the next ``horizon`` targets, shape (horizon, 9), float32, without advancing.
+    def reference(self, observation=None, horizon: int = 1, *, advance: bool = False) -> np.ndarray:
+        """Return the next ``horizon`` targets, shape (horizon, 9), float32.
 
         Row 0 is what :meth:`act` returns next; past the plan's end the last target repeats.
         This is the preview a :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper` with
-        ``preview=horizon`` takes as its action.
+        ``preview=horizon`` takes as its action. ``advance=True`` also moves on by one step, as
+        :meth:`act` does; by default the plan's position is unchanged.
         """
         if len(self._plan) == 0:
             raise RuntimeError("call reset() after env.reset() before reference()")
         if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
             raise ValueError(f"horizon must be an int >= 1, got {horizon!r}")
         rows = np.minimum(np.arange(self._index, self._index + horizon), len(self._plan) - 1)
+        if advance:
+            self._index += 1
         return self._plan[rows].astype(np.float32)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):

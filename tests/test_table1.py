@@ -1,0 +1,118 @@
+"""The Table I protocol on short real rollouts, and the table1 command's arguments."""
+
+import math
+
+import numpy as np
+import pytest
+
+from dpl_aug_env.cli import main
+from dpl_aug_env.envs.garment_pick_place import HOME_POSTURE
+from dpl_aug_env.table1 import Condition, format_table1, reductions, run_condition
+
+
+class SwingPlan:
+    """A short plan of 10 Hz waypoints: a swing of the shoulder and elbow and back.
+
+    Small enough that at 2x no velocity or acceleration limit binds (the MPC's bounded, QP
+    ticks would otherwise switch its acceleration from bound to bound).
+    """
+
+    def __init__(self, env, seed):
+        t = np.linspace(0.0, 1.0, 16)
+        plan = np.tile(np.append(HOME_POSTURE, 0.09), (16, 1))
+        plan[:, 0] += 0.2 * np.sin(np.pi * t)
+        plan[:, 3] -= 0.16 * np.sin(np.pi * t)
+        self.plan = plan.astype(np.float32)
+        self.index = 0
+
+    def reset(self):
+        """Start the plan again."""
+        self.index = 0
+
+    @property
+    def done(self):
+        """Whether the plan has been played."""
+        return self.index >= len(self.plan)
+
+    def act(self, obs):
+        """Return the next waypoint and move on."""
+        row = self.plan[min(self.index, len(self.plan) - 1)]
+        self.index += 1
+        return row
+
+    def reference(self, obs, horizon, advance=False):
+        """Return the next ``horizon`` waypoints."""
+        rows = np.minimum(np.arange(self.index, self.index + horizon), len(self.plan) - 1)
+        if advance:
+            self.index += 1
+        return self.plan[rows]
+
+
+@pytest.fixture(scope="module")
+def rows():
+    out = []
+    for condition in (
+        Condition("linear", 2.0),
+        Condition("mpc", 2.0),
+        Condition("mpc", 2.0, mpc_joints=(0, 1, 2, 3, 4)),
+    ):
+        result = run_condition(
+            condition, [0, 1], SwingPlan, preview=3, keep_log_for=0, max_steps=20
+        )
+        out.append(result)
+    return out
+
+
+def test_rows_hold_the_documented_fields(rows):
+    row = rows[1]["row"]
+    for key in (
+        "smoother",
+        "speed",
+        "mpc_joints",
+        "mean_abs_vel",
+        "mean_abs_acc",
+        "mean_abs_jerk",
+        "success_rate",
+        "mean_task_time_s",
+        "tracking_rmse",
+    ):
+        assert key in row
+    assert row["smoother"] == "mpc" and row["speed"] == 2.0 and row["episodes"] == 2
+    assert row["success_rate"] == 0.0 and math.isnan(row["mean_task_time_s"])
+    assert rows[2]["row"]["mpc_joints"] == [0, 1, 2, 3, 4]
+    assert rows[2]["row"]["metric_joints"] == [0, 1, 2, 3, 4]
+
+
+def test_every_condition_measures_the_same_window(rows):
+    for result in rows:
+        log = result["trace"]["log"]
+        # 16 waypoints at 2x: 16 x 50 ms = 0.8 s = 160 ticks of 5 ms.
+        assert log["position"].shape == (160, 8)
+        assert result["row"]["per_episode"][0]["window_steps"] == 16
+        np.testing.assert_allclose(log["time"][-1] - log["time"][0], 159 * 0.005)
+
+
+def test_mpc_is_smoother_than_linear_on_a_swing(rows):
+    table = reductions([r["row"] for r in rows], 2.0)
+    assert set(table) == {"mpc 2x", "mpc[0-4] 2x"}
+    assert table["mpc 2x"]["jerk"] < -0.3
+    assert table["mpc 2x"]["acc"] < 0.0
+    assert rows[1]["row"]["per_episode"][0]["qp_fraction"] == 0.0
+    text = format_table1({"conditions": [r["row"] for r in rows], "reductions": {"2x": table}})
+    assert "| mpc[0-4] 2x | 0-4 |" in text
+    assert "mpc 2x vs linear 2x" in text
+
+
+def test_reference_is_the_waypoints_linear_interpolation(rows):
+    trace = rows[0]["trace"]
+    # Linear interpolation tracks its own reference exactly in the setpoints.
+    np.testing.assert_allclose(
+        trace["log"]["setpoint_position"][:, [0, 3]], trace["reference"][:, [0, 3]], atol=1e-9
+    )
+
+
+def test_table1_rejects_bad_arguments(capsys):
+    assert main(["table1", "--smoothers", "spline", "--episodes", "1"]) == 2
+    assert "unknown smoothers" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["table1", "--speeds", "0"])
