@@ -125,6 +125,18 @@ def test_sequence_pass_equals_step_by_step_unrolling():
     torch.testing.assert_close(step_state[0], state[0], rtol=1e-5, atol=1e-5)
 
 
+def test_sequence_pass_can_decode_a_subset_of_steps():
+    torch.manual_seed(2)
+    model = SARNN(TINY)
+    images, joints = torch.rand(1, 6, 3, 16, 16), torch.rand(1, 6, 3)
+    full = model.forward_sequence(images, joints)[0]
+    steps = torch.tensor([1, 4])
+    subset = model.forward_sequence(images, joints, decode_images=steps)[0]
+    assert subset.shape == (1, 2, 3, 16, 16)
+    torch.testing.assert_close(subset, full[:, steps], rtol=1e-5, atol=1e-6)
+    assert model.forward_sequence(images, joints, decode_images=False)[0] is None
+
+
 def test_image_decoder_is_the_reference_transposed_convolution():
     conv = SARNN(TINY).im_decoder[0]
     x = torch.rand(2, 3, 10, 10)
@@ -212,6 +224,18 @@ def test_training_reduces_the_loss_on_a_tiny_dataset(tmp_path):
     assert ckpt.metadata["targets"] == "targets"
     assert ckpt.metadata["best_epoch"] == result.best_epoch
     assert len(ckpt.metadata["history"]["train_loss"]) == 25
+
+
+def test_training_with_a_subsampled_image_loss_reduces_the_loss():
+    eps = synthetic_episodes(4)
+    config = TrainConfig(
+        epochs=20, batch_size=2, lr=1e-2, lr_final=3e-3, threads=1, joint_noise=0.0,
+        image_augmentation=None, val_fraction=0.0, image_loss_fraction=0.3,
+    )  # fmt: skip
+    result = train_sarnn(eps, config, model_config=TINY, progress=False, plot=False)
+    assert result.history["train_loss"][-1] < 0.5 * result.history["train_loss"][0]
+    with pytest.raises(ValueError, match="image_loss_fraction"):
+        TrainConfig(image_loss_fraction=0.0)
 
 
 def test_training_is_bit_identical_under_a_seed():

@@ -96,3 +96,12 @@ def test_make_policy_knows_sarnn(tmp_path):
     policy.reset()
     action = policy.act({"pixels": np.zeros((16, 16, 3), np.uint8), "agent_pos": np.zeros(9)})
     assert action.shape == (9,)
+
+
+@pytest.mark.benchmark
+def test_fast_path_is_at_least_twice_plain_eager():
+    from dpl_aug_env.policies.benchmark import run_policy_benchmark
+
+    result = run_policy_benchmark(repeats=200, threads=1)
+    assert result["act_speedup"] >= 2.0
+    assert result["reference_speedup"] >= 2.0

@@ -332,7 +332,7 @@ class SARNN(nn.Module):
         images: torch.Tensor,
         joints: torch.Tensor,
         state: LSTMState | None = None,
-        decode_images: bool = True,
+        decode_images: bool | torch.Tensor = True,
     ) -> tuple[torch.Tensor | None, torch.Tensor, torch.Tensor, torch.Tensor, LSTMState]:
         """Unroll over whole sequences with teacher forcing (inputs given at every step).
 
@@ -344,13 +344,15 @@ class SARNN(nn.Module):
             (B, T, J) normalised.
         state : tuple of torch.Tensor, optional
             Initial LSTM state (zeros if omitted).
-        decode_images : bool
-            Also run the image encoder and decoder (skip them when no image loss is needed).
+        decode_images : bool or torch.Tensor
+            Also run the image encoder and decoder (False: skip them); a 1-d tensor of step
+            indices runs them for those steps only (e.g. a random subset for the image loss).
 
         Returns
         -------
         y_image : torch.Tensor or None
-            (B, T, 3, H, W): step t's prediction of frame t + 1 (None without ``decode_images``).
+            (B, T, 3, H, W): step t's prediction of frame t + 1; (B, S, 3, H, W) for S selected
+            steps; None with ``decode_images=False``.
         y_joint : torch.Tensor
             (B, T, J): step t's prediction of the joints at t + 1.
         enc_pts, dec_pts : torch.Tensor
@@ -374,7 +376,15 @@ class SARNN(nn.Module):
         y_joint = self.joint_decoder(hidden)
         dec_pts = self.point_decoder(hidden).view(b, t, self.config.k_dim, 2)
         y_image = None
-        if decode_images:
+        if isinstance(decode_images, torch.Tensor):
+            steps = decode_images.to(torch.long)
+            chosen = images[:, steps].reshape(-1, *images.shape[2:])
+            features = self.encode_features(chosen)
+            y_image = self.decode_image(
+                features, dec_pts[:, steps].reshape(-1, self.config.k_dim, 2)
+            )
+            y_image = y_image.view(b, len(steps), *y_image.shape[1:])
+        elif decode_images:
             features = self.encode_features(flat)
             y_image = self.decode_image(features, dec_pts.reshape(b * t, -1, 2))
             y_image = y_image.view(b, t, *y_image.shape[1:])

@@ -116,6 +116,11 @@ class TrainConfig:
         ``point_weight``; None: a quarter of ``epochs`` (fresh training) or 0 (``init``).
     joint_noise : float
         Standard deviation of the Gaussian noise on the input joints (normalised units).
+    image_loss_fraction : float
+        Share of each episode's steps, drawn at random per episode and epoch, on which the
+        image encoder and decoder run for the image loss (an unbiased estimate of the full image
+        loss at a fraction of its cost; 1: every step, as the reference). The LSTM, the joint
+        and the point losses always cover every step.
     image_augmentation : ImageAugmentation or None
         Colour jitter, erasing and noise on the input images; None: none.
     val_fraction : float
@@ -146,6 +151,7 @@ class TrainConfig:
     point_weight: float = 0.1
     point_ramp_epochs: int | None = None
     joint_noise: float = 0.1
+    image_loss_fraction: float = 1.0
     image_augmentation: ImageAugmentation | None = field(default_factory=ImageAugmentation)
     val_fraction: float = 0.2
     val_every: int = 1
@@ -163,6 +169,10 @@ class TrainConfig:
                 raise ValueError(f"{name} must be an int >= 1, got {value!r}")
         if self.targets not in TARGET_MODES:
             raise ValueError(f"targets must be one of {TARGET_MODES}, got {self.targets!r}")
+        if not 0.0 < self.image_loss_fraction <= 1.0:
+            raise ValueError(
+                f"image_loss_fraction must be in (0, 1], got {self.image_loss_fraction}"
+            )
         if not 0.0 <= self.val_fraction < 1.0:
             raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
         for name in ("lr", "lr_final"):
@@ -296,14 +306,30 @@ def _prepare(
     return out
 
 
+def _n_image_steps(steps: int, fraction: float) -> int:
+    return steps if fraction >= 1.0 else max(1, math.ceil(fraction * steps))
+
+
+def _image_steps(steps: int, fraction: float, generator: torch.Generator | None) -> torch.Tensor:
+    """Return the steps whose image loss is computed: all, or a random ``fraction`` (sorted)."""
+    if generator is None or fraction >= 1.0:
+        return torch.arange(steps)
+    n = _n_image_steps(steps, fraction)
+    return torch.randperm(steps, generator=generator)[:n].sort().values
+
+
 def _episode_losses(
     model: SARNN,
     ep: _Prepared,
     joint_noise: float,
     augmentation: ImageAugmentation | None,
     generator: torch.Generator | None,
+    image_fraction: float = 1.0,
 ) -> dict[str, torch.Tensor]:
-    """Return the summed squared errors of one episode: ``image``, ``joint``, ``point``."""
+    """Return the summed squared errors of one episode: ``image``, ``joint``, ``point``.
+
+    ``image`` sums over the steps :func:`_image_steps` chose (all without a generator).
+    """
     clean = ep.images.to(torch.float32).mul_(1.0 / 255.0)
     images, joints = clean, ep.joints
     if generator is not None:
@@ -312,20 +338,24 @@ def _episode_losses(
         if joint_noise > 0:
             noise = torch.randn(joints.shape, generator=generator, dtype=joints.dtype)
             joints = joints + joint_noise * noise
-    y_image, y_joint, enc_pts, dec_pts, _ = model.forward_sequence(images[None], joints[None])
+    steps = _image_steps(len(clean) - 1, image_fraction, generator)
+    y_image, y_joint, enc_pts, dec_pts, _ = model.forward_sequence(
+        images[None], joints[None], decode_images=steps
+    )
     assert y_image is not None
     return {
-        "image": (y_image[0, :-1] - clean[1:]).pow(2).sum(),
+        "image": (y_image[0] - clean[steps + 1]).pow(2).sum(),
         "joint": (y_joint[0, :-1] - ep.targets).pow(2).sum(),
         "point": (dec_pts[0, :-1] - enc_pts[0, 1:]).pow(2).sum(),
     }
 
 
-def _element_counts(ep: _Prepared, model: SARNN) -> dict[str, int]:
+def _element_counts(ep: _Prepared, model: SARNN, image_steps: int | None = None) -> dict[str, int]:
     steps = len(ep.joints) - 1
     cfg = model.config
     return {
-        "image": steps * int(np.prod(ep.images.shape[1:])),
+        "image": (steps if image_steps is None else image_steps)
+        * int(np.prod(ep.images.shape[1:])),
         "joint": steps * cfg.joint_dim,
         "point": steps * cfg.k_dim * 2,
     }
@@ -606,18 +636,20 @@ def _train_epoch(
     order = rng.permutation(len(data))
     sums = {"image": 0.0, "joint": 0.0, "point": 0.0}
     counts = {"image": 0, "joint": 0, "point": 0}
+    fraction = config.image_loss_fraction
     for first in range(0, len(order), config.batch_size):
         batch = [data[i] for i in order[first : first + config.batch_size]]
         batch_counts = {k: 0 for k in sums}
         for ep in batch:
-            for key, n in _element_counts(ep, model).items():
+            image_steps = _n_image_steps(len(ep.joints) - 1, fraction)
+            for key, n in _element_counts(ep, model, image_steps).items():
                 batch_counts[key] += n
         optimizer.zero_grad(set_to_none=True)
         for ep in batch:
             losses = _episode_losses(
-                model, ep, config.joint_noise, config.image_augmentation, generator
+                model, ep, config.joint_noise, config.image_augmentation, generator, fraction
             )
-            total = sum(weights[k] * losses[k] / batch_counts[k] for k in losses)
+            total = sum(weights[k] * losses[k] / batch_counts[k] for k in sums)
             total.backward()
             for key in sums:
                 sums[key] += float(losses[key].detach())
