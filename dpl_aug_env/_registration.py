@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-ENV_IDS = ("dpl_aug_env/GarmentPickPlace-v0", "dpl_aug_env/GarmentPickPlaceSmooth-v0")
+ENV_IDS = (
+    "dpl_aug_env/GarmentPickPlace-v0",
+    "dpl_aug_env/GarmentPickPlaceSmooth-v0",
+    "dpl_aug_env/GarmentReachGrasp-v0",
+)
 """Every environment id this package registers."""
 
 
@@ -28,4 +32,12 @@ def register_envs() -> None:
             entry_point="dpl_aug_env.wrappers.speed_smoothing:make_smoothed_env",
             max_episode_steps=400,
             kwargs={"speed": 2.0, "smoother": "mpc"},
+        )
+    if "dpl_aug_env/GarmentReachGrasp-v0" not in registry:
+        # The easier RL variant: pinch a garment hanging on a rail, 4-D Cartesian action in
+        # [-1, 1], 5 s episodes; smoother="mpc" puts the MPC between the agent and the servo.
+        gym.register(
+            id="dpl_aug_env/GarmentReachGrasp-v0",
+            entry_point="dpl_aug_env.rl.envs:make_reach_grasp_env",
+            max_episode_steps=50,
         )

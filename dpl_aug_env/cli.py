@@ -303,6 +303,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_subcommands(sub)  # train, attention
     add_bench_subcommands(bench_sub)  # bench policy
+    from dpl_aug_env.rl.commands import add_subcommands as add_rl_subcommands
+
+    add_rl_subcommands(sub)  # rl train, rl evaluate, rl study
     return parser
 
 

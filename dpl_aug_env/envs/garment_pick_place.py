@@ -257,7 +257,7 @@ class GarmentPickPlaceEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": round(1.0 / config.policy_period)}
 
         framebuffer = tuple(map(max, config.image_size, config.render_size))
-        self.model = scene.build_model(config.garment, config.physics_timestep, framebuffer)
+        self.model = self._build_model(framebuffer)
         self.data = mujoco.MjData(self.model)
         self._index_model()
 
@@ -297,6 +297,10 @@ class GarmentPickPlaceEnv(gym.Env):
         self._gripper_target = GRIPPER_OPENING_RANGE[1]
 
     # ------------------------------------------------------------------ model indices
+    def _build_model(self, framebuffer: tuple[int, int]) -> mujoco.MjModel:
+        """Compile the scene (a hook: variants of the task add their own geoms here)."""
+        return scene.build_model(self.config.garment, self.config.physics_timestep, framebuffer)
+
     def _index_model(self) -> None:
         m = self.model
 

@@ -7,6 +7,7 @@ The static scene and the robot are MJCF files in ``dpl_aug_env/assets``; the gar
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -92,7 +93,10 @@ GARMENT_SPAWN_POS = (0.58, DRUM_AXIS_Y, 0.72)
 
 
 def scene_xml(
-    garment: GarmentConfig, timestep: float, framebuffer: tuple[int, int] = (480, 640)
+    garment: GarmentConfig,
+    timestep: float,
+    framebuffer: tuple[int, int] = (480, 640),
+    extra_geoms: Sequence[Mapping[str, str]] = (),
 ) -> str:
     """Return the MJCF text of the whole scene with the garment.
 
@@ -104,6 +108,10 @@ def scene_xml(
         Physics timestep [s].
     framebuffer : tuple of int
         Smallest offscreen framebuffer (height, width) [px] the renderers need.
+    extra_geoms : sequence of mapping
+        MJCF attributes of static ``<geom>`` elements added to the world body before the
+        garment (e.g. the rail of :mod:`dpl_aug_env.envs.reach_grasp`); none by default, which
+        leaves the scene exactly as in ``scene.xml``.
 
     Returns
     -------
@@ -120,6 +128,8 @@ def scene_xml(
     offscreen.set("offwidth", str(max(640, framebuffer[1])))
     worldbody = root.find("worldbody")
     assert worldbody is not None
+    for attributes in extra_geoms:
+        ET.SubElement(worldbody, "geom", dict(attributes))
     spacing = f"{garment.spacing:.6f}"
     flex = ET.SubElement(
         worldbody,
@@ -156,6 +166,7 @@ def build_model(
     garment: GarmentConfig | None = None,
     timestep: float = 0.0025,
     framebuffer: tuple[int, int] = (480, 640),
+    extra_geoms: Sequence[Mapping[str, str]] = (),
 ) -> mujoco.MjModel:
     """Compile the scene with the given garment.
 
@@ -167,6 +178,8 @@ def build_model(
         Physics timestep [s].
     framebuffer : tuple of int
         Smallest offscreen framebuffer (height, width) [px].
+    extra_geoms : sequence of mapping
+        Static geoms to add; see :func:`scene_xml`.
 
     Returns
     -------
@@ -175,5 +188,5 @@ def build_model(
     """
     garment = garment or GarmentConfig()
     assets = {ROBOT_FILE.name: ROBOT_FILE.read_bytes()}
-    xml = scene_xml(garment, timestep, framebuffer)
+    xml = scene_xml(garment, timestep, framebuffer, extra_geoms)
     return mujoco.MjModel.from_xml_string(xml, assets=assets)

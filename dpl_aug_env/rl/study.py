@@ -1,0 +1,194 @@
+"""The RL baseline study: train runs, evaluate them with and without MPC, plot, report.
+
+A *run* is ``algo:smoother`` (``ppo:none``, ``ppo:mpc``, ``sac:none``, ``sac:mpc``): the algorithm
+and the smoother between the agent's actions and the servo during training. Every trained agent
+and a random policy are evaluated on the same held-out seeds under two execution conditions,
+``linear`` (the env's own linear interpolation: without MPC) and ``mpc``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from dpl_aug_env.rl.train import (
+    ALGOS,
+    agent_policy,
+    evaluate_policy_motion,
+    load_agent,
+    plot_learning_curves,
+    summary_table,
+    train,
+)
+
+
+def parse_run(text: str) -> tuple[str, str | None]:
+    """``"ppo:mpc"`` -> ``("ppo", "mpc")``; ``"sac:none"`` -> ``("sac", None)``."""
+    algo, _, smoother = text.partition(":")
+    if algo not in ALGOS:
+        raise ValueError(f"run {text!r}: algorithm must be one of {ALGOS}")
+    smoother = smoother or "none"
+    return algo, None if smoother == "none" else smoother
+
+
+def run_name(algo: str, smoother: str | None) -> str:
+    """Folder name of a run, e.g. ``ppo_mpc``."""
+    return f"{algo}_{smoother or 'none'}"
+
+
+def _load(path: Path) -> dict[str, Any]:
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def _machine() -> dict[str, Any]:
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    return {
+        "cpus": os.cpu_count(),
+        "loadavg_1_5_15": list(load),
+        "python": platform.python_version(),
+    }
+
+
+def run_study(
+    runs: Sequence[str] = ("ppo:none", "ppo:mpc"),
+    runs_dir: str | Path = "runs/rl",
+    results_dir: str | Path = "results",
+    budget_min: float = 12.0,
+    total_timesteps: int = 300_000,
+    episodes: int = 30,
+    eval_seed: int = 10_000,
+    seed: int = 0,
+    speed: float = 1.0,
+    train_runs: bool = True,
+    progress_bar: bool = False,
+) -> dict[str, Any]:
+    """Train (or resume, or skip finished) each run, evaluate, plot, write the results.
+
+    Parameters
+    ----------
+    runs : sequence of str
+        ``algo:smoother`` specs, see :func:`parse_run`.
+    runs_dir : str or Path
+        Parent of the runs' folders (models, checkpoints, monitor logs).
+    results_dir : str or Path
+        Where ``rl_study.json`` and ``rl_learning_curves.png`` go.
+    budget_min : float
+        Wall-clock training budget per run and call [min]. A run whose ``train.json`` says it
+        has used the budget (or reached ``total_timesteps``) is not trained again.
+    total_timesteps : int
+        Step limit per run.
+    episodes : int
+        Evaluation episodes per policy and condition.
+    eval_seed : int
+        Seed of the first evaluation episode.
+    seed : int
+        Training seed.
+    speed : float
+        Speed multiplier, in training with a smoother and in evaluation.
+    train_runs : bool
+        False: only evaluate existing models.
+    progress_bar : bool
+        SB3's progress bar while training.
+
+    Returns
+    -------
+    dict
+        ``training`` (per run: steps, wall time), ``evaluation`` (rows of
+        :func:`~dpl_aug_env.rl.train.evaluate_policy_motion` with ``label``), ``table`` (Markdown),
+        ``machine`` (cores, load average at the end).
+    """
+    runs_dir, results_dir = Path(runs_dir), Path(results_dir)
+    results_dir.mkdir(parents=True, exist_ok=True)
+    out_json = results_dir / "rl_study.json"
+    study = _load(out_json)
+    study.setdefault("training", {})
+    study["machine_start"] = _machine()
+    parsed = [parse_run(r) for r in runs]
+    for algo, smoother in parsed:
+        name = run_name(algo, smoother)
+        folder = runs_dir / name
+        meta = _load(folder / "train.json")
+        done = meta and (
+            meta.get("wall_time_s_total", 0.0) >= 0.97 * budget_min * 60
+            or meta.get("timesteps", 0) >= total_timesteps
+        )
+        if train_runs and not done:
+            print(f"[rl] training {name} for up to {budget_min:g} min ...", flush=True)
+            spent = meta.get("wall_time_s_total", 0.0) if meta else 0.0
+            meta = train(
+                algo,
+                smoother,
+                folder,
+                total_timesteps=total_timesteps,
+                time_budget_s=max(1.0, budget_min * 60 - spent),
+                seed=seed,
+                speed=speed,
+                progress_bar=progress_bar,
+            )
+        if not meta:
+            raise ValueError(f"run {name} has no model in {folder}; train it first")
+        meta["loadavg_after"] = list(os.getloadavg())
+        study["training"][name] = meta
+        print(
+            f"[rl] {name}: {meta['timesteps']} steps in {meta['wall_time_s_total'] / 60:.1f} min",
+            flush=True,
+        )
+    rows = []
+    for smoother_eval in ("linear", "mpc"):
+        start = time.perf_counter()
+        row = evaluate_policy_motion(
+            "random", smoother=smoother_eval, speed=speed, episodes=episodes, seed=eval_seed
+        )
+        rows.append({"label": "random", **row})
+        print(
+            f"[rl] random / {smoother_eval}: success {row['success_rate']:.2f} "
+            f"({time.perf_counter() - start:.0f} s)",
+            flush=True,
+        )
+    for algo, smoother in parsed:
+        name = run_name(algo, smoother)
+        label = f"{algo.upper()} trained " + (
+            f"with {smoother}" if smoother else "without smoother"
+        )
+        model = load_agent(runs_dir / name / "last.zip", algo)
+        for smoother_eval in ("linear", "mpc"):
+            row = evaluate_policy_motion(
+                agent_policy(model),
+                smoother=smoother_eval,
+                speed=speed,
+                episodes=episodes,
+                seed=eval_seed,
+            )
+            rows.append({"label": label, "run": name, **row})
+            print(
+                f"[rl] {name} / {smoother_eval}: success {row['success_rate']:.2f}, "
+                f"jerk {row['metrics_all']['mean_abs_jerk']:.1f}",
+                flush=True,
+            )
+    random_linear = rows[0]["success_rate"]
+    plot = plot_learning_curves(
+        {run_name(a, s): runs_dir / run_name(a, s) for a, s in parsed},
+        results_dir / "rl_learning_curves.png",
+        random_success=random_linear,
+    )
+    study["evaluation"] = rows
+    study["table"] = summary_table(rows)
+    study["learning_curves"] = str(plot)
+    study["machine_end"] = _machine()
+    study["settings"] = {
+        "runs": list(runs),
+        "budget_min": budget_min,
+        "total_timesteps": total_timesteps,
+        "episodes": episodes,
+        "eval_seed": eval_seed,
+        "seed": seed,
+        "speed": speed,
+    }
+    out_json.write_text(json.dumps(study, indent=2, default=float))
+    print(study["table"])
+    return study

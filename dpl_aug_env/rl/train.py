@@ -1,0 +1,455 @@
+"""Train stable-baselines3 agents on the reach-and-grasp variant and evaluate them like Table I.
+
+* :func:`train` runs PPO or SAC on state observations, with or without the MPC smoother between
+  the agent's actions and the servo, within a wall-clock budget, checkpointing as it goes (a
+  second call with the same ``out_dir`` resumes from the last checkpoint);
+* :func:`evaluate_policy_motion` runs a policy (a trained agent, or random actions) through
+  :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper` and reports success and the motion metrics
+  of Table I (mean |velocity|, |acceleration|, |jerk| of the measured joint angles at 5 ms);
+* :func:`learning_curve` and :func:`plot_learning_curves` read the ``Monitor`` logs.
+
+Hyperparameters (:data:`PPO_DEFAULTS`, :data:`SAC_DEFAULTS`) are stable-baselines3's defaults
+except where noted: PPO's rollout is shorter (4 envs x 256 steps; SB3's default is 2048 per env)
+so that a CPU budget of minutes still sees tens of updates, and ``gamma = 0.98`` for 5 s episodes;
+SAC starts learning after 1000 steps (SB3: 100) and keeps a 100k buffer (SB3: 1M).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from dpl_aug_env.metrics import motion_metrics
+from dpl_aug_env.rl.envs import REACH_GRASP_ID, REACH_GRASP_STEPS
+from dpl_aug_env.robot import N_ARM_JOINTS, PAPER_MPC_JOINTS
+from dpl_aug_env.wrappers import stack_tick_logs
+
+ALGOS = ("ppo", "sac")
+
+PPO_DEFAULTS: dict[str, Any] = {
+    "n_steps": 256,
+    "batch_size": 64,
+    "n_epochs": 10,
+    "learning_rate": 3e-4,
+    "gamma": 0.98,
+    "gae_lambda": 0.95,
+    "clip_range": 0.2,
+    "ent_coef": 0.0,
+}
+"""PPO settings (SB3 defaults except ``n_steps`` and ``gamma``)."""
+
+SAC_DEFAULTS: dict[str, Any] = {
+    "learning_rate": 3e-4,
+    "buffer_size": 100_000,
+    "learning_starts": 1000,
+    "batch_size": 256,
+    "gamma": 0.98,
+    "train_freq": 1,
+    "gradient_steps": 1,
+}
+"""SAC settings (SB3 defaults except ``buffer_size``, ``learning_starts`` and ``gamma``)."""
+
+MONITOR_KEYWORDS = ("is_success",)
+
+
+def env_kwargs_for(smoother: str | None, speed: float = 1.0) -> dict[str, Any]:
+    """``gym.make`` keyword arguments of the variant with an optional smoother on the actions."""
+    return {"smoother": smoother, "speed": speed} if smoother else {}
+
+
+def _algo_class(algo: str) -> Any:
+    from stable_baselines3 import PPO, SAC
+
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    return {"ppo": PPO, "sac": SAC}[algo]
+
+
+def train(
+    algo: str = "ppo",
+    smoother: str | None = None,
+    out_dir: str | Path = "runs/rl",
+    total_timesteps: int = 200_000,
+    time_budget_s: float = 25 * 60,
+    seed: int = 0,
+    n_envs: int | None = None,
+    speed: float = 1.0,
+    checkpoint_every: int = 10_000,
+    hyperparameters: dict[str, Any] | None = None,
+    progress_bar: bool = False,
+) -> dict[str, Any]:
+    """Train an SB3 agent on ``dpl_aug_env/GarmentReachGrasp-v0`` (state observations).
+
+    Parameters
+    ----------
+    algo : {"ppo", "sac"}
+        The algorithm; the policy is ``MultiInputPolicy`` (the observation is a Dict).
+    smoother : str, optional
+        ``"mpc"`` (or another smoother name) puts that smoother between the agent's actions and
+        the servo during training; None trains on the env's linear interpolation.
+    out_dir : str or Path
+        Where ``monitor/`` (episode logs), ``checkpoints/``, ``last.zip`` (and for SAC
+        ``replay_buffer.pkl``) and ``train.json`` go. If ``last.zip`` exists, training resumes
+        from it and counts on from its timesteps.
+    total_timesteps : int
+        Stop after this many env steps in total (over all envs, resumed runs included).
+    time_budget_s : float
+        Stop after this much wall-clock time of this call [s].
+    seed : int
+        Seed of the agent and of the vector env (env ``i`` is seeded ``seed + i``).
+    n_envs : int, optional
+        Environments stepped in one process (``DummyVecEnv``); default 4 for PPO, 1 for SAC.
+    speed : float
+        Speed multiplier of the smoothing wrapper.
+    checkpoint_every : int
+        Save a checkpoint every this many env steps (over all envs).
+    hyperparameters : dict, optional
+        Overrides of :data:`PPO_DEFAULTS` / :data:`SAC_DEFAULTS`.
+    progress_bar : bool
+        Show SB3's progress bar.
+
+    Returns
+    -------
+    dict
+        ``algo``, ``smoother``, ``timesteps`` (total), ``wall_time_s`` (this call),
+        ``model_path`` and the hyperparameters; also written to ``out_dir/train.json``.
+    """
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    torch.set_num_threads(1)
+    cls = _algo_class(algo)
+    out = Path(out_dir)
+    (out / "monitor").mkdir(parents=True, exist_ok=True)
+    n_envs = n_envs or (4 if algo == "ppo" else 1)
+    params = dict(PPO_DEFAULTS if algo == "ppo" else SAC_DEFAULTS)
+    params.update(hyperparameters or {})
+    last = out / "last.zip"
+    resumed = last.exists()
+    # Each call (run segment) logs to its own monitor folder: make_vec_env names files by rank.
+    segment = len(list((out / "monitor").glob("seg*")))
+    vec_env = make_vec_env(
+        REACH_GRASP_ID,
+        n_envs=n_envs,
+        seed=seed + 1000 * segment,
+        env_kwargs=env_kwargs_for(smoother, speed),
+        monitor_dir=str(out / "monitor" / f"seg{segment:03d}"),
+        monitor_kwargs={"info_keywords": MONITOR_KEYWORDS},
+        vec_env_cls=DummyVecEnv,
+    )
+    if resumed:
+        model = cls.load(last, env=vec_env, device="cpu")
+        buffer = out / "replay_buffer.pkl"
+        if algo == "sac" and buffer.exists():
+            model.load_replay_buffer(buffer)
+    else:
+        model = cls("MultiInputPolicy", vec_env, seed=seed, device="cpu", verbose=0, **params)
+
+    start = time.perf_counter()
+
+    class _Budget(BaseCallback):
+        """Stop when the wall-clock budget or the total step count is used up."""
+
+        def _on_step(self) -> bool:
+            return (
+                time.perf_counter() - start < time_budget_s
+                and self.model.num_timesteps < total_timesteps
+            )
+
+    checkpoints = CheckpointCallback(
+        save_freq=max(1, checkpoint_every // n_envs),
+        save_path=str(out / "checkpoints"),
+        name_prefix=algo,
+        save_replay_buffer=False,
+    )
+    remaining = max(0, total_timesteps - model.num_timesteps)
+    if remaining:
+        model.learn(
+            remaining,
+            callback=CallbackList([checkpoints, _Budget()]),
+            reset_num_timesteps=not resumed,
+            progress_bar=progress_bar,
+        )
+    wall = time.perf_counter() - start
+    model.save(last)
+    if algo == "sac":
+        model.save_replay_buffer(out / "replay_buffer.pkl")
+    vec_env.close()
+    record = {
+        "algo": algo,
+        "smoother": smoother,
+        "speed": speed,
+        "seed": seed,
+        "n_envs": n_envs,
+        "timesteps": int(model.num_timesteps),
+        "wall_time_s": wall,
+        "resumed": resumed,
+        "model_path": str(last),
+        "hyperparameters": params,
+        "torch_threads": torch.get_num_threads(),
+    }
+    previous = out / "train.json"
+    if resumed and previous.exists():
+        record["wall_time_s_previous"] = json.loads(previous.read_text()).get(
+            "wall_time_s_total", 0.0
+        )
+    record["wall_time_s_total"] = wall + record.get("wall_time_s_previous", 0.0)
+    previous.write_text(json.dumps(record, indent=2))
+    return record
+
+
+def load_agent(path: str | Path, algo: str | None = None) -> Any:
+    """Load a saved SB3 agent (``algo`` guessed from ``train.json`` beside it, else the name)."""
+    path = Path(path)
+    if algo is None:
+        meta = path.parent / "train.json"
+        if meta.exists():
+            algo = json.loads(meta.read_text())["algo"]
+        else:
+            algo = "sac" if "sac" in path.name.lower() else "ppo"
+    return _algo_class(algo).load(path, device="cpu")
+
+
+def agent_policy(model: Any, deterministic: bool = True) -> Callable[[Any], np.ndarray]:
+    """Wrap an SB3 model as ``policy(obs) -> action``."""
+
+    def act(obs: Any) -> np.ndarray:
+        action, _ = model.predict(obs, deterministic=deterministic)
+        return action
+
+    return act
+
+
+def random_policy(action_space: gym.spaces.Box, seed: int = 0) -> Callable[[Any], np.ndarray]:
+    """Uniform random actions in ``action_space``, from their own seeded generator."""
+    rng = np.random.default_rng(seed)
+
+    def act(obs: Any) -> np.ndarray:
+        return rng.uniform(action_space.low, action_space.high).astype(np.float32)
+
+    return act
+
+
+def evaluate_policy_motion(
+    policy: Callable[[Any], np.ndarray] | str,
+    smoother: str = "mpc",
+    speed: float = 1.0,
+    episodes: int = 20,
+    seed: int = 10_000,
+    smoother_options: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Run a policy on the variant through ``SpeedSmoothingWrapper`` and measure it like Table I.
+
+    Parameters
+    ----------
+    policy : callable or "random"
+        ``policy(obs) -> action`` (4-D Cartesian action in [-1, 1]); ``"random"``: uniform
+        random actions seeded with ``seed``.
+    smoother : str
+        ``"linear"`` is the condition *without* MPC: it executes a step exactly like the env's
+        own ``step`` (linear interpolation of the targets at the control period) and logs the
+        ticks; ``"mpc"`` is *with* MPC.
+    speed : float
+        Speed multiplier.
+    episodes : int
+        Episodes, seeded ``seed, seed + 1, ...`` (the same start states in every condition).
+    seed : int
+        Seed of the first episode (kept apart from the training seeds).
+    smoother_options : dict, optional
+        Options of the smoother.
+
+    Returns
+    -------
+    dict
+        ``success_rate``, ``mean_return``, ``mean_steps``; ``metrics_all`` and
+        ``metrics_mpc_joints`` (means over episodes of ``mean_abs_vel`` [rad/s],
+        ``mean_abs_acc`` [rad/s^2], ``mean_abs_jerk`` [rad/s^3], ``peak_abs_jerk``, ``sparc``,
+        over all 8 joints and over the paper's MPC joints 0-4); ``task_time_s`` (mean over
+        successful episodes, simulated [s]); ``episodes`` (per-episode figures); ``wall_time_s``.
+
+    Notes
+    -----
+    The motion window is the whole episode (until success or the 50-step limit); metrics are on
+    the measured joint angles every 5 ms (``info["ticks"]["position"]``).
+    """
+    env = gym.make(
+        REACH_GRASP_ID, smoother=smoother, speed=speed, smoother_options=smoother_options or {}
+    )
+    act = random_policy(env.action_space, seed) if policy == "random" else policy
+    assert callable(act)
+    keys = ("mean_abs_vel", "mean_abs_acc", "mean_abs_jerk", "peak_abs_jerk", "sparc")
+    rows: list[dict[str, Any]] = []
+    start = time.perf_counter()
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed + i)
+        logs, total, success, task_time = [], 0.0, False, math.nan
+        for _ in range(REACH_GRASP_STEPS):
+            obs, reward, terminated, truncated, info = env.step(act(obs))
+            logs.append(info["ticks"])
+            total += float(reward)
+            if info["is_success"] and not success:
+                success, task_time = True, float(info["task_time"])
+            if terminated or truncated:
+                break
+        position = stack_tick_logs(logs)["position"]
+        dt = env.unwrapped.config.control_period
+        every = motion_metrics(position, dt)
+        mpc = motion_metrics(position, dt, joints=PAPER_MPC_JOINTS)
+        rows.append(
+            {
+                "seed": seed + i,
+                "success": success,
+                "return": total,
+                "steps": len(logs),
+                "task_time_s": task_time,
+                "all": {k: getattr(every, k) for k in keys},
+                "mpc_joints": {k: getattr(mpc, k) for k in keys},
+            }
+        )
+    env.close()
+    successes = [r["task_time_s"] for r in rows if r["success"]]
+    return {
+        "smoother": smoother,
+        "speed": speed,
+        "episodes": len(rows),
+        "success_rate": float(np.mean([r["success"] for r in rows])),
+        "mean_return": float(np.mean([r["return"] for r in rows])),
+        "mean_steps": float(np.mean([r["steps"] for r in rows])),
+        "task_time_s": float(np.mean(successes)) if successes else None,
+        "metrics_all": {k: float(np.mean([r["all"][k] for r in rows])) for k in keys},
+        "metrics_mpc_joints": {k: float(np.mean([r["mpc_joints"][k] for r in rows])) for k in keys},
+        "metric_joints": {"all": list(range(N_ARM_JOINTS)), "mpc_joints": list(PAPER_MPC_JOINTS)},
+        "per_episode": rows,
+        "wall_time_s": time.perf_counter() - start,
+    }
+
+
+def _trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
+    """Mean of the last ``window`` values at each index (fewer at the start)."""
+    cumulative = np.concatenate([[0.0], np.cumsum(values)])
+    index = np.arange(1, len(values) + 1)
+    lower = np.maximum(0, index - window)
+    return (cumulative[index] - cumulative[lower]) / (index - lower)
+
+
+def learning_curve(run_dir: str | Path, window: int = 50) -> dict[str, np.ndarray]:
+    """Episode returns and success against env steps from a run's ``Monitor`` logs.
+
+    Parameters
+    ----------
+    run_dir : str or Path
+        A :func:`train` output directory.
+    window : int
+        Episodes in the moving average.
+
+    Returns
+    -------
+    dict of numpy.ndarray
+        ``timesteps`` (cumulative env steps at each episode's end, in wall-clock order),
+        ``return``, ``success`` (raw per episode) and their moving averages ``return_avg``,
+        ``success_avg``; ``wall_time_s`` of training at each episode's end (segments of a
+        resumed run follow each other).
+    """
+    segments = sorted((Path(run_dir) / "monitor").glob("seg*"))
+    rows: list[tuple[float, float, float, float]] = []  # (t, r, l, is_success)
+    offset = 0.0
+    for segment in segments:
+        part = []
+        for file in sorted(segment.glob("*.monitor.csv")):
+            with file.open() as handle:
+                handle.readline()  # the JSON header line of SB3's Monitor
+                for record in csv.DictReader(handle):
+                    success = record.get("is_success", "False") in ("True", "1", "1.0")
+                    part.append(
+                        (float(record["t"]), float(record["r"]), float(record["l"]), float(success))
+                    )
+        part.sort()
+        rows.extend((t + offset, r, n, ok) for t, r, n, ok in part)
+        if part:
+            offset += part[-1][0]  # wall time runs on across resumed segments
+    if not rows:
+        raise ValueError(f"no finished episodes in {run_dir}/monitor")
+    data = np.asarray(rows)
+    returns, success = data[:, 1], data[:, 3]
+    kernel = max(1, min(window, len(rows)))
+    return {
+        "timesteps": np.cumsum(data[:, 2]).astype(int),
+        "return": returns,
+        "success": success,
+        "return_avg": _trailing_mean(returns, kernel),
+        "success_avg": _trailing_mean(success, kernel),
+        "wall_time_s": data[:, 0],
+    }
+
+
+def plot_learning_curves(
+    runs: dict[str, str | Path],
+    path: str | Path,
+    random_success: float | None = None,
+    window: int = 50,
+) -> Path:
+    """Plot success rate and return against env steps for several runs into a PNG.
+
+    Parameters
+    ----------
+    runs : dict of str to path
+        Label -> :func:`train` output directory.
+    path : str or Path
+        The PNG to write.
+    random_success : float, optional
+        Success rate of the random policy, drawn as a horizontal line.
+    window : int
+        Episodes in the moving average.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_success, ax_return) = plt.subplots(1, 2, figsize=(11, 4))
+    for label, run_dir in runs.items():
+        curve = learning_curve(run_dir, window)
+        ax_success.plot(curve["timesteps"], curve["success_avg"], label=label)
+        ax_return.plot(curve["timesteps"], curve["return_avg"], label=label)
+    if random_success is not None:
+        ax_success.axhline(random_success, color="grey", ls="--", label="random policy")
+    ax_success.set(xlabel="env steps", ylabel=f"success rate ({window}-episode mean)", ylim=(0, 1))
+    ax_return.set(xlabel="env steps", ylabel=f"episode return ({window}-episode mean)")
+    ax_success.legend(loc="upper left", fontsize=8)
+    ax_success.set_title("GarmentReachGrasp-v0: training episodes")
+    ax_return.set_title("return")
+    for ax in (ax_success, ax_return):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def summary_table(rows: Sequence[dict[str, Any]]) -> str:
+    """Format evaluation rows (``label`` + :func:`evaluate_policy_motion`) as Markdown."""
+    lines = [
+        "| policy | smoother | success | mean abs vel [rad/s] | mean abs acc [rad/s²] "
+        "| mean abs jerk [rad/s³] | jerk, joints 1-5 [rad/s³] | steps |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        m, p = row["metrics_all"], row["metrics_mpc_joints"]
+        lines.append(
+            f"| {row['label']} | {row['smoother']} {row['speed']:g}x | {row['success_rate']:.2f} "
+            f"| {m['mean_abs_vel']:.3f} | {m['mean_abs_acc']:.3f} | {m['mean_abs_jerk']:.2f} "
+            f"| {p['mean_abs_jerk']:.2f} | {row['mean_steps']:.1f} |"
+        )
+    return "\n".join(lines)
