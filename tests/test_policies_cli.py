@@ -105,3 +105,34 @@ def test_fast_path_is_at_least_twice_plain_eager():
     result = run_policy_benchmark(repeats=200, threads=1)
     assert result["act_speedup"] >= 2.0
     assert result["reference_speedup"] >= 2.0
+
+
+@pytest.mark.parametrize("argv", [["train"], ["attention"], ["bench", "policy"]])
+def test_policy_subcommands_have_help(argv, capsys):
+    from dpl_aug_env.cli import build_parser
+
+    with pytest.raises(SystemExit) as exit_info:
+        build_parser().parse_args([*argv, "--help"])
+    assert exit_info.value.code == 0
+    assert "usage: dpl-aug" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_policy_drives_the_speed_smoothing_wrapper_with_its_reference(tmp_path, pixel_env):
+    from dpl_aug_env.policies import SARNN, JointNormalizer, save_checkpoint
+    from dpl_aug_env.wrappers import SpeedSmoothingWrapper
+
+    torch.manual_seed(0)
+    low, high = pixel_env.action_space.low, pixel_env.action_space.high
+    path = save_checkpoint(tmp_path / "random.pt", SARNN(), JointNormalizer(low, high))
+    policy = SARNNPolicy(path)
+    env = SpeedSmoothingWrapper(pixel_env, speed=2.0, smoother="linear", preview=3)
+    obs, _ = env.reset(seed=0)
+    policy.reset()
+    for _ in range(3):
+        waypoints = policy.reference(obs, 3, advance=True)
+        assert waypoints.shape == (3, 9)
+        assert np.all((waypoints >= low - 1e-6) & (waypoints <= high + 1e-6))
+        obs, _, terminated, truncated, info = env.step(waypoints)
+        assert not (terminated or truncated)
+    assert info["n_ticks"] == 10  # 0.05 s per waypoint at 2x, 5 ms ticks

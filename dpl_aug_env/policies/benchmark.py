@@ -150,17 +150,24 @@ def reference_drift(
     Returns
     -------
     dict
-        ``mean_abs_rad`` and ``max_abs_rad`` per horizon step (lists, arm joints [rad]),
-        ``gripper_mean_abs_m`` per step, and ``steps`` compared.
+        Per horizon step (lists, arm joints [rad]): ``mean_abs_rad`` and ``max_abs_rad``
+        between the two modes, ``points_error_rad`` and ``image_error_rad`` (mean absolute
+        error of each mode against the recorded joints of the following steps);
+        ``gripper_mean_abs_m`` between the modes; ``steps`` compared.
     """
-    diffs = []
+    diffs, err_points, err_image = [], [], []
     for ep in episodes:
         policy.reset()
-        for t in range(len(ep["agent_pos"])):
+        joints = np.asarray(ep["agent_pos"], dtype=np.float64)
+        for t in range(len(joints)):
             obs = {"pixels": ep["pixels"][t], "agent_pos": ep["agent_pos"][t]}
             points = policy.reference(obs, horizon, mode="points")
             image = policy.reference(obs, horizon, mode="image")
             diffs.append(np.abs(points - image))
+            if t + horizon < len(joints):
+                future = joints[t + 1 : t + 1 + horizon, :-1]
+                err_points.append(np.abs(points[:, :-1] - future).mean(axis=1))
+                err_image.append(np.abs(image[:, :-1] - future).mean(axis=1))
             policy.act(obs)
     d = np.stack(diffs)
     arm = d[..., :-1]
@@ -169,6 +176,8 @@ def reference_drift(
         "steps": len(d),
         "mean_abs_rad": arm.mean(axis=(0, 2)).tolist(),
         "max_abs_rad": arm.max(axis=(0, 2)).tolist(),
+        "points_error_rad": np.mean(err_points, axis=0).tolist() if err_points else None,
+        "image_error_rad": np.mean(err_image, axis=0).tolist() if err_image else None,
         "gripper_mean_abs_m": d[..., -1].mean(axis=0).tolist(),
     }
 
@@ -309,4 +318,11 @@ def format_policy_benchmark(result: dict[str, Any]) -> str:
             "  points- vs image-mode reference, mean |diff| per step [rad]: "
             + ", ".join(f"{v:.4f}" for v in drift["mean_abs_rad"])
         )
+        if drift.get("points_error_rad"):
+            lines.append(
+                "  error against the recorded joints [rad]: points mode "
+                + ", ".join(f"{v:.4f}" for v in drift["points_error_rad"])
+                + "; image mode "
+                + ", ".join(f"{v:.4f}" for v in drift["image_error_rad"])
+            )
     return "\n".join(lines)

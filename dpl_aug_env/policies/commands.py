@@ -32,6 +32,13 @@ def _fraction(text: str) -> float:
     return value
 
 
+def _unit_fraction(text: str) -> float:
+    value = float(text)
+    if not 0 < value <= 1:
+        raise argparse.ArgumentTypeError(f"must be in (0, 1], got {text}")
+    return value
+
+
 def load_training_episodes(
     specs: list[str], root: str | None, val_fraction: float, seed: int
 ) -> tuple[list[Any], list[Any] | None, dict[str, Any]]:
@@ -104,6 +111,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         lr=args.lr,
         lr_final=args.lr_final if args.lr_final is not None else min(args.lr, 1e-4),
         point_ramp_epochs=args.point_ramp,
+        image_loss_fraction=args.image_loss_fraction,
+        grad_clip=args.grad_clip if args.grad_clip > 0 else None,
         val_fraction=args.val_fraction,
         seed=args.seed,
         threads=args.threads,
@@ -265,14 +274,24 @@ def add_subcommands(subparsers: Any) -> None:
     p.add_argument("--out", required=True, metavar="CKPT", help="checkpoint to write (.pt)")
     p.add_argument("--init", metavar="CKPT", help="start from this checkpoint (fine-tuning)")
     p.add_argument("--epochs", type=_positive_int, default=300)
-    p.add_argument("--batch-size", type=_positive_int, default=5, help="episodes per step")
-    p.add_argument("--lr", type=_positive_float, default=1e-3, help="initial learning rate")
+    p.add_argument("--batch-size", type=_positive_int, default=1, help="episodes per step")
+    p.add_argument("--lr", type=_positive_float, default=3e-3, help="initial learning rate")
     p.add_argument("--lr-final", type=_positive_float, help="final learning rate (cosine)")
     p.add_argument(
         "--point-ramp",
         type=int,
         metavar="EPOCHS",
         help="epochs of the point-loss ramp (default: a quarter of --epochs; 0 with --init)",
+    )
+    p.add_argument(
+        "--image-loss-fraction",
+        type=_unit_fraction,
+        default=0.5,
+        metavar="F",
+        help="share of steps (random per episode and epoch) with the image loss (default 0.5)",
+    )
+    p.add_argument(
+        "--grad-clip", type=float, default=1.0, help="gradient-norm clip (0: none; default 1)"
     )
     p.add_argument("--val-fraction", type=_fraction, default=0.2, help="episodes held out")
     p.add_argument(
