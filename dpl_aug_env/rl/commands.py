@@ -107,7 +107,9 @@ def add_subcommands(subparsers: Any) -> None:
         help="train the runs, evaluate with and without MPC, plot (examples/train_sb3.py)",
         description="Writes RESULTS/rl_study.json and RESULTS/rl_learning_curves.png.",
     )
-    p.add_argument("--runs", nargs="+", default=["ppo:none", "ppo:mpc"], help="algo:smoother")
+    p.add_argument(
+        "--runs", nargs="+", default=["ppo:none", "ppo:mpc"], help="algo:smoother[:minutes]"
+    )
     p.add_argument("--runs-dir", default="runs/rl")
     p.add_argument("--results", default="results")
     p.add_argument("--budget-min", type=float, default=12.0)

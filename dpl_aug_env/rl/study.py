@@ -27,13 +27,24 @@ from dpl_aug_env.rl.train import (
 )
 
 
-def parse_run(text: str) -> tuple[str, str | None]:
-    """``"ppo:mpc"`` -> ``("ppo", "mpc")``; ``"sac:none"`` -> ``("sac", None)``."""
-    algo, _, smoother = text.partition(":")
+def parse_run(text: str) -> tuple[str, str | None, float | None]:
+    """Parse ``algo:smoother[:minutes]``.
+
+    ``"ppo:mpc"`` -> ``("ppo", "mpc", None)``; ``"sac:none:8"`` -> ``("sac", None, 8.0)`` (a
+    training budget of 8 min for this run instead of the study's).
+    """
+    algo, _, rest = text.partition(":")
+    smoother, _, minutes = rest.partition(":")
     if algo not in ALGOS:
         raise ValueError(f"run {text!r}: algorithm must be one of {ALGOS}")
     smoother = smoother or "none"
-    return algo, None if smoother == "none" else smoother
+    try:
+        budget = float(minutes) if minutes else None
+    except ValueError:
+        raise ValueError(f"run {text!r}: the budget must be a number of minutes") from None
+    if budget is not None and not 0 < budget <= 30:
+        raise ValueError(f"run {text!r}: the budget must be in (0, 30] min")
+    return algo, None if smoother == "none" else smoother, budget
 
 
 def run_name(algo: str, smoother: str | None) -> str:
@@ -72,14 +83,15 @@ def run_study(
     Parameters
     ----------
     runs : sequence of str
-        ``algo:smoother`` specs, see :func:`parse_run`.
+        ``algo:smoother[:minutes]`` specs, see :func:`parse_run`.
     runs_dir : str or Path
         Parent of the runs' folders (models, checkpoints, monitor logs).
     results_dir : str or Path
         Where ``rl_study.json`` and ``rl_learning_curves.png`` go.
     budget_min : float
-        Wall-clock training budget per run and call [min]. A run whose ``train.json`` says it
-        has used the budget (or reached ``total_timesteps``) is not trained again.
+        Wall-clock training budget of a run without its own [min], over all its segments: a
+        resumed run gets what is left; a run whose ``train.json`` says it has used the budget
+        (or reached ``total_timesteps``) is not trained again.
     total_timesteps : int
         Step limit per run.
     episodes : int
@@ -109,23 +121,24 @@ def run_study(
     study.setdefault("training", {})
     study["machine_start"] = _machine()
     parsed = [parse_run(r) for r in runs]
-    for algo, smoother in parsed:
+    for algo, smoother, run_budget in parsed:
         name = run_name(algo, smoother)
+        minutes = run_budget or budget_min
         folder = runs_dir / name
         meta = _load(folder / "train.json")
         done = meta and (
-            meta.get("wall_time_s_total", 0.0) >= 0.97 * budget_min * 60
+            meta.get("wall_time_s_total", 0.0) >= 0.97 * minutes * 60
             or meta.get("timesteps", 0) >= total_timesteps
         )
         if train_runs and not done:
-            print(f"[rl] training {name} for up to {budget_min:g} min ...", flush=True)
+            print(f"[rl] training {name} for up to {minutes:g} min in all ...", flush=True)
             spent = meta.get("wall_time_s_total", 0.0) if meta else 0.0
             meta = train(
                 algo,
                 smoother,
                 folder,
                 total_timesteps=total_timesteps,
-                time_budget_s=max(1.0, budget_min * 60 - spent),
+                time_budget_s=max(1.0, minutes * 60 - spent),
                 seed=seed,
                 speed=speed,
                 progress_bar=progress_bar,
@@ -150,7 +163,7 @@ def run_study(
             f"({time.perf_counter() - start:.0f} s)",
             flush=True,
         )
-    for algo, smoother in parsed:
+    for algo, smoother, _ in parsed:
         name = run_name(algo, smoother)
         label = f"{algo.upper()} trained " + (
             f"with {smoother}" if smoother else "without smoother"
@@ -172,7 +185,7 @@ def run_study(
             )
     random_linear = rows[0]["success_rate"]
     plot = plot_learning_curves(
-        {run_name(a, s): runs_dir / run_name(a, s) for a, s in parsed},
+        {run_name(a, s): runs_dir / run_name(a, s) for a, s, _ in parsed},
         results_dir / "rl_learning_curves.png",
         random_success=random_linear,
     )

@@ -11,7 +11,8 @@
 Hyperparameters (:data:`PPO_DEFAULTS`, :data:`SAC_DEFAULTS`) are stable-baselines3's defaults
 except where noted: PPO's rollout is shorter (4 envs x 256 steps; SB3's default is 2048 per env)
 so that a CPU budget of minutes still sees tens of updates, and ``gamma = 0.98`` for 5 s episodes;
-SAC starts learning after 1000 steps (SB3: 100) and keeps a 100k buffer (SB3: 1M).
+SAC starts learning after 1000 steps (SB3: 100), keeps a 100k buffer (SB3: 1M) and uses PPO's
+network size (64 x 64) and a batch of 128, so that one gradient step per env step fits the budget.
 """
 
 from __future__ import annotations
@@ -50,12 +51,15 @@ SAC_DEFAULTS: dict[str, Any] = {
     "learning_rate": 3e-4,
     "buffer_size": 100_000,
     "learning_starts": 1000,
-    "batch_size": 256,
+    "batch_size": 128,
     "gamma": 0.98,
     "train_freq": 1,
     "gradient_steps": 1,
+    "policy_kwargs": {"net_arch": [64, 64]},
 }
-"""SAC settings (SB3 defaults except ``buffer_size``, ``learning_starts`` and ``gamma``)."""
+"""SAC settings (SB3 defaults except ``buffer_size``, ``learning_starts``, ``gamma``, a batch of
+128 (SB3: 256) and 64 x 64 networks (SB3's SAC: 256 x 256; PPO's default is 64 x 64): one
+gradient step of SB3's default size costs tens of ms on one shared core."""
 
 MONITOR_KEYWORDS = ("is_success",)
 
