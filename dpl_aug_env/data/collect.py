@@ -324,21 +324,38 @@ def _reset_policy(policy: Any, seed: int) -> None:
         reset()
 
 
-def _act(policy: Any, obs: Any, preview: int) -> np.ndarray:
+def _accepts(method: Any, name: str) -> bool:
+    try:
+        return name in inspect.signature(method).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def _actor(policy: Any, preview: int) -> Callable[[Any], np.ndarray]:
+    """Return ``obs -> action`` for one episode: (9,) or, with ``preview > 1``, (P, 9) float32.
+
+    With a preview the policy's ``reference(obs, P, advance=True)`` gives the next P waypoints and
+    moves the policy on by one step (as :mod:`dpl_aug_env.table1` drives it); a ``reference``
+    without ``advance`` is followed by ``act(obs)``, which advances and gives row 0.
+    """
     if preview > 1:
         reference = getattr(policy, "reference", None)
-        if reference is None or not hasattr(policy, "act"):
-            raise ValueError(
-                f"preview={preview} needs a policy with reference(obs, horizon) and act(obs)"
-            )
-        # reference() looks ahead without advancing; act() advances (as dpl_aug_env.table1).
-        chunk = np.array(reference(obs, preview), dtype=np.float32)
-        chunk[0] = policy.act(obs)
+        if reference is None:
+            raise ValueError(f"preview={preview} needs a policy with reference(obs, horizon)")
+        if _accepts(reference, "advance"):
+            return lambda obs: np.asarray(reference(obs, preview, advance=True), np.float32)
+        if not hasattr(policy, "act"):
+            raise ValueError(f"preview={preview} needs reference(obs, horizon) and act(obs)")
+
+        def chunk(obs: Any) -> np.ndarray:
+            waypoints = np.array(reference(obs, preview), dtype=np.float32)
+            waypoints[0] = policy.act(obs)
+            return waypoints
+
         return chunk
     if hasattr(policy, "act"):
-        return np.asarray(policy.act(obs), dtype=np.float32)
-    action, _ = policy.predict(obs, deterministic=True)
-    return np.asarray(action, dtype=np.float32)
+        return lambda obs: np.asarray(policy.act(obs), dtype=np.float32)
+    return lambda obs: np.asarray(policy.predict(obs, deterministic=True)[0], dtype=np.float32)
 
 
 class _OneTorchThread:
@@ -391,6 +408,7 @@ def run_attempt(
     with _OneTorchThread():
         obs, info = env.reset(seed=seed)
         _reset_policy(policy, seed)
+        act = _actor(policy, config.preview)
         keys = _scalar_keys(info)
         observations = [obs]
         infos = [{k: info[k] for k in keys}]
@@ -402,7 +420,7 @@ def run_attempt(
         limit = config.max_steps or _time_limit(env)
         terminated = truncated = False
         while not (terminated or truncated) and len(rewards) < limit:
-            action = _act(policy, obs, config.preview)
+            action = act(obs)
             obs, reward, terminated, truncated, info = env.step(action)
             observations.append(obs)
             infos.append({k: info[k] for k in keys})
