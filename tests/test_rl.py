@@ -188,7 +188,7 @@ def test_async_vector_env_seeding_is_reproducible():
 
 
 def test_train_checkpoints_resumes_and_logs_curves(tmp_path):
-    from dpl_aug_env.rl.train import learning_curve, load_agent, train
+    from dpl_aug_env.rl.train import learning_curve, load_agent, plot_learning_curves, train
 
     out = tmp_path / "run"
     first = train(
@@ -217,10 +217,12 @@ def test_train_checkpoints_resumes_and_logs_curves(tmp_path):
     assert 300 <= curve["timesteps"][-1] <= 512  # finished episodes over both segments
     assert np.all(np.diff(curve["wall_time_s"]) >= 0)
     assert load_agent(out / "last.zip").num_timesteps == 512
+    png = plot_learning_curves({"ppo": out}, tmp_path / "curves.png", random_success=0.1)
+    assert png.stat().st_size > 10_000
 
 
-def test_evaluation_mpc_lowers_jerk_of_random_actions():
-    from dpl_aug_env.rl.train import evaluate_policy_motion
+def test_evaluation_mpc_lowers_jerk_of_random_actions(tmp_path):
+    from dpl_aug_env.rl.train import evaluate_policy_motion, plot_evaluation, summary_table
 
     linear = evaluate_policy_motion("random", smoother="linear", episodes=2, seed=0)
     mpc = evaluate_policy_motion("random", smoother="mpc", episodes=2, seed=0)
@@ -228,6 +230,9 @@ def test_evaluation_mpc_lowers_jerk_of_random_actions():
     assert mpc["metrics_all"]["mean_abs_jerk"] < 0.7 * linear["metrics_all"]["mean_abs_jerk"]
     assert set(mpc["metrics_mpc_joints"]) >= {"mean_abs_vel", "mean_abs_acc", "mean_abs_jerk"}
     json.dumps(mpc, default=float)
+    rows = [{"label": "random", **linear}, {"label": "random", **mpc}]
+    assert summary_table(rows).count("| random |") == 2
+    assert plot_evaluation(rows, tmp_path / "eval.png").stat().st_size > 10_000
 
 
 def test_cli_rl_evaluate_random(tmp_path):
@@ -237,3 +242,15 @@ def test_cli_rl_evaluate_random(tmp_path):
     assert main(["rl", "evaluate", "--model", "random", "--episodes", "1", "--json", str(out)]) == 0
     row = json.loads(out.read_text())
     assert row["episodes"] == 1 and row["smoother"] == "mpc"
+
+
+def test_study_run_specs():
+    from dpl_aug_env.rl.study import parse_run, run_name
+
+    assert parse_run("ppo:mpc") == ("ppo", "mpc", None)
+    assert parse_run("sac:none:8") == ("sac", None, 8.0)
+    assert parse_run("ppo") == ("ppo", None, None)
+    assert run_name("sac", None) == "sac_none"
+    for bad in ("dqn:mpc", "ppo:mpc:lots", "ppo:mpc:45"):
+        with pytest.raises(ValueError):
+            parse_run(bad)

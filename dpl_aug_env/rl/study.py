@@ -21,6 +21,7 @@ from dpl_aug_env.rl.train import (
     agent_policy,
     evaluate_policy_motion,
     load_agent,
+    plot_evaluation,
     plot_learning_curves,
     summary_table,
     train,
@@ -87,7 +88,7 @@ def run_study(
     runs_dir : str or Path
         Parent of the runs' folders (models, checkpoints, monitor logs).
     results_dir : str or Path
-        Where ``rl_study.json`` and ``rl_learning_curves.png`` go.
+        Where ``rl_study.json``, ``rl_learning_curves.png`` and ``rl_evaluation.png`` go.
     budget_min : float
         Wall-clock training budget of a run without its own [min], over all its segments: a
         resumed run gets what is left; a run whose ``train.json`` says it has used the budget
@@ -189,6 +190,7 @@ def run_study(
         results_dir / "rl_learning_curves.png",
         random_success=random_linear,
     )
+    study["evaluation_plot"] = str(plot_evaluation(rows, results_dir / "rl_evaluation.png"))
     study["evaluation"] = rows
     study["table"] = summary_table(rows)
     study["learning_curves"] = str(plot)

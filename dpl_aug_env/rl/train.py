@@ -442,6 +442,51 @@ def plot_learning_curves(
     return path
 
 
+def plot_evaluation(rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
+    """Bar charts of success rate and mean |jerk| per policy, without and with MPC.
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        Rows of :func:`evaluate_policy_motion` with a ``label``, each policy under the
+        ``linear`` and the ``mpc`` condition.
+    path : str or Path
+        The PNG to write.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = list(dict.fromkeys(row["label"] for row in rows))
+    fig, (ax_success, ax_jerk) = plt.subplots(1, 2, figsize=(11, 4))
+    width = 0.38
+    for k, (smoother, name) in enumerate((("linear", "without MPC (linear)"), ("mpc", "MPC"))):
+        chosen = {row["label"]: row for row in rows if row["smoother"] == smoother}
+        x = np.arange(len(labels)) + (k - 0.5) * width
+        success = [chosen[label]["success_rate"] if label in chosen else np.nan for label in labels]
+        jerk = [
+            chosen[label]["metrics_all"]["mean_abs_jerk"] if label in chosen else np.nan
+            for label in labels
+        ]
+        ax_success.bar(x, success, width, label=name)
+        ax_jerk.bar(x, jerk, width, label=name)
+    for ax, ylabel in ((ax_success, "success rate"), (ax_jerk, "mean |jerk| [rad/s³], 8 joints")):
+        ax.set_xticks(np.arange(len(labels)), labels, rotation=20, ha="right", fontsize=8)
+        ax.set_ylabel(ylabel)
+        ax.grid(axis="y", alpha=0.3)
+    ax_success.set_ylim(0, 1)
+    ax_success.legend(fontsize=8)
+    ax_success.set_title("GarmentReachGrasp-v0, 30 held-out seeds")
+    ax_jerk.set_title("executed joint motion (5 ms samples)")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def summary_table(rows: Sequence[dict[str, Any]]) -> str:
     """Format evaluation rows (``label`` + :func:`evaluate_policy_motion`) as Markdown."""
     lines = [
