@@ -55,7 +55,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     env_kwargs = {"obs_mode": "state", "garment_resolution": args.garment_resolution}
     result = evaluate(
-        args.policy, episodes=args.episodes, first_seed=args.seed, env_kwargs=env_kwargs
+        args.policy,
+        episodes=args.episodes,
+        first_seed=args.seed,
+        env_kwargs=env_kwargs,
+        checkpoint=args.checkpoint,
     )
     mean = result.mean_task_time_s
     print(
@@ -152,6 +156,7 @@ def _cmd_table1(args: argparse.Namespace) -> int:
         first_seed=args.seed,
         conditions=conditions,
         preview=args.preview,
+        checkpoint=args.checkpoint,
     )
     print(format_table1(result))
     plots_dir = args.plots
@@ -217,6 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=_positive_int, default=50)
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
     p.add_argument("--garment-resolution", type=int, default=9, help="cloth vertices per side")
+    p.add_argument("--checkpoint", metavar="CKPT", help="SARNN weights (default: the packaged)")
     p.add_argument("--json", metavar="PATH")
     p.set_defaults(func=_cmd_evaluate)
 
@@ -269,6 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="subset of linear mpc mpc5 zoh minjerk ruckig (linear is always run)",
     )
     p.add_argument("--preview", type=_positive_int, default=5, help="waypoints per step")
+    p.add_argument("--checkpoint", metavar="CKPT", help="SARNN weights (default: the packaged)")
     p.add_argument("--plots", metavar="DIR")
     p.add_argument("--json", metavar="PATH")
     p.set_defaults(func=_cmd_table1)

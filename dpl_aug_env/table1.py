@@ -374,6 +374,7 @@ def run_table1(
     preview: int = 5,
     progress: bool = True,
     env_kwargs: dict[str, Any] | None = None,
+    checkpoint: str | None = None,
 ) -> tuple[dict[str, Any], dict[str, dict[str, np.ndarray]]]:
     """Run every condition on seeds ``first_seed .. first_seed + episodes - 1``.
 
@@ -393,6 +394,8 @@ def run_table1(
         Show a progress bar.
     env_kwargs : dict, optional
         Passed to ``gym.make``.
+    checkpoint : str, optional
+        SARNN weights for ``policy="sarnn"`` (default: the packaged checkpoint).
 
     Returns
     -------
@@ -426,7 +429,7 @@ def run_table1(
             out = run_condition(
                 condition,
                 seeds,
-                lambda env, seed: make_named_policy(policy, env, seed=seed),
+                lambda env, seed: make_named_policy(policy, env, seed=seed, checkpoint=checkpoint),
                 preview=preview,
                 keep_log_for=seeds[0],
                 on_episode=lambda: bar.update(1),
@@ -439,6 +442,7 @@ def run_table1(
     speeds = sorted({row["speed"] for row in rows})
     result = {
         "policy": policy,
+        "checkpoint": checkpoint,
         "episodes": episodes,
         "seeds": seeds,
         "preview": preview,
