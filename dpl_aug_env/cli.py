@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 
-def _write_json(path: str | None, payload: dict[str, Any]) -> None:
+def _write_json(path: str | None, payload: dict[str, Any], quiet: bool = False) -> None:
     if path is None:
         return
     target = Path(path)
@@ -23,7 +23,8 @@ def _write_json(path: str | None, payload: dict[str, Any]) -> None:
     text = json.dumps(_without_nan(payload), indent=2, default=_json_default, allow_nan=False)
     tmp.write_text(text + "\n")
     tmp.replace(target)
-    print(f"wrote {target}")
+    if not quiet:
+        print(f"wrote {target}")
 
 
 def _json_default(value: Any) -> Any:
@@ -150,6 +151,20 @@ def _cmd_table1(args: argparse.Namespace) -> int:
         ]
     if "linear" not in {c.smoother for c in conditions}:
         conditions = [Condition("linear", s) for s in args.speeds] + conditions
+    previous, previous_traces, save = None, None, None
+    if args.json is not None:
+        from dpl_aug_env.table1 import load_traces, save_traces
+
+        json_path = Path(args.json)
+        traces_path = json_path.with_name(json_path.stem + ".traces.npz")
+        if json_path.exists() and not args.overwrite:
+            previous = json.loads(json_path.read_text())
+            previous_traces = load_traces(traces_path)
+
+        def save(partial: dict[str, Any], traces: dict[str, Any]) -> None:
+            _write_json(args.json, partial, quiet=True)
+            save_traces(traces_path, traces)
+
     result, traces = run_table1(
         args.policy,
         episodes=args.episodes,
@@ -157,6 +172,9 @@ def _cmd_table1(args: argparse.Namespace) -> int:
         conditions=conditions,
         preview=args.preview,
         checkpoint=args.checkpoint,
+        previous=previous,
+        previous_traces=previous_traces,
+        on_condition=save,
     )
     print(format_table1(result))
     plots_dir = args.plots
@@ -277,7 +295,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preview", type=_positive_int, default=5, help="waypoints per step")
     p.add_argument("--checkpoint", metavar="CKPT", help="SARNN weights (default: the packaged)")
     p.add_argument("--plots", metavar="DIR")
-    p.add_argument("--json", metavar="PATH")
+    p.add_argument(
+        "--json",
+        metavar="PATH",
+        help="written after every condition; a rerun with the same settings resumes from it",
+    )
+    p.add_argument("--overwrite", action="store_true", help="start again, ignoring --json")
     p.set_defaults(func=_cmd_table1)
 
     p = sub.add_parser(

@@ -30,6 +30,7 @@ import inspect
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -110,10 +111,9 @@ def default_conditions(speeds: Sequence[float] = (1.0, 2.0)) -> list[Condition]:
             Condition("linear", speed),
             Condition("mpc", speed),
             Condition("mpc", speed, mpc_joints=PAPER_MPC_JOINTS),
-            Condition("zoh", speed),
-            Condition("minjerk", speed),
-            Condition("ruckig", speed),
         ]
+    for speed in speeds:
+        rows += [Condition(name, speed) for name in ("zoh", "minjerk", "ruckig")]
     return rows
 
 
@@ -375,6 +375,9 @@ def run_table1(
     progress: bool = True,
     env_kwargs: dict[str, Any] | None = None,
     checkpoint: str | None = None,
+    previous: dict[str, Any] | None = None,
+    previous_traces: dict[str, dict[str, Any]] | None = None,
+    on_condition: Callable[[dict[str, Any], dict[str, Any]], None] | None = None,
 ) -> tuple[dict[str, Any], dict[str, dict[str, np.ndarray]]]:
     """Run every condition on seeds ``first_seed .. first_seed + episodes - 1``.
 
@@ -396,6 +399,13 @@ def run_table1(
         Passed to ``gym.make``.
     checkpoint : str, optional
         SARNN weights for ``policy="sarnn"`` (default: the packaged checkpoint).
+    previous, previous_traces : dict, optional
+        An earlier (partial) result and its traces: its finished conditions are reused when
+        they were made with the same settings (policy, checkpoint, seeds, preview, env); other
+        settings raise ``ValueError``.
+    on_condition : callable, optional
+        Called as ``on_condition(result_so_far, traces)`` after each condition that ran (to
+        save partial results).
 
     Returns
     -------
@@ -422,10 +432,33 @@ def run_table1(
     conditions = list(conditions) if conditions is not None else default_conditions()
     seeds = list(range(first_seed, first_seed + episodes))
     bar = tqdm(total=len(conditions) * episodes, desc="table1", unit="ep", disable=not progress)
+    settings = {
+        "policy": policy,
+        "checkpoint": checkpoint,
+        "episodes": episodes,
+        "seeds": seeds,
+        "preview": preview,
+        "env_kwargs": dict(env_kwargs or {}),
+    }
+    reuse = {}
+    if previous is not None:
+        if previous.get("settings") == settings:
+            reuse = {row["label"]: row for row in previous.get("conditions", [])}
+        else:
+            raise ValueError(
+                "the earlier result was made with other settings "
+                f"({previous.get('settings')}); these are {settings}: remove it or choose "
+                "another output"
+            )
     rows, traces = [], {}
     try:
         for condition in conditions:
             bar.set_postfix_str(condition.label)
+            if condition.label in reuse and condition.label in (previous_traces or {}):
+                rows.append(reuse[condition.label])
+                traces[condition.label] = previous_traces[condition.label]
+                bar.update(episodes)
+                continue
             out = run_condition(
                 condition,
                 seeds,
@@ -437,22 +470,56 @@ def run_table1(
             )
             rows.append(out["row"])
             traces[condition.label] = out["trace"]
+            if on_condition is not None:
+                on_condition(_result(settings, rows), traces)
     finally:
         bar.close()
+    return _result(settings, rows), traces
+
+
+def _result(settings: dict[str, Any], rows: list[dict[str, Any]]) -> dict[str, Any]:
     speeds = sorted({row["speed"] for row in rows})
-    result = {
-        "policy": policy,
-        "checkpoint": checkpoint,
-        "episodes": episodes,
-        "seeds": seeds,
-        "preview": preview,
+    return {
+        **{key: settings[key] for key in ("policy", "checkpoint", "episodes", "seeds", "preview")},
+        "settings": settings,
         "control_period_s": 0.005,
         "metrics_scheme": "measured joint angles every control period; central differences "
         "(numpy.gradient, edge_order=2) three times; motion window = the policy's plan",
-        "conditions": rows,
+        "conditions": list(rows),
         "reductions": {f"{speed:g}x": reductions(rows, speed) for speed in speeds},
     }
-    return result, traces
+
+
+TRACE_FIELDS = ("time", "position", "setpoint_position", "reference")
+
+
+def save_traces(path: str | Path, traces: dict[str, dict[str, np.ndarray]]) -> Path:
+    """Write the figure traces (``time``, ``position``, ``setpoint_position``, ``reference``)."""
+    arrays: dict[str, np.ndarray] = {"labels": np.array(list(traces))}
+    for i, trace in enumerate(traces.values()):
+        for name in TRACE_FIELDS:
+            source = trace["reference"] if name == "reference" else trace["log"][name]
+            arrays[f"c{i}_{name}"] = source
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(target.name + ".tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    tmp.replace(target)
+    return target
+
+
+def load_traces(path: str | Path) -> dict[str, dict[str, Any]]:
+    """Read traces written by :func:`save_traces` (an empty dict if the file is missing)."""
+    source = Path(path)
+    if not source.exists():
+        return {}
+    with np.load(source) as data:
+        labels = [str(label) for label in data["labels"]]
+        out = {}
+        for i, label in enumerate(labels):
+            log = {name: data[f"c{i}_{name}"] for name in TRACE_FIELDS if name != "reference"}
+            out[label] = {"log": log, "reference": data[f"c{i}_reference"]}
+    return out
 
 
 def format_table1(result: dict[str, Any]) -> str:

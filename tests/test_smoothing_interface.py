@@ -259,3 +259,27 @@ def test_bad_reference_raises_value_error(name):
     ):
         with pytest.raises(ValueError):
             s.set_reference(waypoints, period)
+
+
+def test_ruckig_errors_fall_back_instead_of_raising():
+    ruckig = pytest.importorskip("ruckig")
+    bounds = JointBounds([-2.0], [2.0], [2.4], [12.0])
+    s = make_smoother("ruckig", n_joints=1, bounds=bounds)
+    s.reset([0.0])
+    real = s._otg
+
+    class SyncFails:
+        """Ruckig's generator, except that synchronised updates raise as Ruckig can."""
+
+        def update(self, inp, out):
+            if inp.minimum_duration is not None:
+                raise ruckig.RuckigError("error in step 2 in dof: 0 for t sync: 0.000000")
+            return real.update(inp, out)
+
+    s._otg = SyncFails()
+    s.set_reference([[0.3]], 0.05)
+    positions = [s.tick().position[0] for _ in range(200)]
+    stats = s.stats_summary()
+    assert stats["fallbacks"] == 1  # one failed synchronised update, then time-optimal
+    assert abs(positions[-1] - 0.3) < 1e-9
+    assert max(abs(np.diff(positions))) <= 2.4 * 0.005 + 1e-12

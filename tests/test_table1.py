@@ -116,3 +116,42 @@ def test_table1_rejects_bad_arguments(capsys):
     assert "unknown smoothers" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["table1", "--speeds", "0"])
+
+
+def test_run_table1_reuses_finished_conditions_and_checks_settings(rows, tmp_path):
+    from dpl_aug_env.table1 import load_traces, run_table1, save_traces
+
+    linear = rows[0]
+    settings = {
+        "policy": "expert",
+        "checkpoint": None,
+        "episodes": 2,
+        "seeds": [0, 1],
+        "preview": 3,
+        "env_kwargs": {},
+    }
+    path = save_traces(tmp_path / "t.traces.npz", {"linear 2x": linear["trace"]})
+    traces = load_traces(path)
+    np.testing.assert_array_equal(traces["linear 2x"]["reference"], linear["trace"]["reference"])
+    previous = {"settings": settings, "conditions": [linear["row"]]}
+    result, _ = run_table1(
+        "expert",
+        episodes=2,
+        conditions=[Condition("linear", 2.0)],
+        preview=3,
+        progress=False,
+        previous=previous,
+        previous_traces=traces,
+    )
+    assert result["conditions"] == [linear["row"]]  # reused: no episode was run
+    assert result["settings"] == settings
+    with pytest.raises(ValueError, match="other settings"):
+        run_table1(
+            "expert",
+            episodes=2,
+            conditions=[Condition("linear", 2.0)],
+            preview=5,
+            progress=False,
+            previous=previous,
+            previous_traces=traces,
+        )

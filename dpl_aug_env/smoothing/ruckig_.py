@@ -130,13 +130,33 @@ class RuckigSmoother(Smoother):
         inp.target_acceleration = [0.0] * self.n_joints
         inp.minimum_duration = ref.period
 
+    def _update(self) -> Any:
+        """Run Ruckig's update; its exceptions become a result that is not Working/Finished."""
+        try:
+            return self._otg.update(self._inp, self._out)
+        except self._ruckig.RuckigError as error:
+            return f"error: {str(error).strip().splitlines()[0]}"
+
     def _tick(self) -> Setpoint:
-        result = self._otg.update(self._inp, self._out)
-        if result not in (self._ruckig.Result.Working, self._ruckig.Result.Finished):
+        ok = (self._ruckig.Result.Working, self._ruckig.Result.Finished)
+        result = self._update()
+        if result not in ok and self._inp.minimum_duration is not None:
+            # Synchronising on the waypoint period can be infeasible (the target velocity is not
+            # reachable in time); the time-optimal trajectory to the same target usually is.
             self._tick_fallback = True
-            self._tick_status = f"fallback[{result}]"
+            self._tick_status = f"unsynchronised[{result}]"
+            self._inp.minimum_duration = None
+            result = self._update()
+        if result not in ok:
+            # Stop where the last setpoint was and start again from rest.
+            self._tick_fallback = True
+            self._tick_status = f"hold[{result}]"
             pos = self._last[0]
             zeros = np.zeros(self.n_joints)
+            self._inp.current_position = pos.tolist()
+            self._inp.current_velocity = zeros.tolist()
+            self._inp.current_acceleration = zeros.tolist()
+            self._last = (pos, zeros, zeros)
             return Setpoint(pos.copy(), zeros, zeros.copy())
         if result == self._ruckig.Result.Finished:
             # The waypoint is reached and no new one came: settle on it instead of looping
