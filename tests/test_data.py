@@ -27,8 +27,8 @@ SMALL = {"image_size": 32, "garment_resolution": 7}
 SHORT = {"env_kwargs": SMALL, "keep": "all", "max_steps": 8, "progress": False}
 
 
-def _same_episodes(root_a, id_a, root_b, id_b, ignore=("solve_time",)):
-    """Assert two datasets hold equal episodes (wall-clock solve times aside)."""
+def _same_episodes(root_a, id_a, root_b, id_b):
+    """Assert two datasets hold equal episodes, dense tick logs included."""
     a, b = open_dataset(id_a, root_a), open_dataset(id_b, root_b)
     assert a.total_episodes == b.total_episodes
     for x, y in zip(a.iterate_episodes(), b.iterate_episodes(), strict=True):
@@ -39,9 +39,12 @@ def _same_episodes(root_a, id_a, root_b, id_b, ignore=("solve_time",)):
         np.testing.assert_array_equal(x.terminations, y.terminations)
         np.testing.assert_array_equal(x.truncations, y.truncations)
         for key, value in x.infos.items():
-            if key in ignore or isinstance(value, dict):
-                continue
-            np.testing.assert_array_equal(value, y.infos[key])
+            if isinstance(value, dict):
+                assert set(value) == set(y.infos[key])
+                for inner, array in value.items():
+                    np.testing.assert_array_equal(array, y.infos[key][inner])
+            else:
+                np.testing.assert_array_equal(value, y.infos[key])
     ma = [{k: v for k, v in m.items() if k != "smoother_stats"} for m in episode_metadata(a)]
     mb = [{k: v for k, v in m.items() if k != "smoother_stats"} for m in episode_metadata(b)]
     assert ma == mb

@@ -69,8 +69,7 @@ def test_2x_dataset_holds_every_second_real_frame_and_the_joints_at_that_instant
     log = stack_tick_logs([i["ticks"] for i in infos[1:]])
     ticks = episode.infos["ticks"]
     for key in log:
-        if key != "solve_time":  # wall-clock time
-            np.testing.assert_array_equal(ticks[key], log[key])
+        np.testing.assert_array_equal(ticks[key], log[key])
     np.testing.assert_array_equal(episode.infos["tick_index"], np.arange(9) * 20)
     at = episode.infos["tick_index"][1:] - 1
     np.testing.assert_allclose(ticks["time"][at], np.arange(1, 9) * 0.1, atol=1e-9)

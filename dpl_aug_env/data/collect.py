@@ -23,7 +23,7 @@ What one dataset step holds (T steps, T + 1 observations per episode; period ``d
                           steps before the frame); per policy step (S,): ``waypoints``, the
                           policy's raw actions; with the wrapper, per control tick (n,):
                           ``ticks`` (its dense log: ``time``, ``position``, ``velocity``,
-                          setpoints, ``gripper_opening``, ``gripper_target``, ``solve_time``,
+                          setpoints, ``gripper_opening``, ``gripper_target``, ``qp_sent``,
                           ``fallback``) and ``tick_index`` (T+1,), ticks before each frame
 ========================  ==================================================================
 
