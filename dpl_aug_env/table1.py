@@ -202,6 +202,38 @@ def run_episode_motion(
     }
 
 
+def limit_exceedance(
+    setpoint_position: np.ndarray, dt: float, limits: Any, tolerance: float = 1e-6
+) -> dict[str, float]:
+    """Fraction of ticks whose commanded motion exceeds the arm's velocity or acceleration limit.
+
+    Parameters
+    ----------
+    setpoint_position : numpy.ndarray
+        Setpoint angles sent to the servo, (T, 8) [rad], every ``dt`` seconds.
+    dt : float
+        Control period [s].
+    limits
+        Has ``velocity_max`` and ``acceleration_max`` (8,) (``dpl_aug_env.robot.arm_limits()``).
+    tolerance : float
+        Slack on the limits, in their units.
+
+    Returns
+    -------
+    dict
+        ``velocity``: share of the T - 1 tick-to-tick rates with any joint above
+        ``velocity_max``; ``acceleration``: the same for the T - 2 second differences.
+    """
+    velocity = np.diff(setpoint_position, axis=0) / dt
+    acceleration = np.diff(velocity, axis=0) / dt
+    over_v = (np.abs(velocity) > np.asarray(limits.velocity_max) + tolerance).any(axis=1)
+    over_a = (np.abs(acceleration) > np.asarray(limits.acceleration_max) + tolerance).any(axis=1)
+    return {
+        "velocity": float(over_v.mean()) if over_v.size else 0.0,
+        "acceleration": float(over_a.mean()) if over_a.size else 0.0,
+    }
+
+
 def _mean(values: list[float | None]) -> float:
     kept = [v for v in values if v is not None and math.isfinite(v)]
     return float(np.mean(kept)) if kept else math.nan
@@ -263,6 +295,7 @@ def run_condition(
                 task_time_s=outcome["task_time_s"],
             )
             every = motion_metrics(log["position"], dt, reference=outcome["reference"])
+            exceed = limit_exceedance(log["setpoint_position"], dt, wrapper.base_env.arm_limits)
             stats = outcome["smoother_stats"]
             episodes.append(
                 {
@@ -280,6 +313,8 @@ def run_condition(
                     "tick_time_p99_s": stats["solve_time_p99_s"],
                     "qp_fraction": stats["qp_fraction"],
                     "fallbacks": stats["fallbacks"],
+                    "setpoints_over_velocity_limit": exceed["velocity"],
+                    "setpoints_over_acceleration_limit": exceed["acceleration"],
                 }
             )
             if keep_log_for is not None and seed == keep_log_for:
@@ -302,6 +337,12 @@ def run_condition(
         "tick_time_median_s": _mean([e["tick_time_median_s"] for e in episodes]),
         "tick_time_p99_s": _mean([e["tick_time_p99_s"] for e in episodes]),
         "fallbacks": int(sum(e["fallbacks"] for e in episodes)),
+        "setpoints_over_velocity_limit": _mean(
+            [e["setpoints_over_velocity_limit"] for e in episodes]
+        ),
+        "setpoints_over_acceleration_limit": _mean(
+            [e["setpoints_over_acceleration_limit"] for e in episodes]
+        ),
     }
     for key in METRIC_KEYS:
         row[key] = _mean([e["metrics"][key] for e in episodes])

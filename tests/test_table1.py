@@ -155,3 +155,27 @@ def test_run_table1_reuses_finished_conditions_and_checks_settings(rows, tmp_pat
             previous=previous,
             previous_traces=traces,
         )
+
+
+def test_limit_exceedance_counts_ticks_over_the_limits():
+    from types import SimpleNamespace
+
+    from dpl_aug_env.table1 import limit_exceedance
+
+    limits = SimpleNamespace(
+        velocity_max=np.array([1.0, 1.0]), acceleration_max=np.array([50.0, 50.0])
+    )
+    dt = 0.01
+    t = np.arange(0.0, 1.0, dt)
+    slow = np.column_stack([0.5 * t, np.zeros_like(t)])  # 0.5 rad/s, no acceleration
+    assert limit_exceedance(slow, dt, limits) == {"velocity": 0.0, "acceleration": 0.0}
+    fast = slow.copy()
+    fast[50:, 1] = 2.0 * (t[50:] - t[50])  # joint 1 jumps to 2 rad/s halfway
+    out = limit_exceedance(fast, dt, limits)
+    assert out["velocity"] == pytest.approx(49 / 99)
+    assert out["acceleration"] == pytest.approx(1 / 98)  # the one kink: 200 rad/s² > 50
+
+
+def test_rows_report_setpoints_over_the_limits(rows):
+    for result in rows:
+        assert result["row"]["setpoints_over_velocity_limit"] == 0.0  # a small swing
