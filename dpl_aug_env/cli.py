@@ -132,25 +132,9 @@ def _cmd_video(args: argparse.Namespace) -> int:
 
 
 def _cmd_table1(args: argparse.Namespace) -> int:
-    from dpl_aug_env.table1 import Condition, default_conditions, format_table1, run_table1
+    from dpl_aug_env.table1 import format_table1, run_table1, select_conditions
 
-    conditions = default_conditions(args.speeds)
-    if args.smoothers:
-        wanted = set(args.smoothers)
-        unknown = wanted - {c.smoother for c in conditions} - {"mpc5"}
-        if unknown:
-            raise ValueError(
-                f"unknown smoothers {sorted(unknown)}; choose from linear, mpc, mpc5, zoh, "
-                "minjerk, ruckig"
-            )
-        conditions = [
-            c
-            for c in conditions
-            if (c.smoother == "mpc" and c.mpc_joints is not None and "mpc5" in wanted)
-            or (c.smoother in wanted and not (c.smoother == "mpc" and c.mpc_joints is not None))
-        ]
-    if "linear" not in {c.smoother for c in conditions}:
-        conditions = [Condition("linear", s) for s in args.speeds] + conditions
+    conditions = select_conditions(args.speeds, args.smoothers)
     previous, previous_traces, save = None, None, None
     if args.json is not None:
         from dpl_aug_env.table1 import load_traces, save_traces

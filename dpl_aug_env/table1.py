@@ -117,6 +117,43 @@ def default_conditions(speeds: Sequence[float] = (1.0, 2.0)) -> list[Condition]:
     return rows
 
 
+CONDITION_NAMES = ("linear", "mpc", "mpc5", "zoh", "minjerk", "ruckig")
+"""Names :func:`select_conditions` accepts; ``mpc5`` is the MPC on joints 0-4 (the paper's)."""
+
+
+def select_conditions(
+    speeds: Sequence[float], names: Sequence[str] | None = None
+) -> list[Condition]:
+    """Return :func:`default_conditions` restricted to ``names``, linear always included.
+
+    Parameters
+    ----------
+    speeds : sequence of float
+        Speed multipliers.
+    names : sequence of str, optional
+        Subset of :data:`CONDITION_NAMES`; all of them by default.
+
+    Raises
+    ------
+    ValueError
+        For a name outside :data:`CONDITION_NAMES` (the message lists them).
+    """
+    conditions = default_conditions(speeds)
+    if not names:
+        return conditions
+    unknown = set(names) - set(CONDITION_NAMES)
+    if unknown:
+        raise ValueError(
+            f"unknown smoothers {sorted(unknown)}; choose from {', '.join(CONDITION_NAMES)}"
+        )
+    wanted = set(names) | {"linear"}
+
+    def name(c: Condition) -> str:
+        return "mpc5" if c.smoother == "mpc" and c.mpc_joints is not None else c.smoother
+
+    return [c for c in conditions if name(c) in wanted]
+
+
 def _reference_at(times: np.ndarray, start: np.ndarray, waypoints: np.ndarray, period: float):
     """Linear interpolation through ``start`` at t=0 and ``waypoints[i]`` at ``(i+1) period``."""
     knots = period * np.arange(waypoints.shape[0] + 1)
@@ -488,8 +525,8 @@ def run_table1(
         else:
             raise ValueError(
                 "the earlier result was made with other settings "
-                f"({previous.get('settings')}); these are {settings}: remove it or choose "
-                "another output"
+                f"({previous.get('settings')}); these are {settings}: pass --overwrite "
+                "to dpl-aug table1, or choose another output"
             )
     rows, traces = [], {}
     try:

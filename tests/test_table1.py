@@ -179,3 +179,13 @@ def test_limit_exceedance_counts_ticks_over_the_limits():
 def test_rows_report_setpoints_over_the_limits(rows):
     for result in rows:
         assert result["row"]["setpoints_over_velocity_limit"] == 0.0  # a small swing
+
+
+def test_select_conditions_keeps_linear_and_names_the_paper_setup():
+    from dpl_aug_env.table1 import select_conditions
+
+    labels = [c.label for c in select_conditions([1.0, 2.0], ["mpc5"])]
+    assert labels == ["linear 1x", "mpc[0-4] 1x", "linear 2x", "mpc[0-4] 2x"]
+    assert len(select_conditions([2.0])) == 6
+    with pytest.raises(ValueError, match="choose from linear, mpc, mpc5"):
+        select_conditions([2.0], ["spline"])
