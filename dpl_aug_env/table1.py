@@ -11,9 +11,12 @@ Protocol of one episode (:func:`run_episode_motion`):
 2. Each wrapper step takes the policy's next waypoint, or with ``preview = P > 1`` the next P
    waypoints (:meth:`~dpl_aug_env.envs.expert.ScriptedDemonstrator.reference`), the reference the
    MPC tracks over its horizon.
-3. The *motion window* is the policy's plan: the steps until ``policy.done`` (for a policy without
-   a plan, the whole episode). After it the last waypoint is held until the task succeeds or the
-   time limit ends the episode, so that success has time to settle.
+3. The *motion window* is the policy's plan: the steps until ``policy.done``. After it the last
+   waypoint is held until the task succeeds or the time limit ends the episode, so that success
+   has time to settle. A policy without a plan (a learned one) has no end of its own: its window
+   is the task, from the start to the step that succeeds (the env terminates there), or the
+   whole episode when it fails; a sped-up and a natively fast run are compared over the same
+   phase of the task, not over the idle time left until the time limit.
 4. Metrics are over the motion window, on the measured joint angles at the control period (5 ms),
    for the MPC joints of the condition and for all 8 joints. Tracking RMSE is against the linear
    interpolation of the waypoints at the executed speed (the reference track the smoothers see).
@@ -176,7 +179,7 @@ def run_episode_motion(
     policy
         Has ``reset(seed=...)`` or ``reset()``, ``act(obs)``; for ``preview = P > 1``,
         ``reference(obs, P, advance=True)`` (the next P waypoints, moving on by one step);
-        optionally ``done`` (the end of its plan).
+        optionally ``done`` (the end of its plan; without it the window ends at success).
     seed : int
         Seed of the env's reset and the policy's reset.
     max_steps : int, optional
@@ -216,6 +219,8 @@ def run_episode_motion(
         if info["is_success"] and not success:
             success, task_time = True, float(info["task_time"])
         if window_steps is None and has_plan and policy.done:
+            window_steps = steps
+        if window_steps is None and not has_plan and terminated:
             window_steps = steps
         if window_steps is not None and success:
             break

@@ -189,3 +189,44 @@ def test_select_conditions_keeps_linear_and_names_the_paper_setup():
     assert len(select_conditions([2.0])) == 6
     with pytest.raises(ValueError, match="choose from linear, mpc, mpc5"):
         select_conditions([2.0], ["spline"])
+
+
+class WithoutPlanEnd:
+    """The demonstrator seen as a learned policy: same waypoints, no ``done``."""
+
+    def __init__(self, policy):
+        self._policy = policy
+
+    def reset(self, seed=None):
+        """Reset the demonstrator with the episode's seed."""
+        self._policy.reset(seed=seed)
+
+    def act(self, obs):
+        """The demonstrator's next waypoint."""
+        return self._policy.act(obs)
+
+    def reference(self, obs, horizon, advance=False):
+        """The demonstrator's next ``horizon`` waypoints."""
+        return self._policy.reference(obs, horizon, advance=advance)
+
+
+def test_a_policy_without_plan_end_is_measured_until_success():
+    import gymnasium as gym
+
+    from dpl_aug_env.evaluation import ENV_ID, make_policy
+    from dpl_aug_env.table1 import run_episode_motion
+    from dpl_aug_env.wrappers import SpeedSmoothingWrapper
+
+    env = gym.make(ENV_ID, obs_mode="state")
+    try:
+        wrapper = SpeedSmoothingWrapper(env, speed=2.0, smoother="linear", preview=1)
+        policy = WithoutPlanEnd(make_policy("expert", env, seed=0))
+        outcome = run_episode_motion(wrapper, policy, seed=0)
+    finally:
+        env.close()
+    assert outcome["success"]
+    # The window is the task: it ends with the step that succeeds, and nothing runs after it.
+    assert outcome["window_steps"] == outcome["steps"]
+    ticks = len(outcome["log"]["time"])
+    assert ticks == outcome["window_steps"] * 10
+    np.testing.assert_allclose(outcome["log"]["time"][-1], outcome["task_time_s"], atol=1e-9)
