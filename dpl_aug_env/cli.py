@@ -204,6 +204,45 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _cmd_continual(args: argparse.Namespace) -> int:
+    from dpl_aug_env.continual import ContinualConfig, format_continual, run_continual
+
+    config = ContinualConfig(
+        rounds=args.rounds,
+        speed=args.speed,
+        smoother=args.smoother,
+        preview=args.preview,
+        episodes=args.episodes,
+        keep=args.keep,
+        collect_seed=args.collect_seed,
+        max_attempts=args.max_attempts,
+        data=args.data,
+        epochs=args.epochs,
+        lr=args.lr,
+        train_minutes=args.train_minutes,
+        val_fraction=args.val_fraction,
+        threads=args.threads,
+        seed=args.seed,
+        eval_episodes=args.eval_episodes,
+        eval_seed=args.eval_seed,
+        compare_sped_up=not args.no_compare,
+        max_steps=args.max_steps,
+    )
+    result = run_continual(
+        config,
+        args.out,
+        initial=args.init,
+        demos=args.demos,
+        demos_root=args.demos_root,
+        overwrite=args.overwrite,
+        progress=not args.quiet,
+        on_update=lambda state: _write_json(args.json, state, quiet=True),
+    )
+    print(format_continual(result))
+    _write_json(args.json, result)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of ``dpl-aug``."""
     from dpl_aug_env.evaluation import POLICIES
@@ -310,6 +349,45 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="PATH")
     p.set_defaults(func=_cmd_video)
+    p = sub.add_parser(
+        "continual",
+        help="continual learning: augment at SPEED with the smoother, fine-tune, evaluate at 1x",
+        description="Each round runs the current SARNN at --speed through the smoother, keeps "
+        "the successful episodes (10 Hz), fine-tunes on them (--data new) or on the "
+        "demonstrations and every round's episodes (--data all), and evaluates the new policy "
+        "at 1x on unseen seeds. Round 0 is the starting policy. --json writes {rounds: [{round, "
+        "success_rate, mean_task_time_s, speedup_vs_demos, mean_abs_vel, mean_abs_acc, "
+        "mean_abs_jerk, ...}], sped_up, demos_task_time_s, settings}, after every step; "
+        "a rerun with the same --out goes on from where a stopped one ended.",
+    )
+    p.add_argument("--rounds", type=_positive_int, default=2)
+    p.add_argument("--speed", type=_positive_float, default=2.0, help="speed of the rollouts")
+    p.add_argument("--smoother", default="mpc", help="smoother of the rollouts (default mpc)")
+    p.add_argument("--preview", type=_positive_int, default=5, help="waypoints per step")
+    p.add_argument("--episodes", type=_positive_int, default=20, help="episodes kept per round")
+    p.add_argument("--keep", choices=("success", "all"), default="success")
+    p.add_argument("--collect-seed", type=int, default=2000, help="first rollout seed")
+    p.add_argument("--max-attempts", type=_positive_int, help="rollouts per round at most")
+    p.add_argument("--data", choices=("new", "all"), default="new", help="fine-tuning data")
+    p.add_argument("--epochs", type=_positive_int, default=150, help="fine-tuning epochs")
+    p.add_argument("--lr", type=_positive_float, default=1e-3, help="fine-tuning learning rate")
+    p.add_argument("--train-minutes", type=_positive_float, default=20.0, help="per fine-tune")
+    p.add_argument("--val-fraction", type=float, default=0.2, help="episodes held out")
+    p.add_argument("--threads", type=_positive_int, help="torch threads for fine-tuning")
+    p.add_argument("--seed", type=int, default=0, help="seed of the fine-tunes")
+    p.add_argument("--eval-episodes", type=_positive_int, default=50)
+    p.add_argument("--eval-seed", type=int, default=0, help="first evaluation seed")
+    p.add_argument("--no-compare", action="store_true", help="skip round 0 at SPEED, linear")
+    p.add_argument("--max-steps", type=_positive_int, help="policy steps per episode at most")
+    p.add_argument("--init", metavar="CKPT", help="starting SARNN (default: the packaged)")
+    p.add_argument("--demos", default="dpl_aug_env/demos-v0", help="demonstrations dataset")
+    p.add_argument("--demos-root", default="out/data", help="its datasets directory")
+    p.add_argument("--out", default="out/continual", help="work directory")
+    p.add_argument("--overwrite", action="store_true", help="start again in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--json", metavar="PATH")
+    p.set_defaults(func=_cmd_continual)
+
     from dpl_aug_env.data.commands import add_subcommands as add_data_subcommands
 
     add_data_subcommands(sub, bench_sub)  # demos, augment, bench collect
