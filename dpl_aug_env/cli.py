@@ -17,31 +17,11 @@ from typing import Any
 def _write_json(path: str | None, payload: dict[str, Any], quiet: bool = False) -> None:
     if path is None:
         return
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_suffix(target.suffix + ".tmp")
-    text = json.dumps(_without_nan(payload), indent=2, default=_json_default, allow_nan=False)
-    tmp.write_text(text + "\n")
-    tmp.replace(target)
+    from dpl_aug_env._jsonio import write_json
+
+    target = write_json(path, payload)
     if not quiet:
         print(f"wrote {target}")
-
-
-def _json_default(value: Any) -> Any:
-    if hasattr(value, "tolist"):
-        return _without_nan(value.tolist())
-    raise TypeError(f"cannot serialise {type(value).__name__}")
-
-
-def _without_nan(value: Any) -> Any:
-    """Replace NaN/inf floats by None (JSON has no NaN) in nested dicts and lists."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _without_nan(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_without_nan(v) for v in value]
-    return value
 
 
 def _positive_int(text: str) -> int:
@@ -107,17 +87,21 @@ def _cmd_bench_mpc(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from dpl_aug_env.video import record_rollout
+    from dpl_aug_env.demo import run_demo
 
-    out = Path(args.out)
-    result = record_rollout(
-        out / "expert_rollout.mp4", policy=args.policy, seed=args.seed, fast=args.fast
+    result = run_demo(
+        args.out,
+        episodes=args.episodes,
+        first_seed=args.seed,
+        checkpoint=args.checkpoint,
+        fast=args.fast,
     )
-    status = "success" if result["success"] else "failure"
-    print(
-        f"expert rollout, seed {args.seed}: {status}, task time {result['task_time_s']:.1f} s, "
-        f"{result['steps']} steps; video: {result['video']}"
-    )
+    print(result["table"])
+    print()
+    for name in ("table1_json", "video", *(f"figure{i}" for i in (4, 5))):
+        if result.get(name):
+            print(f"{name}: {result[name]}")
+    print(f"demo finished in {result['wall_time_s'] / 60:.1f} min")
     _write_json(args.json, result)
     return 0
 
@@ -125,8 +109,22 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _cmd_video(args: argparse.Namespace) -> int:
     from dpl_aug_env.video import record_rollout
 
-    result = record_rollout(Path(args.out), policy=args.policy, seed=args.seed)
-    print(f"wrote {result['video']} ({'success' if result['success'] else 'failure'})")
+    result = record_rollout(
+        Path(args.out),
+        policy=args.policy,
+        seed=args.seed,
+        speed=args.speed,
+        smoother=args.smoother,
+        preview=args.preview,
+        checkpoint=args.checkpoint,
+        fast=args.fast,
+        max_steps=args.max_steps,
+    )
+    status = "success" if result["success"] else "failure"
+    print(
+        f"{result['policy']} at {result['speed']:g}x ({result['smoother'] or 'env'}), seed "
+        f"{result['seed']}: {status}, {result['steps']} steps; wrote {result['video']}"
+    )
     _write_json(args.json, result)
     return 0
 
@@ -165,31 +163,9 @@ def _cmd_table1(args: argparse.Namespace) -> int:
     if plots_dir is None and args.json is not None:
         plots_dir = str(Path(args.json).parent)
     if plots_dir is not None:
-        from dpl_aug_env.plots import plot_acc_jerk, plot_joint_angles
+        from dpl_aug_env.table1 import write_figures
 
-        fast = max(args.speeds)
-        slow = min(args.speeds)
-        names = {c.label for c in conditions}
-        original, sped_mpc, sped_lin = f"linear {slow:g}x", f"mpc {fast:g}x", f"linear {fast:g}x"
-        written = []
-        if {original, sped_mpc} <= names:
-            written.append(
-                plot_joint_angles(
-                    traces[original],
-                    traces[sped_mpc],
-                    Path(plots_dir) / "figure4_joint_angles.png",
-                    labels=(original, sped_mpc),
-                )
-            )
-        if {sped_lin, sped_mpc} <= names:
-            written.append(
-                plot_acc_jerk(
-                    traces[sped_lin],
-                    traces[sped_mpc],
-                    Path(plots_dir) / "figure5_acc_jerk.png",
-                    labels=(sped_lin, sped_mpc),
-                )
-            )
+        written = write_figures(traces, args.speeds, plots_dir)
         for path in written:
             print(f"wrote {path}")
         result["figures"] = [str(path) for path in written]
@@ -328,25 +304,37 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "demo",
-        help="the main job: a scripted expert rollout with a video and the task result",
-        description="Run the scripted demonstrator once, write OUT/expert_rollout.mp4 and "
-        "print the result. --json writes {success, task_time_s, steps, seed, video}.",
+        help="the main job: a short Table I with the packaged SARNN, its figures and a video",
+        description="With the packaged SARNN checkpoint: {linear, mpc} x {1x, 2x} on EPISODES "
+        "seeds (Table I), Figures 4 and 5, and a video of the policy at 2x with MPC and its "
+        "attention points, all under OUT; prints the table and the files. --json writes "
+        "{table1_json, figure4, figure5, video, video_success, conditions, reductions, "
+        "wall_time_s}.",
     )
     p.add_argument("--out", default="out/demo")
-    p.add_argument("--policy", choices=POLICIES, default="expert")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--fast", action="store_true", help="small frames, for CI")
+    p.add_argument("--episodes", type=_positive_int, default=5, help="seeds per condition")
+    p.add_argument("--seed", type=int, default=0, help="first seed")
+    p.add_argument("--checkpoint", metavar="CKPT", help="SARNN weights (default: the packaged)")
+    p.add_argument("--fast", action="store_true", help="1 episode of 20 steps, small video (CI)")
     p.add_argument("--json", metavar="PATH")
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser(
         "video",
-        help="an mp4 of one rollout (scene camera beside the head camera)",
-        description="--json writes {success, task_time_s, steps, seed, video}.",
+        help="an mp4 of one rollout: scene camera beside the head camera (+ attention points)",
+        description="Any policy at any speed and smoother (SARNN: attention points on the head "
+        "camera). --json writes {success, task_time_s, steps, seed, policy, speed, smoother, "
+        "preview, frames, fps, video}.",
     )
     p.add_argument("--out", default="out/rollout.mp4")
     p.add_argument("--policy", choices=POLICIES, default="expert")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--speed", type=_positive_float, default=1.0)
+    p.add_argument("--smoother", help="default: linear when --speed is not 1, else the bare env")
+    p.add_argument("--preview", type=_positive_int, help="waypoints per step (default 5 for mpc)")
+    p.add_argument("--checkpoint", metavar="CKPT", help="SARNN weights (default: the packaged)")
+    p.add_argument("--max-steps", type=_positive_int)
+    p.add_argument("--fast", action="store_true", help="small frames")
     p.add_argument("--json", metavar="PATH")
     p.set_defaults(func=_cmd_video)
     p = sub.add_parser(

@@ -37,6 +37,8 @@ from typing import Any
 
 import numpy as np
 
+from dpl_aug_env._jsonio import json_ready, write_json
+
 DATA_MODES = ("new", "all")
 """What a round fine-tunes on: ``new`` (the round's augmented episodes only) or ``all`` (the
 demonstrations and every round's augmented episodes so far)."""
@@ -353,9 +355,7 @@ def run_continual(
     def save() -> None:
         state["rounds"] = [done[r] for r in sorted(done) if r <= config.rounds]
         state["wall_time_s"] = elapsed_before + time.perf_counter() - start
-        tmp = state_path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(_json_ready(state), indent=2, allow_nan=False) + "\n")
-        tmp.replace(state_path)
+        write_json(state_path, state)
         if on_update is not None:
             on_update(state)
 
@@ -463,7 +463,7 @@ def run_continual(
         save()
         current = ckpt_path
     save()
-    return _json_ready(state)
+    return json_ready(state)
 
 
 def _load_episodes(loader, specs, roots, val_fraction, seed):
@@ -491,18 +491,6 @@ def _fmt(value: Any, spec: str) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "n/a"
     return format(value, spec)
-
-
-def _json_ready(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _json_ready(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_ready(v) for v in value]
-    if isinstance(value, np.generic):
-        return _json_ready(value.item())
-    return value
 
 
 def format_continual(result: dict[str, Any]) -> str:

@@ -461,6 +461,7 @@ def run_table1(
     previous: dict[str, Any] | None = None,
     previous_traces: dict[str, dict[str, Any]] | None = None,
     on_condition: Callable[[dict[str, Any], dict[str, Any]], None] | None = None,
+    max_steps: int | None = None,
 ) -> tuple[dict[str, Any], dict[str, dict[str, np.ndarray]]]:
     """Run every condition on seeds ``first_seed .. first_seed + episodes - 1``.
 
@@ -489,6 +490,8 @@ def run_table1(
     on_condition : callable, optional
         Called as ``on_condition(result_so_far, traces)`` after each condition that ran (to
         save partial results).
+    max_steps : int, optional
+        Policy steps per episode at most (default: the env's time limit).
 
     Returns
     -------
@@ -523,6 +526,8 @@ def run_table1(
         "preview": preview,
         "env_kwargs": dict(env_kwargs or {}),
     }
+    if max_steps is not None:
+        settings["max_steps"] = max_steps
     reuse = {}
     if previous is not None:
         if previous.get("settings") == settings:
@@ -550,6 +555,7 @@ def run_table1(
                 keep_log_for=seeds[0],
                 on_episode=lambda: bar.update(1),
                 env_kwargs=env_kwargs,
+                max_steps=max_steps,
             )
             rows.append(out["row"])
             traces[condition.label] = out["trace"]
@@ -558,6 +564,50 @@ def run_table1(
     finally:
         bar.close()
     return _result(settings, rows), traces
+
+
+def write_figures(
+    traces: dict[str, dict[str, Any]], speeds: Sequence[float], out_dir: str | Path
+) -> list[Path]:
+    """Write Figures 4 and 5 of the conditions that were run; return the files written.
+
+    Figure 4 (joint angles) compares ``linear`` at the slowest speed with ``mpc`` at the
+    fastest; Figure 5 (acceleration and jerk) ``linear`` and ``mpc`` at the fastest. A figure
+    whose conditions are missing from ``traces`` is skipped.
+
+    Parameters
+    ----------
+    traces : dict
+        ``{label: {"log": ..., "reference": ...}}`` as :func:`run_table1` returns them.
+    speeds : sequence of float
+        The speeds that were run.
+    out_dir : path
+        Folder of ``figure4_joint_angles.png`` and ``figure5_acc_jerk.png``.
+    """
+    from dpl_aug_env.plots import plot_acc_jerk, plot_joint_angles
+
+    slow, fast = min(speeds), max(speeds)
+    original, sped_mpc, sped_lin = f"linear {slow:g}x", f"mpc {fast:g}x", f"linear {fast:g}x"
+    written = []
+    if {original, sped_mpc} <= set(traces):
+        written.append(
+            plot_joint_angles(
+                traces[original],
+                traces[sped_mpc],
+                Path(out_dir) / "figure4_joint_angles.png",
+                labels=(original, sped_mpc),
+            )
+        )
+    if {sped_lin, sped_mpc} <= set(traces):
+        written.append(
+            plot_acc_jerk(
+                traces[sped_lin],
+                traces[sped_mpc],
+                Path(out_dir) / "figure5_acc_jerk.png",
+                labels=(sped_lin, sped_mpc),
+            )
+        )
+    return [Path(p) for p in written]
 
 
 def _result(settings: dict[str, Any], rows: list[dict[str, Any]]) -> dict[str, Any]:

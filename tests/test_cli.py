@@ -1,7 +1,9 @@
 """The ``dpl-aug`` command line."""
 
 import json
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from dpl_aug_env.cli import build_parser, main
@@ -53,13 +55,41 @@ def test_evaluate_writes_the_documented_json(tmp_path):
 
 
 @pytest.mark.slow
-def test_demo_fast_writes_a_video_and_the_documented_json(tmp_path):
+def test_demo_fast_runs_table1_figures_and_video(tmp_path, capsys):
     import imageio.v2 as imageio
 
     path = tmp_path / "demo.json"
     assert main(["demo", "--fast", "--out", str(tmp_path), "--json", str(path)]) == 0
+    printed = capsys.readouterr().out
+    assert "| linear 2x |" in printed and "| mpc 2x |" in printed
     payload = json.loads(path.read_text())
-    assert set(payload) >= {"success", "task_time_s", "steps", "seed", "video"}
+    assert {c["label"] for c in payload["conditions"]} == {
+        "linear 1x", "mpc 1x", "linear 2x", "mpc 2x"
+    }  # fmt: skip
+    for key in ("table1_json", "figure4", "figure5", "video"):
+        assert Path(payload[key]).is_file(), key
+    table = json.loads(Path(payload["table1_json"]).read_text())
+    assert table["settings"]["policy"] == "sarnn" and table["settings"]["max_steps"] == 20
     frames = imageio.mimread(payload["video"], memtest=False)
-    assert len(frames) == payload["steps"] + 1
-    assert frames[0].shape == (240, 320 + 3 * 64, 3)  # the head image scaled by 240 // 64
+    # One frame per step plus the first, the last held for a second; the head view (64 px
+    # scaled by 240 // 64) stands beside the 240 x 320 scene view.
+    assert len(frames) == 20 + 1 + 10
+    assert frames[0].shape == (240, 320 + 3 * 64, 3)
+
+
+def test_video_draws_attention_points_for_sarnn(tmp_path):
+    from dpl_aug_env.video import record_rollout
+
+    plain = record_rollout(tmp_path / "a.mp4", "sarnn", seed=0, speed=2.0, smoother="mpc",
+                           fast=True, max_steps=3)  # fmt: skip
+    assert plain["preview"] == 5 and plain["fps"] == 20.0 and plain["frames"] == 3 + 1 + 10
+    import imageio.v2 as imageio
+
+    from dpl_aug_env.policies.visualize import POINT_COLORS
+
+    frame = imageio.mimread(plain["video"], memtest=False)[0]
+    head = frame[: 3 * 64, 320:].reshape(-1, 3).astype(int)
+    # The first point's colour is drawn on the head view (video compression blurs it a bit).
+    assert (np.abs(head - POINT_COLORS[0].astype(int)).sum(axis=1) < 60).any()
+    with pytest.raises(ValueError, match="mp4"):
+        record_rollout(tmp_path / "a.gif", "expert", fast=True, max_steps=1)

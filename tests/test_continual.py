@@ -91,6 +91,6 @@ def test_bad_settings_are_named(changes, message):
 
 
 def test_missing_demonstrations_are_reported(tmp_path):
-    with pytest.raises(ValueError, match="does not exist|no dataset|not found"):
+    with pytest.raises(ValueError, match=r"no dataset 'test/none-v0'"):
         run_continual(tiny(), tmp_path / "w", demos="test/none-v0", demos_root=tmp_path,
                       progress=False)  # fmt: skip

@@ -202,11 +202,11 @@ class WithoutPlanEnd:
         self._policy.reset(seed=seed)
 
     def act(self, obs):
-        """The demonstrator's next waypoint."""
+        """Return the demonstrator's next waypoint."""
         return self._policy.act(obs)
 
     def reference(self, obs, horizon, advance=False):
-        """The demonstrator's next ``horizon`` waypoints."""
+        """Return the demonstrator's next ``horizon`` waypoints."""
         return self._policy.reference(obs, horizon, advance=advance)
 
 

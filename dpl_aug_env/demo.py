@@ -1,0 +1,107 @@
+"""The main job (``dpl-aug demo``): the paper's result in a few minutes with the packaged policy.
+
+1. A short Table I with the packaged SARNN: {linear, mpc} x {1x, 2x} on the same seeds
+   (:func:`dpl_aug_env.table1.run_table1`, the 5-waypoint preview as the MPC's reference).
+2. Figures 4 and 5 of those runs.
+3. A video of the policy at 2x through the MPC, scene camera beside the head camera with the
+   policy's attention points (:func:`dpl_aug_env.video.record_rollout`).
+
+Everything goes under one output folder; the table is returned as Markdown.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from dpl_aug_env._jsonio import write_json
+
+FAST_STEPS = 20
+"""Policy steps per episode in the fast mode (a smoke run: no task is finished)."""
+
+
+def run_demo(
+    out: str | Path = "out/demo",
+    episodes: int = 5,
+    first_seed: int = 0,
+    checkpoint: str | None = None,
+    fast: bool = False,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run the demo; return where its files are and its figures.
+
+    Parameters
+    ----------
+    out : path
+        Output folder (created).
+    episodes : int
+        Seeds per condition (``first_seed ..``); the fast mode uses 1.
+    first_seed : int
+        First seed.
+    checkpoint : str, optional
+        SARNN weights (default: the packaged checkpoint).
+    fast : bool
+        One episode of :data:`FAST_STEPS` steps per condition and a small video (for CI).
+    progress : bool
+        Progress bars.
+
+    Returns
+    -------
+    dict
+        ``table`` (Markdown), ``table1_json``, ``figure4``, ``figure5``, ``video`` (paths),
+        ``video_success``, ``conditions`` and ``reductions`` (as in Table I's JSON),
+        ``wall_time_s``.
+    """
+    from dpl_aug_env.table1 import (
+        Condition,
+        format_table1,
+        run_table1,
+        save_traces,
+        write_figures,
+    )
+    from dpl_aug_env.video import record_rollout
+
+    start = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    max_steps = FAST_STEPS if fast else None
+    episodes = 1 if fast else episodes
+    speeds = (1.0, 2.0)
+    conditions = [Condition(name, speed) for speed in speeds for name in ("linear", "mpc")]
+    result, traces = run_table1(
+        "sarnn",
+        episodes=episodes,
+        first_seed=first_seed,
+        conditions=conditions,
+        checkpoint=checkpoint,
+        progress=progress,
+        max_steps=max_steps,
+    )
+    table_path = write_json(out / "table1.json", result)
+    save_traces(out / "table1.traces.npz", traces)
+    figures = write_figures(traces, speeds, out)
+    video = record_rollout(
+        out / "sarnn_2x_mpc.mp4",
+        "sarnn",
+        seed=first_seed,
+        speed=2.0,
+        smoother="mpc",
+        checkpoint=checkpoint,
+        fast=fast,
+        max_steps=max_steps,
+    )
+    named = {path.name.split("_")[0]: str(path) for path in figures}
+    return {
+        "table": format_table1(result),
+        "table1_json": str(table_path),
+        "figure4": named.get("figure4"),
+        "figure5": named.get("figure5"),
+        "video": video["video"],
+        "video_success": video["success"],
+        "conditions": [
+            {k: v for k, v in row.items() if k != "per_episode"} for row in result["conditions"]
+        ],
+        "reductions": result["reductions"],
+        "wall_time_s": time.perf_counter() - start,
+    }
