@@ -163,16 +163,42 @@ def round_dataset_id(round_index: int) -> str:
     return f"dpl_aug_env/continual-round{round_index}-v0"
 
 
-def demos_task_time(dataset_id: str, root: str | Path | None) -> float:
-    """Mean task time [s] of a dataset's successful episodes (NaN if none succeeded)."""
+def demos_task_time(
+    dataset_id: str, root: str | Path | None, episode_ids: list[int] | None = None
+) -> float:
+    """Mean task time [s] of a dataset's successful episodes (NaN if none succeeded).
+
+    Parameters
+    ----------
+    dataset_id : str
+    root : path, optional
+        Datasets directory.
+    episode_ids : list of int, optional
+        Only these episodes (default: all).
+    """
     from dpl_aug_env.data import episode_metadata, open_dataset
 
-    meta = episode_metadata(open_dataset(dataset_id, root))
+    meta = episode_metadata(open_dataset(dataset_id, root), episode_ids)
     times = [m["task_time_s"] for m in meta if m.get("success")]
     return float(np.mean(times)) if times else math.nan
 
 
-def evaluate_natively(
+def trained_episode_ids(metadata: dict[str, Any], dataset_id: str) -> list[int] | None:
+    """Episode ids of ``dataset_id`` a checkpoint was trained and validated on, if it names them.
+
+    Checkpoints written by ``dpl-aug train`` on Minari data list their episodes as
+    ``"<dataset id>#<episode id>"`` under ``train_episodes`` and ``val_episodes``.
+    """
+    names = list(metadata.get("train_episodes", [])) + list(metadata.get("val_episodes", []))
+    ids = sorted(
+        int(name.rsplit("#", 1)[1])
+        for name in names
+        if isinstance(name, str) and name.rsplit("#", 1)[0] == dataset_id
+    )
+    return ids or None
+
+
+def evaluate_at_speed(
     checkpoint: str | Path | None,
     seeds: list[int],
     speed: float = 1.0,
@@ -288,8 +314,9 @@ def run_continual(
     initial : path, optional
         Starting checkpoint (default: the packaged SARNN, trained on the demonstrations).
     demos : str
-        Dataset id of the demonstrations (their task time is the speed-up's reference;
-        ``data="all"`` trains on them too).
+        Dataset id of the demonstrations: the mean task time of the episodes the starting
+        checkpoint was trained on (all episodes if its metadata does not name them) is the
+        speed-up's reference; ``data="all"`` trains on the whole dataset too.
     demos_root : path, optional
         Datasets directory of ``demos``.
     overwrite : bool
@@ -305,9 +332,10 @@ def run_continual(
     Returns
     -------
     dict
-        JSON-ready: ``settings``, ``demos_task_time_s`` [s], ``rounds`` (one row per round, round 0
-        the starting policy: :data:`ROUND_KEYS`, ``tracking_rmse``, ``eval_episodes``,
-        ``per_episode``, and for rounds >= 1 ``collection`` and ``training``), ``sped_up``
+        JSON-ready: ``settings``, ``demos_task_time_s`` [s], ``demos_episodes``, ``rounds``
+        (one row per round, round 0 the starting policy: :data:`ROUND_KEYS`,
+        ``tracking_rmse``, ``eval_episodes``, ``per_episode``, and for rounds >= 1
+        ``collection`` and ``training``), ``sped_up``
         (the starting policy at ``speed`` x by linear interpolation, if ``compare_sped_up``),
         ``wall_time_s``.
 
@@ -329,7 +357,8 @@ def run_continual(
     datasets = work / "datasets"
     state_path = work / "state.json"
     initial_path = Path(initial) if initial is not None else default_checkpoint_path()
-    load_checkpoint(initial_path)  # a clear error now rather than after a collection
+    initial_ckpt = load_checkpoint(initial_path)  # a clear error now, not after a collection
+    demo_ids = trained_episode_ids(initial_ckpt.metadata, demos)
     settings = {
         "config": config.to_dict(),
         "initial": str(initial_path),
@@ -347,8 +376,9 @@ def run_continual(
     if state is None:
         state = {"settings": settings, "rounds": [], "sped_up": None, "wall_time_s": 0.0}
     elapsed_before = float(state.get("wall_time_s", 0.0))
-    demos_time = demos_task_time(demos, demos_root)
+    demos_time = demos_task_time(demos, demos_root, demo_ids)
     state["demos_task_time_s"] = demos_time
+    state["demos_episodes"] = demo_ids
     seeds = list(range(config.eval_seed, config.eval_seed + config.eval_episodes))
     done = {row["round"]: row for row in state["rounds"]}
 
@@ -360,12 +390,12 @@ def run_continual(
             on_update(state)
 
     if 0 not in done:
-        row = evaluate_natively(initial_path, seeds, 1.0, config.max_steps, progress, "round 0")
+        row = evaluate_at_speed(initial_path, seeds, 1.0, config.max_steps, progress, "round 0")
         done[0] = {**_round_row(0, row, demos_time), "checkpoint": str(initial_path)}
         log(_round_line(done[0]))
         save()
     if config.compare_sped_up and state.get("sped_up") is None:
-        row = evaluate_natively(
+        row = evaluate_at_speed(
             initial_path, seeds, config.speed, config.max_steps, progress,
             f"round 0 at {config.speed:g}x",
         )  # fmt: skip
@@ -442,7 +472,7 @@ def run_continual(
             f"round {index}: fine-tuned {result.metadata['epochs_run']} epochs in "
             f"{result.wall_time_s / 60:.1f} min (best epoch {result.best_epoch})"
         )
-        row = evaluate_natively(ckpt_path, seeds, 1.0, config.max_steps, progress, f"round {index}")
+        row = evaluate_at_speed(ckpt_path, seeds, 1.0, config.max_steps, progress, f"round {index}")
         done[index] = {
             **_round_row(index, row, demos_time),
             "checkpoint": str(ckpt_path),
