@@ -1,0 +1,65 @@
+"""Sweep SARNN's closed-loop joint input mixing on tuning seeds disjoint from the evaluation's.
+
+``SARNNPolicy(joint_mix=m)`` feeds the model ``m * observed + (1 - m) * previous prediction``
+(normalised joints). Each value runs the packaged checkpoint at 1x on seeds 100-129 (the
+evaluation uses 0-49, the demonstrations 1000+), and the success rate and mean task time are
+reported per value.
+
+Run from the repository's root::
+
+    .venv/bin/python benchmarks/tune_sarnn_mixing.py --json results/tune_sarnn_mixing.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+from dpl_aug_env.evaluation import ENV_ID, run_episode
+from dpl_aug_env.policies import SARNNPolicy
+
+
+def main() -> None:
+    """Run the sweep and print one line per value."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--mix", type=float, nargs="+", default=[1.0, 0.8, 0.5])
+    parser.add_argument("--first-seed", type=int, default=100)
+    parser.add_argument("--episodes", type=int, default=30)
+    parser.add_argument("--checkpoint", help="default: the packaged checkpoint")
+    parser.add_argument("--json", metavar="PATH")
+    args = parser.parse_args()
+    seeds = list(range(args.first_seed, args.first_seed + args.episodes))
+    env = gym.make(ENV_ID, obs_mode="pixels")
+    rows = []
+    try:
+        for mix in args.mix:
+            policy = SARNNPolicy(args.checkpoint, joint_mix=mix)
+            results = [run_episode(env, policy, seed) for seed in seeds]
+            times = [r.task_time_s for r in results if r.success]
+            row = {
+                "joint_mix": mix,
+                "success_rate": float(np.mean([r.success for r in results])),
+                "mean_task_time_s": float(np.mean(times)) if times else math.nan,
+                "failed_seeds": [r.seed for r in results if not r.success],
+            }
+            rows.append(row)
+            print(
+                f"joint_mix {mix:g}: success {row['success_rate']:.0%}, task time "
+                f"{row['mean_task_time_s']:.2f} s, failed {row['failed_seeds']}",
+                flush=True,
+            )
+    finally:
+        env.close()
+    if args.json:
+        out = {"seeds": seeds, "checkpoint": args.checkpoint, "rows": rows}
+        Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
