@@ -94,3 +94,19 @@ def test_missing_demonstrations_are_reported(tmp_path):
     with pytest.raises(ValueError, match=r"no dataset 'test/none-v0'"):
         run_continual(tiny(), tmp_path / "w", demos="test/none-v0", demos_root=tmp_path,
                       progress=False)  # fmt: skip
+
+
+def test_the_packaged_fast_checkpoint_is_a_fine_tune_of_the_packaged_one():
+    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR, default_checkpoint_path
+
+    base = load_checkpoint(default_checkpoint_path())
+    fast = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_2x.pt")
+    assert fast.metadata["continual_round"] == 1
+    assert fast.model_config == base.model_config
+    # Fine-tuning keeps the starting checkpoint's normalisation and changes the weights.
+    assert (fast.normalizer.low == base.normalizer.low).all()
+    changed = [
+        name for name, value in fast.state_dict.items()
+        if not torch.equal(value, base.state_dict[name])
+    ]  # fmt: skip
+    assert changed
