@@ -490,12 +490,18 @@ def test_signals_are_held_until_an_append_is_written():
     from dpl_aug_env.data.store import deferred_signals
 
     reached = []
-    with pytest.raises(KeyboardInterrupt):
-        with deferred_signals():
-            os.kill(os.getpid(), signal.SIGINT)
-            reached.append("after the signal")
-    assert reached == ["after the signal"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # A process started in the background by a shell may inherit SIGINT ignored; the test
+    # sets Python's own handler so that what it checks does not depend on how it was started.
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with deferred_signals():
+                os.kill(os.getpid(), signal.SIGINT)
+                reached.append("after the signal")
+        assert reached == ["after the signal"]
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, inherited)
 
 
 def test_a_file_that_is_no_checkpoint_fails_before_a_dataset_is_created(tmp_path):
