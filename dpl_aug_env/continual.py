@@ -435,13 +435,11 @@ def run_continual(
                 f"round {index}: no episode to train on ({collection.attempts} rollouts, "
                 f"none kept with keep={config.keep!r}); raise max_attempts or use keep='all'"
             )
-        specs: list[str] = [dataset_id]
-        roots: list[str | Path | None] = [datasets]
+        specs = [dataset_id]
         if config.data == "all":
             specs = [round_dataset_id(r) for r in range(1, index + 1)]
-            roots = [datasets] * index
-        train, val, summary = _load_episodes(
-            load_training_episodes, specs, roots, config.val_fraction, config.seed
+        train, val, summary = load_training_episodes(
+            specs, str(datasets), config.val_fraction, config.seed
         )
         if config.data == "all":
             demo_train, demo_val, demo_summary = load_training_episodes(
@@ -494,17 +492,6 @@ def run_continual(
         current = ckpt_path
     save()
     return json_ready(state)
-
-
-def _load_episodes(loader, specs, roots, val_fraction, seed):
-    """Load datasets that may live in different roots (one call per root)."""
-    train, val, summaries = [], [], []
-    for spec, root in zip(specs, roots, strict=True):
-        t, v, s = loader([spec], None if root is None else str(root), val_fraction, seed)
-        train += t
-        val += v or []
-        summaries.append(s)
-    return train, val, summaries
 
 
 def _round_line(row: dict[str, Any]) -> str:

@@ -110,3 +110,14 @@ def test_the_packaged_fast_checkpoint_is_a_fine_tune_of_the_packaged_one():
         if not torch.equal(value, base.state_dict[name])
     ]  # fmt: skip
     assert changed
+
+
+def test_data_all_fine_tunes_on_the_demonstrations_too(demos, tmp_path):
+    result = run_continual(
+        tiny(data="all", compare_sped_up=False), tmp_path / "work", demos="test/demos-v0",
+        demos_root=demos, progress=False, log=lambda s: None,
+    )  # fmt: skip
+    training = result["rounds"][1]["training"]
+    assert training["data"] == ["test/demos-v0", "dpl_aug_env/continual-round1-v0"]
+    assert training["train_episodes"] == 2  # one demonstration and one rollout
+    assert result["sped_up"] is None
