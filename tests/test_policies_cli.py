@@ -136,3 +136,15 @@ def test_policy_drives_the_speed_smoothing_wrapper_with_its_reference(tmp_path, 
         obs, _, terminated, truncated, info = env.step(waypoints)
         assert not (terminated or truncated)
     assert info["n_ticks"] == 10  # 0.05 s per waypoint at 2x, 5 ms ticks
+
+
+def test_the_packaged_40_demonstration_checkpoint_loads_and_names_its_data():
+    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
+
+    ckpt = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_40demos.pt")
+    names = ckpt.metadata["train_episodes"] + ckpt.metadata["val_episodes"]
+    assert len(names) == 40 and len(ckpt.metadata["val_episodes"]) == 8
+    assert ckpt.metadata.get("init") is None  # trained from scratch
+    policy = SARNNPolicy(ckpt)
+    obs = {"pixels": np.zeros((64, 64, 3), np.uint8), "agent_pos": np.zeros(9, np.float32)}
+    assert policy.act(obs).shape == (9,)
