@@ -109,13 +109,10 @@ def record_rollout(
     if preview is None:
         preview = 5 if smoother == "mpc" else 1
     size = (240, 320) if fast else (480, 640)
-    env = gym.make(
-        ENV_ID,
-        render_mode="rgb_array",
-        obs_mode="pixels",
-        config=GarmentPickPlaceConfig(render_size=size),
-    )
-    frames: list[np.ndarray] = []
+    config = GarmentPickPlaceConfig(render_size=size)
+    env = gym.make(ENV_ID, render_mode="rgb_array", obs_mode="pixels", config=config)
+    scenes: list[np.ndarray] = []  # the scene after reset and after each step
+    heads: list[np.ndarray] = []  # the head camera each step saw, with the step's points
     success, task_time, steps = False, float("nan"), 0
     try:
         runner: gym.Env = env
@@ -128,27 +125,27 @@ def record_rollout(
         else:
             agent.reset()
         factor = max(1, size[0] // obs["pixels"].shape[0])
-        frames.append(side_by_side(runner.render(), _head_panel(obs["pixels"], agent, factor)))
+        scenes.append(runner.render())
         limit = max_steps or (env.spec.max_episode_steps if env.spec else None) or 400
         while steps < limit:
             steps += 1
-            seen = obs["pixels"]
             if preview > 1:
                 action = agent.reference(obs, preview, advance=True)
             else:
                 action = agent.act(obs)
-            head = _head_panel(seen, agent, factor)  # the points of the frame the step saw
+            heads.append(_head_panel(obs["pixels"], agent, factor))
             obs, _, terminated, truncated, info = runner.step(action)
-            frames[-1] = side_by_side(frames[-1][:, : size[1]], head)
-            frames.append(side_by_side(runner.render(), _head_panel(obs["pixels"], None, factor)))
+            scenes.append(runner.render())
             if info["is_success"] and not success:
                 success, task_time = True, float(info["task_time"])
             if terminated or truncated:
                 break
+        heads.append(_head_panel(obs["pixels"], None, factor))  # no step has seen the last one
     finally:
         env.close()
+    frames = [side_by_side(scene, head) for scene, head in zip(scenes, heads, strict=True)]
     frames += [frames[-1]] * HOLD_FRAMES
-    fps = speed / 0.1
+    fps = speed / config.policy_period
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp" + path.suffix)
     imageio.mimsave(tmp, frames, fps=fps, macro_block_size=1)
