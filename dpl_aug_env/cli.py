@@ -165,7 +165,7 @@ def _cmd_table1(args: argparse.Namespace) -> int:
     if plots_dir is not None:
         from dpl_aug_env.table1 import write_figures
 
-        written = write_figures(traces, args.speeds, plots_dir)
+        written = write_figures(traces, args.speeds, plots_dir).values()
         for path in written:
             print(f"wrote {path}")
         result["figures"] = [str(path) for path in written]

@@ -422,7 +422,7 @@ def run_continual(
             max_attempts=config.max_attempts,
             max_steps=config.max_steps,
             progress=progress,
-            overwrite=overwrite and index not in done,
+            overwrite=overwrite,
             description=f"continual-learning round {index}: {config.speed:g}x with "
             f"{config.smoother}, policy {current}",
         )

@@ -91,12 +91,11 @@ def run_demo(
         fast=fast,
         max_steps=max_steps,
     )
-    named = {path.name.split("_")[0]: str(path) for path in figures}
     return {
         "table": format_table1(result),
         "table1_json": str(table_path),
-        "figure4": named.get("figure4"),
-        "figure5": named.get("figure5"),
+        "figure4": str(figures["figure4"]),
+        "figure5": str(figures["figure5"]),
         "video": video["video"],
         "video_success": video["success"],
         "conditions": [

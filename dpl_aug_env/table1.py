@@ -568,8 +568,8 @@ def run_table1(
 
 def write_figures(
     traces: dict[str, dict[str, Any]], speeds: Sequence[float], out_dir: str | Path
-) -> list[Path]:
-    """Write Figures 4 and 5 of the conditions that were run; return the files written.
+) -> dict[str, Path]:
+    """Write Figures 4 and 5 of the conditions that were run; return ``{"figure4": path, ...}``.
 
     Figure 4 (joint angles) compares ``linear`` at the slowest speed with ``mpc`` at the
     fastest; Figure 5 (acceleration and jerk) ``linear`` and ``mpc`` at the fastest. A figure
@@ -588,9 +588,9 @@ def write_figures(
 
     slow, fast = min(speeds), max(speeds)
     original, sped_mpc, sped_lin = f"linear {slow:g}x", f"mpc {fast:g}x", f"linear {fast:g}x"
-    written = []
+    written: dict[str, Path] = {}
     if {original, sped_mpc} <= set(traces):
-        written.append(
+        written["figure4"] = Path(
             plot_joint_angles(
                 traces[original],
                 traces[sped_mpc],
@@ -599,7 +599,7 @@ def write_figures(
             )
         )
     if {sped_lin, sped_mpc} <= set(traces):
-        written.append(
+        written["figure5"] = Path(
             plot_acc_jerk(
                 traces[sped_lin],
                 traces[sped_mpc],
@@ -607,7 +607,7 @@ def write_figures(
                 labels=(sped_lin, sped_mpc),
             )
         )
-    return [Path(p) for p in written]
+    return written
 
 
 def _result(settings: dict[str, Any], rows: list[dict[str, Any]]) -> dict[str, Any]:
