@@ -18,7 +18,7 @@ import json
 from pathlib import Path
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
-from dpl_aug_env.evaluation import make_policy
+from dpl_aug_env.rollout import make_policy
 from dpl_aug_env.table1 import Condition, reductions, run_condition
 
 

@@ -21,8 +21,9 @@ import gymnasium as gym
 import numpy as np
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
-from dpl_aug_env.evaluation import ENV_ID, run_episode
+from dpl_aug_env._registration import DEFAULT_ENV_ID
 from dpl_aug_env.policies import SARNNPolicy
+from dpl_aug_env.rollout import run_episode
 
 
 def main() -> None:
@@ -35,13 +36,13 @@ def main() -> None:
     parser.add_argument("--json", metavar="PATH")
     args = parser.parse_args()
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
-    env = gym.make(ENV_ID, obs_mode="pixels")
+    env = gym.make(DEFAULT_ENV_ID, obs_mode="pixels")
     rows = []
     try:
         for mix in args.mix:
             policy = SARNNPolicy(args.checkpoint, joint_mix=mix)
             results = [run_episode(env, policy, seed) for seed in seeds]
-            times = [r.task_time_s for r in results if r.success]
+            times = [r.final_time_s for r in results if r.success]
             row = {
                 "joint_mix": mix,
                 "success_rate": float(np.mean([r.success for r in results])),

@@ -1,6 +1,8 @@
 """dpl_aug_env: fast, smooth imitation motions by MPC data augmentation, in MuJoCo.
 
-Importing the package registers the environments with Gymnasium (see :mod:`dpl_aug_env.envs`).
+Importing the package registers the environments with Gymnasium (see :mod:`dpl_aug_env.envs`)
+when Gymnasium is installed; :mod:`dpl_aug_env.smoothing` and :mod:`dpl_aug_env.metrics` need
+only numpy, scipy and qpsolvers and work without it.
 It also selects MuJoCo's headless EGL renderer (``MUJOCO_GL=egl``) unless ``MUJOCO_GL`` is
 already set: set it before the first import of ``mujoco`` to choose another backend.
 """
@@ -13,6 +15,11 @@ from dpl_aug_env._registration import register_envs
 
 __version__ = "0.1.0"
 
-register_envs()
+try:
+    import gymnasium  # noqa: F401
+except ImportError:  # the smoothers and metrics work without it; the environments need it
+    pass
+else:
+    register_envs()
 
 __all__ = ["__version__", "register_envs"]

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import gymnasium as gym
-
 ENV_IDS = (
     "dpl_aug_env/GarmentPickPlace-v0",
     "dpl_aug_env/GarmentPickPlaceSmooth-v0",
     "dpl_aug_env/GarmentReachGrasp-v0",
 )
 """Every environment id this package registers."""
+DEFAULT_ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
+"""The garment task every command runs unless told otherwise (``--env ID``)."""
 
 
 def register_envs() -> None:
@@ -18,6 +18,8 @@ def register_envs() -> None:
     ``import dpl_aug_env`` calls this, and ``gym.make("dpl_aug_env:dpl_aug_env/...")`` imports
     the package first, so users rarely call it themselves.
     """
+    import gymnasium as gym
+
     registry = gym.envs.registration.registry
     if "dpl_aug_env/GarmentPickPlace-v0" not in registry:
         gym.register(

@@ -38,6 +38,10 @@ from typing import Any
 import numpy as np
 
 from dpl_aug_env._jsonio import json_ready, write_json
+from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env.data.store import DEMOS_DATASET_ID
+from dpl_aug_env.rollout import NamedPolicy, check_workers
+from dpl_aug_env.validation import check_positive_int, check_speed
 
 DATA_MODES = ("new", "all")
 """What a round fine-tunes on: ``new`` (the round's augmented episodes only) or ``all`` (the
@@ -125,14 +129,10 @@ class ContinualConfig:
 
     def __post_init__(self) -> None:
         from dpl_aug_env.smoothing import list_smoothers
-        from dpl_aug_env.wrappers.speed_smoothing import SPEED_RANGE
 
         for name in ("rounds", "preview", "episodes", "epochs", "eval_episodes"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
-        if not (math.isfinite(self.speed) and SPEED_RANGE[0] <= self.speed <= SPEED_RANGE[1]):
-            raise ValueError(f"speed must lie in {list(SPEED_RANGE)}, got {self.speed!r}")
+            check_positive_int(getattr(self, name), name)
+        check_speed(self.speed)
         if self.smoother not in list_smoothers():
             raise ValueError(
                 f"unknown smoother {self.smoother!r}; available: {', '.join(list_smoothers())}"
@@ -205,6 +205,9 @@ def evaluate_at_speed(
     max_steps: int | None = None,
     progress: bool = True,
     desc: str = "evaluate",
+    *,
+    workers: int = 1,
+    env_id: str = DEFAULT_ENV_ID,
 ) -> dict[str, Any]:
     """Run a SARNN checkpoint by linear interpolation at ``speed`` on ``seeds``; Table I's row.
 
@@ -222,6 +225,10 @@ def evaluate_at_speed(
         Show a progress bar.
     desc : str
         The progress bar's label.
+    workers : int
+        Processes running the episodes (the row does not depend on it).
+    env_id : str
+        Registered env id.
 
     Returns
     -------
@@ -232,20 +239,21 @@ def evaluate_at_speed(
     """
     from tqdm import tqdm
 
-    from dpl_aug_env.policies import SARNNPolicy
     from dpl_aug_env.table1 import Condition, run_condition
 
-    policy = SARNNPolicy(checkpoint)
+    policy = NamedPolicy("sarnn", None if checkpoint is None else str(checkpoint))
     bar = tqdm(total=len(seeds), desc=desc, unit="ep", disable=not progress)
     try:
         out = run_condition(
             Condition("linear", float(speed)),
             seeds,
-            lambda env, seed: policy,
+            policy,
             preview=1,
             on_episode=lambda: bar.update(1),
             env_kwargs={"obs_mode": "pixels"},
             max_steps=max_steps,
+            workers=workers,
+            env_id=env_id,
         )
     finally:
         bar.close()
@@ -258,6 +266,7 @@ def _round_row(index: int, row: dict[str, Any], demos_time: float) -> dict[str, 
     return {
         "round": index,
         "success_rate": row["success_rate"],
+        "success_ci95": row["success_ci95"],
         "mean_task_time_s": task_time,
         "speedup_vs_demos": speedup,
         "mean_abs_vel": row["mean_abs_vel"],
@@ -296,12 +305,14 @@ def run_continual(
     work_dir: str | Path,
     *,
     initial: str | Path | None = None,
-    demos: str = "dpl_aug_env/demos-v0",
+    demos: str = DEMOS_DATASET_ID,
     demos_root: str | Path | None = "out/data",
     overwrite: bool = False,
     progress: bool = True,
     on_update: Callable[[dict[str, Any]], None] | None = None,
     log: Callable[[str], None] = print,
+    workers: int = 1,
+    env_id: str = DEFAULT_ENV_ID,
 ) -> dict[str, Any]:
     """Run (or go on with) the continual-learning rounds; return the result.
 
@@ -328,6 +339,10 @@ def run_continual(
         Called with the result so far after every finished step (to save it elsewhere).
     log : callable
         Receives one line per finished step.
+    workers : int
+        Processes running the evaluations (the results do not depend on it).
+    env_id : str
+        Registered env id of the rollouts and evaluations.
 
     Returns
     -------
@@ -345,12 +360,13 @@ def run_continual(
         Bad settings, a work directory holding a run with other settings (without
         ``overwrite``), missing demonstrations or an unreadable checkpoint.
     """
-    from dpl_aug_env.data import collect
+    from dpl_aug_env.data import collect, load_training_episodes
     from dpl_aug_env.policies import load_checkpoint
     from dpl_aug_env.policies.checkpoint import default_checkpoint_path
-    from dpl_aug_env.policies.commands import load_training_episodes
     from dpl_aug_env.policies.train import TrainConfig, train_sarnn
 
+    check_workers(workers)
+    evaluation = {"workers": workers, "env_id": env_id}
     start = time.perf_counter()
     work = Path(work_dir)
     work.mkdir(parents=True, exist_ok=True)
@@ -360,6 +376,7 @@ def run_continual(
     initial_ckpt = load_checkpoint(initial_path)  # a clear error now, not after a collection
     demo_ids = trained_episode_ids(initial_ckpt.metadata, demos)
     settings = {
+        "env_id": env_id,
         "config": config.to_dict(),
         "initial": str(initial_path),
         "demos": demos,
@@ -390,14 +407,16 @@ def run_continual(
             on_update(state)
 
     if 0 not in done:
-        row = evaluate_at_speed(initial_path, seeds, 1.0, config.max_steps, progress, "round 0")
+        row = evaluate_at_speed(
+            initial_path, seeds, 1.0, config.max_steps, progress, "round 0", **evaluation
+        )
         done[0] = {**_round_row(0, row, demos_time), "checkpoint": str(initial_path)}
         log(_round_line(done[0]))
         save()
     if config.compare_sped_up and state.get("sped_up") is None:
         row = evaluate_at_speed(
             initial_path, seeds, config.speed, config.max_steps, progress,
-            f"round 0 at {config.speed:g}x",
+            f"round 0 at {config.speed:g}x", **evaluation,
         )  # fmt: skip
         state["sped_up"] = {**_round_row(0, row, demos_time), "speed": config.speed}
         log(f"round 0 at {config.speed:g}x (linear): " + _round_line(state["sped_up"]))
@@ -423,6 +442,7 @@ def run_continual(
             max_steps=config.max_steps,
             progress=progress,
             overwrite=overwrite,
+            env_id=env_id,
             description=f"continual-learning round {index}: {config.speed:g}x with "
             f"{config.smoother}, policy {current}",
         )
@@ -470,7 +490,9 @@ def run_continual(
             f"round {index}: fine-tuned {result.metadata['epochs_run']} epochs in "
             f"{result.wall_time_s / 60:.1f} min (best epoch {result.best_epoch})"
         )
-        row = evaluate_at_speed(ckpt_path, seeds, 1.0, config.max_steps, progress, f"round {index}")
+        row = evaluate_at_speed(
+            ckpt_path, seeds, 1.0, config.max_steps, progress, f"round {index}", **evaluation
+        )
         done[index] = {
             **_round_row(index, row, demos_time),
             "checkpoint": str(ckpt_path),

@@ -16,6 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from dpl_aug_env._jsonio import write_json
+from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env.rollout import NamedPolicy, check_workers, resolve_checkpoint
 
 FAST_STEPS = 20
 """Policy steps per episode in the fast mode (a smoke run: no task is finished)."""
@@ -28,6 +30,9 @@ def run_demo(
     checkpoint: str | None = None,
     fast: bool = False,
     progress: bool = True,
+    *,
+    workers: int = 1,
+    env_id: str = DEFAULT_ENV_ID,
 ) -> dict[str, Any]:
     """Run the demo; return where its files are and its figures.
 
@@ -45,6 +50,10 @@ def run_demo(
         One episode of :data:`FAST_STEPS` steps per condition and a small video (for CI).
     progress : bool
         Progress bars.
+    workers : int
+        Processes running Table I's episodes (the figures do not depend on it).
+    env_id : str
+        Registered env id.
 
     Returns
     -------
@@ -63,6 +72,8 @@ def run_demo(
     from dpl_aug_env.video import record_rollout
 
     start = time.perf_counter()
+    checkpoint = NamedPolicy("sarnn", resolve_checkpoint(checkpoint)).validate().checkpoint
+    check_workers(workers)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     max_steps = FAST_STEPS if fast else None
@@ -77,10 +88,12 @@ def run_demo(
         checkpoint=checkpoint,
         progress=progress,
         max_steps=max_steps,
+        workers=workers,
+        env_id=env_id,
     )
     table_path = write_json(out / "table1.json", result)
     save_traces(out / "table1.traces.npz", traces)
-    figures = write_figures(traces, speeds, out)
+    figures = write_figures(traces, speeds, out, policy="sarnn", seed=first_seed)
     video = record_rollout(
         out / "sarnn_2x_mpc.mp4",
         "sarnn",
@@ -90,6 +103,7 @@ def run_demo(
         checkpoint=checkpoint,
         fast=fast,
         max_steps=max_steps,
+        env_id=env_id,
     )
     return {
         "table": format_table1(result),

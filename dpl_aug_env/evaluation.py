@@ -1,25 +1,40 @@
-"""Roll out a policy in ``GarmentPickPlace`` and report success and task time."""
+"""Roll out a policy in ``GarmentPickPlace`` and report success (with its interval) and task time.
+
+Episodes run through :func:`dpl_aug_env.rollout.run_episode`, in this process or in
+``workers`` processes (:func:`dpl_aug_env.rollout.run_episodes`: the same results either way).
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
-POLICIES = ("expert", "expert-clean", "sarnn")
-"""Policies :func:`make_policy` knows: the scripted demonstrator in its two styles, and the
-SARNN policy (the packaged checkpoint, or ``checkpoint=``)."""
-PIXEL_POLICIES = frozenset({"sarnn"})
-"""Policies that see the head camera: :func:`evaluate` renders it for them."""
+from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env.rollout import (
+    PIXEL_MODES,
+    PIXEL_POLICIES,
+    POLICIES,
+    EnvSpec,
+    NamedPolicy,
+    check_workers,
+    make_policy,
+    resolve_checkpoint,
+    run_episode,
+    run_episodes,
+)
+from dpl_aug_env.stats import format_rate, wilson_interval
 
 
 @dataclass
 class EpisodeResult:
-    """One episode: its seed, success, task time [s] (simulated) and step count."""
+    """One episode: seed, success, task time [s] and step count.
+
+    The task time is simulated: the time of success, or the episode's length without one.
+    """
 
     seed: int
     success: bool
@@ -39,95 +54,83 @@ class EvaluationResult:
         Number of episodes run.
     success_rate : float
         Fraction of episodes that ended with the garment at rest in the basket.
+    success_ci95 : list of float
+        95 % Wilson interval of the success rate, ``[low, high]``.
     mean_task_time_s : float
         Mean simulated time to success over the successful episodes [s] (NaN if none).
     episode_results : list of EpisodeResult
         Per-episode outcomes.
+    settings : dict
+        ``env_id``, ``pixels``, ``checkpoint``, ``first_seed``.
     """
 
     policy: str
     episodes: int
     success_rate: float
     mean_task_time_s: float
+    success_ci95: list[float] = field(default_factory=list)
     episode_results: list[EpisodeResult] = field(default_factory=list)
+    settings: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
-        """Return the JSON object: ``success_rate``, ``mean_task_time_s``, ``episodes``, ..."""
+        """Return the JSON object: ``success_rate``, ``success_ci95``, ``mean_task_time_s``, ..."""
         mean = None if np.isnan(self.mean_task_time_s) else self.mean_task_time_s
         return {
             "policy": self.policy,
             "success_rate": self.success_rate,
+            "success_ci95": list(self.success_ci95),
             "mean_task_time_s": mean,
             "episodes": self.episodes,
+            **self.settings,
             "per_episode": [asdict(r) for r in self.episode_results],
         }
 
-
-def make_policy(name: str, env: gym.Env, seed: int | None = None, checkpoint: str | None = None):
-    """Return a policy object with ``reset()`` and ``act(obs)`` for ``env``.
-
-    ``checkpoint`` (a path) selects the SARNN weights; default: the packaged checkpoint.
-
-    Raises
-    ------
-    ValueError
-        Unknown name; the message lists :data:`POLICIES`.
-    """
-    if name == "sarnn":
-        from dpl_aug_env.policies import SARNNPolicy
-
-        return SARNNPolicy(checkpoint)
-    from dpl_aug_env.envs.expert import ScriptedDemonstrator
-
-    if name == "expert":
-        return ScriptedDemonstrator(env, style="human", seed=seed)
-    if name == "expert-clean":
-        return ScriptedDemonstrator(env, style="clean", seed=seed)
-    raise ValueError(f"unknown policy {name!r}; known policies: {', '.join(POLICIES)}")
+    def summary(self) -> str:
+        """One line: the policy, its success rate with interval, and the mean task time."""
+        mean = self.mean_task_time_s
+        return (
+            f"policy {self.policy}: success {format_rate(self.success_rate, self.success_ci95)} "
+            f"over {self.episodes} episodes, mean task time "
+            + ("n/a" if math.isnan(mean) else f"{mean:.2f} s")
+        )
 
 
-def run_episode(
-    env: gym.Env,
-    policy,
-    seed: int,
-    on_step: Callable[[gym.Env, dict, dict], None] | None = None,
-    max_steps: int | None = None,
-) -> EpisodeResult:
-    """Run one episode to termination or truncation.
+@dataclass(frozen=True)
+class EvaluationTask:
+    """One evaluation episode per seed (picklable: what a worker process runs).
 
-    Parameters
+    Attributes
     ----------
-    env : gymnasium.Env
-        A ``GarmentPickPlace`` env (wrapped with its time limit).
-    policy
-        Has ``reset()`` (called after ``env.reset``) and ``act(obs)``.
-    seed : int
-        Seed of ``env.reset``.
-    on_step : callable, optional
-        Called as ``on_step(env, obs, info)`` after reset and after every step (e.g. to record
-        a video).
-    max_steps : int, optional
-        Stop after this many steps; default: the env's registered limit (or 400).
+    env : EnvSpec
+        The env.
+    policy : NamedPolicy
+        The policy.
+    pixels : str
+        One of :data:`dpl_aug_env.rollout.PIXEL_MODES`.
     """
-    obs, info = env.reset(seed=seed)
-    policy.reset()
-    if on_step is not None:
-        on_step(env, obs, info)
-    steps = 0
-    limit = max_steps or (env.spec.max_episode_steps if env.spec else None) or 400
-    while steps < limit:
-        obs, _, terminated, truncated, info = env.step(policy.act(obs))
-        steps += 1
-        if on_step is not None:
-            on_step(env, obs, info)
-        if terminated or truncated:
-            break
-    return EpisodeResult(
-        seed=seed,
-        success=bool(info["is_success"]),
-        task_time_s=float(info["task_time"]),
-        steps=steps,
-    )
+
+    env: EnvSpec
+    policy: NamedPolicy
+    pixels: str = "live"
+
+    def make_env(self) -> gym.Env:
+        """Build the env."""
+        return self.env.make()
+
+    def env_key(self) -> str:
+        """Identify the env."""
+        return self.env.key()
+
+    def run(self, env: gym.Env, seed: int) -> EpisodeResult:
+        """Run the episode of ``seed``."""
+        agent = self.policy(env, seed)
+        outcome = run_episode(env, agent, seed, pixels=self.pixels)
+        return EpisodeResult(
+            seed=seed,
+            success=bool(outcome.final_info["is_success"]),
+            task_time_s=outcome.final_time_s,
+            steps=outcome.steps,
+        )
 
 
 def evaluate(
@@ -137,6 +140,10 @@ def evaluate(
     progress: bool = True,
     env_kwargs: dict[str, Any] | None = None,
     checkpoint: str | None = None,
+    *,
+    workers: int = 1,
+    env_id: str = DEFAULT_ENV_ID,
+    pixels: str = "live",
 ) -> EvaluationResult:
     """Evaluate a policy over ``episodes`` seeds ``first_seed, first_seed + 1, ...``.
 
@@ -154,33 +161,68 @@ def evaluate(
         Passed to ``gym.make`` (``obs_mode`` becomes ``"pixels"`` for :data:`PIXEL_POLICIES`).
     checkpoint : str, optional
         SARNN checkpoint for ``policy="sarnn"`` (default: the packaged one).
+    workers : int
+        Processes running episodes (the results do not depend on it).
+    env_id : str
+        Registered env id.
+    pixels : str
+        What a pixel policy sees (:data:`dpl_aug_env.rollout.PIXEL_MODES`).
+
+    Raises
+    ------
+    ValueError
+        Bad counts, an unknown policy or pixel mode, a missing checkpoint, or a checkpoint
+        for a policy that has none.
     """
-    if not isinstance(episodes, int) or episodes < 1:
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be an int >= 1, got {episodes!r}")
-    if policy not in POLICIES:
-        raise ValueError(f"unknown policy {policy!r}; known policies: {', '.join(POLICIES)}")
+    check_workers(workers)
+    if pixels not in PIXEL_MODES:
+        raise ValueError(f"pixels must be one of {', '.join(PIXEL_MODES)}, got {pixels!r}")
+    spec = NamedPolicy(policy, resolve_checkpoint(checkpoint)).validate()
     from tqdm import tqdm
 
     kwargs = {"obs_mode": "state", **(env_kwargs or {})}
     if policy in PIXEL_POLICIES and kwargs["obs_mode"] == "state":
         kwargs["obs_mode"] = "pixels"  # the policy sees the head camera
-    env = gym.make(ENV_ID, **kwargs)
-    results: list[EpisodeResult] = []
+    task = EvaluationTask(EnvSpec(env_id, kwargs), spec, pixels)
+    seeds = list(range(first_seed, first_seed + episodes))
+    successes: list[bool] = []
     bar = tqdm(total=episodes, desc=f"evaluate {policy}", unit="ep", disable=not progress)
+
+    def tick(result: EpisodeResult) -> None:
+        successes.append(result.success)
+        bar.update(1)
+        bar.set_postfix(success=f"{np.mean(successes):.0%}")
+
     try:
-        for seed in range(first_seed, first_seed + episodes):
-            agent = make_policy(policy, env, seed=seed, checkpoint=checkpoint)
-            results.append(run_episode(env, agent, seed))
-            bar.update(1)
-            bar.set_postfix(success=f"{np.mean([r.success for r in results]):.0%}")
+        results = run_episodes(task, seeds, workers=workers, on_result=tick)
     finally:
         bar.close()
-        env.close()
     times = [r.task_time_s for r in results if r.success]
+    wins = sum(r.success for r in results)
     return EvaluationResult(
         policy=policy,
         episodes=len(results),
-        success_rate=float(np.mean([r.success for r in results])),
+        success_rate=wins / len(results),
+        success_ci95=wilson_interval(wins, len(results)),
         mean_task_time_s=float(np.mean(times)) if times else float("nan"),
         episode_results=results,
+        settings={
+            "env_id": env_id,
+            "pixels": pixels,
+            "checkpoint": spec.checkpoint,
+            "first_seed": first_seed,
+        },
     )
+
+
+__all__ = [
+    "PIXEL_POLICIES",
+    "POLICIES",
+    "EpisodeResult",
+    "EvaluationResult",
+    "EvaluationTask",
+    "evaluate",
+    "make_policy",
+]

@@ -37,13 +37,35 @@ def _elapsed(log: dict[str, np.ndarray], dt: float) -> np.ndarray:
     return log["time"] - log["time"][0] + dt
 
 
+def _save(fig: Any, plt: Any, path: str | Path) -> Path:
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(target, dpi=110)
+    plt.close(fig)
+    return target
+
+
+def rolling_rms(values: np.ndarray, window: int) -> np.ndarray:
+    """Centred rolling root mean square of a 1-D signal over ``window`` samples (same length)."""
+    window = max(1, min(int(window), values.shape[0]))
+    kernel = np.ones(window) / window
+    return np.sqrt(np.convolve(values**2, kernel, mode="same"))
+
+
+def _spans(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Index ranges ``[start, stop)`` where ``mask`` is True."""
+    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(int), 0]))
+    return list(zip(edges[::2], edges[1::2], strict=True))
+
+
 def plot_joint_angles(
     original: dict[str, Any],
     fast: dict[str, Any],
     path: str | Path,
     labels: tuple[str, str] = ("linear 1x", "mpc 2x"),
-    joints: tuple[int, ...] = (0, 1, 3, 5),
+    joints: tuple[int, ...] | None = None,
     dt: float = 0.005,
+    title: str | None = None,
 ) -> Path:
     """Write Figure 4: joint angles [rad] over time [s], original speed vs sped up.
 
@@ -55,51 +77,40 @@ def plot_joint_angles(
         PNG file to write.
     labels : tuple of str
         Legend names of the two traces.
-    joints : tuple of int
-        Joints to draw, one panel each.
+    joints : tuple of int, optional
+        Joints to draw, one panel each; default all 8.
     dt : float
         Control period of the logs [s].
+    title : str, optional
+        What the traces are (policy, seed); put in the figure's title.
     """
     plt = _pyplot()
-    fig, axes = plt.subplots(len(joints), 1, figsize=(8, 2.1 * len(joints)), sharex=True)
-    axes = np.atleast_1d(axes)
+    joints = tuple(range(len(ARM_JOINT_NAMES))) if joints is None else tuple(joints)
+    columns = 2 if len(joints) > 4 else 1
+    rows = -(-len(joints) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(11 if columns == 2 else 8, 1.9 * rows + 1),
+                             sharex=True, squeeze=False)  # fmt: skip
     t_orig, t_fast = _elapsed(original["log"], dt), _elapsed(fast["log"], dt)
-    for ax, j in zip(axes, joints, strict=True):
+    for ax, j in zip(axes.flat, joints, strict=False):
         ax.plot(t_orig, original["log"]["position"][:, j], color="0.6", lw=1.2, label=labels[0])
-        ax.plot(
-            t_fast,
-            fast["reference"][:, j],
-            color="tab:green",
-            lw=0.8,
-            ls=":",
-            label=f"{labels[1]} reference",
-        )
-        ax.plot(
-            t_fast,
-            fast["log"]["setpoint_position"][:, j],
-            color="tab:orange",
-            lw=1.0,
-            ls="--",
-            label=f"{labels[1]} MPC target",
-        )
-        ax.plot(
-            t_fast,
-            fast["log"]["position"][:, j],
-            color="tab:blue",
-            lw=1.0,
-            label=f"{labels[1]} measured",
-        )
+        ax.plot(t_fast, fast["reference"][:, j], color="tab:green", lw=0.8, ls=":",
+                label=f"{labels[1]} reference")  # fmt: skip
+        ax.plot(t_fast, fast["log"]["setpoint_position"][:, j], color="tab:orange", lw=1.0,
+                ls="--", label=f"{labels[1]} MPC target")  # fmt: skip
+        ax.plot(t_fast, fast["log"]["position"][:, j], color="tab:blue", lw=1.0,
+                label=f"{labels[1]} measured")  # fmt: skip
         ax.set_ylabel(f"{ARM_JOINT_NAMES[j]}\n[rad]", fontsize=8)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=2, loc="best")
-    axes[-1].set_xlabel("time [s]")
-    fig.suptitle("Joint angles: original speed vs sped up (measured, MPC target, reference)")
-    fig.tight_layout()
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(target, dpi=110)
-    plt.close(fig)
-    return target
+    for ax in axes.flat[len(joints) :]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    handles, names = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="lower center", ncol=4, fontsize=8, frameon=False)
+    head = "Joint angles: original speed vs sped up (measured, MPC target, reference)"
+    fig.suptitle(head + (f"\n{title}" if title else ""), fontsize=10)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    return _save(fig, plt, path)
 
 
 def plot_acc_jerk(
@@ -109,8 +120,17 @@ def plot_acc_jerk(
     labels: tuple[str, str] = ("linear 2x", "mpc 2x"),
     joint: int | None = None,
     dt: float = 0.005,
+    title: str | None = None,
+    window_s: float = 0.1,
+    spike_factor: float = 3.0,
 ) -> Path:
     """Write Figure 5: acceleration [rad/s²] and jerk [rad/s³] over time, linear vs MPC.
+
+    The raw measured traces are drawn thin; over them, bold, their rolling RMS over
+    ``window_s`` (what the table's means average), and dashed the MPC's commanded acceleration.
+    The y-range is set by the rolling RMS, not by the largest sample. Stretches where the
+    measured linear-interpolation trace's rolling RMS exceeds ``spike_factor`` times its median
+    are shaded: bursts of the measured motion (the raw samples there run off the range).
 
     Parameters
     ----------
@@ -124,28 +144,48 @@ def plot_acc_jerk(
         Joint to draw; default the one with the largest mean |a| under linear interpolation.
     dt : float
         Control period of the logs [s].
+    title : str, optional
+        What the traces are (policy, seed); put in the figure's title.
+    window_s : float
+        Window of the rolling RMS [s].
+    spike_factor : float
+        Threshold of the shaded bursts, in medians of the rolling RMS.
     """
     plt = _pyplot()
     _, acc_lin, jerk_lin = derivatives(linear["log"]["position"], dt)
     _, acc_mpc, jerk_mpc = derivatives(mpc["log"]["position"], dt)
     if joint is None:
         joint = int(np.argmax(np.abs(acc_lin).mean(axis=0)))
+    window = max(1, round(window_s / dt))
     t_lin, t_mpc = _elapsed(linear["log"], dt), _elapsed(mpc["log"], dt)
-    fig, (ax_a, ax_j) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    ax_a.plot(t_lin, acc_lin[:, joint], color="tab:red", lw=0.7, label=labels[0])
-    ax_a.plot(t_mpc, acc_mpc[:, joint], color="tab:blue", lw=0.9, label=labels[1])
-    ax_a.set_ylabel("acceleration [rad/s²]")
-    ax_j.plot(t_lin, jerk_lin[:, joint], color="tab:red", lw=0.7, label=labels[0])
-    ax_j.plot(t_mpc, jerk_mpc[:, joint], color="tab:blue", lw=0.9, label=labels[1])
-    ax_j.set_ylabel("jerk [rad/s³]")
-    ax_j.set_xlabel("time [s]")
-    for ax in (ax_a, ax_j):
+    fig, (ax_a, ax_j) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    commanded = mpc["log"].get("setpoint_acceleration")
+    for ax, lin, mp, unit in (
+        (ax_a, acc_lin[:, joint], acc_mpc[:, joint], "acceleration [rad/s²]"),
+        (ax_j, jerk_lin[:, joint], jerk_mpc[:, joint], "jerk [rad/s³]"),
+    ):
+        rms_lin, rms_mpc = rolling_rms(lin, window), rolling_rms(mp, window)
+        ax.plot(t_lin, lin, color="tab:red", lw=0.4, alpha=0.35)
+        ax.plot(t_mpc, mp, color="tab:blue", lw=0.4, alpha=0.35)
+        ax.plot(t_lin, rms_lin, color="tab:red", lw=1.8, label=f"{labels[0]}, rolling RMS")
+        ax.plot(t_mpc, rms_mpc, color="tab:blue", lw=1.8, label=f"{labels[1]}, rolling RMS")
+        if ax is ax_a and commanded is not None:
+            ax.plot(t_mpc, commanded[:, joint], color="tab:blue", lw=0.9, ls="--",
+                    label=f"{labels[1]}, commanded (setpoint)")  # fmt: skip
+        top = 1.6 * max(np.percentile(rms_lin, 99), np.percentile(rms_mpc, 99))
+        ax.set_ylim(-0.6 * top, top)
+        burst = rms_lin > spike_factor * np.median(rms_lin)
+        for start, stop in _spans(burst):
+            ax.axvspan(t_lin[start], t_lin[stop - 1], color="0.85", zorder=0)
+        ax.set_ylabel(unit)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="upper right")
-    fig.suptitle(f"Acceleration and jerk of {ARM_JOINT_NAMES[joint]} (measured)")
+        ax.legend(fontsize=7, loc="upper left", ncol=3)
+    ax_j.set_xlabel(
+        f"time [s]   (thin: measured samples; bold: RMS over {window_s:g} s; shaded: the "
+        f"{labels[0]} RMS above {spike_factor:g}x its median)",
+        fontsize=8,
+    )
+    head = f"Acceleration and jerk of {ARM_JOINT_NAMES[joint]} (measured)"
+    fig.suptitle(head + (f"\n{title}" if title else ""), fontsize=10)
     fig.tight_layout()
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(target, dpi=110)
-    plt.close(fig)
-    return target
+    return _save(fig, plt, path)

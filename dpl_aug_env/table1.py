@@ -29,7 +29,6 @@ episodes, task time over the successful ones.
 
 from __future__ import annotations
 
-import inspect
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -39,11 +38,23 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from dpl_aug_env._registration import DEFAULT_ENV_ID
 from dpl_aug_env.metrics import motion_metrics
 from dpl_aug_env.robot import N_ARM_JOINTS, PAPER_MPC_JOINTS
+from dpl_aug_env.rollout import (
+    PIXEL_POLICIES,
+    EnvSpec,
+    EpisodeObserver,
+    NamedPolicy,
+    Transition,
+    check_workers,
+    resolve_checkpoint,
+    run_episode,
+    run_episodes,
+)
+from dpl_aug_env.smoothing.base import ReferenceTrack
+from dpl_aug_env.stats import bootstrap_ratio_interval, format_rate, wilson_interval
 from dpl_aug_env.wrappers import SpeedSmoothingWrapper, stack_tick_logs
-
-ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
 
 METRIC_KEYS = (
     "mean_abs_vel",
@@ -158,10 +169,56 @@ def select_conditions(
 
 
 def _reference_at(times: np.ndarray, start: np.ndarray, waypoints: np.ndarray, period: float):
-    """Linear interpolation through ``start`` at t=0 and ``waypoints[i]`` at ``(i+1) period``."""
-    knots = period * np.arange(waypoints.shape[0] + 1)
-    values = np.vstack([start, waypoints])
-    return np.column_stack([np.interp(times, knots, values[:, j]) for j in range(values.shape[1])])
+    """Sample the smoothers' linear reference track through ``start`` (t=0) and the waypoints."""
+    track = ReferenceTrack(start.shape[0], period)
+    track.reset(np.asarray(start, dtype=np.float64))
+    track.set(np.asarray(waypoints, dtype=np.float64), period)
+    return track.sample(np.asarray(times, dtype=np.float64), "linear")[0]
+
+
+class MotionWindow(EpisodeObserver):
+    """Records an episode's motion window by the module's protocol (its step 3).
+
+    Parameters
+    ----------
+    policy
+        The episode's policy; with a ``done`` attribute, the window is its plan.
+    """
+
+    def __init__(self, policy: Any) -> None:
+        self.policy = policy
+        self.has_plan = hasattr(policy, "done")
+        self.logs: list[dict[str, np.ndarray]] = []
+        self.waypoints: list[np.ndarray] = []
+        self.window_steps: int | None = None
+        self.success = False
+        self.start: np.ndarray | None = None
+
+    def on_reset(self, env: gym.Env, obs: Any, info: dict[str, Any]) -> None:
+        """Note the setpoint the reference starts from."""
+        self.start = np.array(env.base_env.setpoint[0], dtype=np.float64)
+
+    def on_step(self, env: gym.Env, transition: Transition) -> None:
+        """Keep the step's waypoint and, inside the window, its tick log."""
+        action = np.asarray(transition.action, dtype=np.float64)
+        self.waypoints.append(
+            action[0, :N_ARM_JOINTS] if action.ndim == 2 else action[:N_ARM_JOINTS]
+        )
+        info = transition.info
+        if self.window_steps is None:
+            self.logs.append(info["ticks"])
+        if info["is_success"]:
+            self.success = True
+        if self.window_steps is None:
+            ended = self.policy.done if self.has_plan else transition.terminated
+            if ended:
+                self.window_steps = transition.step
+
+    def stop(self, transition: Transition) -> bool:
+        """End the episode once the window is over and the task succeeded (or terminated)."""
+        if self.window_steps is None:
+            return False
+        return self.success or transition.terminated
 
 
 def run_episode_motion(
@@ -183,7 +240,7 @@ def run_episode_motion(
     seed : int
         Seed of the env's reset and the policy's reset.
     max_steps : int, optional
-        Step limit; default the wrapper's ``max_episode_steps`` (or 400).
+        Step limit; default the wrapper's ``max_episode_steps``.
 
     Returns
     -------
@@ -192,54 +249,23 @@ def run_episode_motion(
         ``window_steps``, ``steps``, ``success``, ``task_time_s`` (NaN without success),
         ``smoother_stats``.
     """
-    limit = max_steps or wrapper.max_episode_steps or 400
-    obs, _ = wrapper.reset(seed=seed)
-    if "seed" in inspect.signature(policy.reset).parameters:
-        policy.reset(seed=seed)
-    else:
-        policy.reset()
-    start = wrapper.base_env.setpoint[0]
-    preview = wrapper.preview
-    logs: list[dict[str, np.ndarray]] = []
-    waypoints: list[np.ndarray] = []
-    success, task_time = False, math.nan
-    window_steps = None
-    steps = 0
-    has_plan = hasattr(policy, "done")
-    for steps in range(1, limit + 1):
-        if preview > 1:
-            action = np.asarray(policy.reference(obs, preview, advance=True), dtype=np.float64)
-            waypoints.append(action[0, :N_ARM_JOINTS])
-        else:
-            action = policy.act(obs)
-            waypoints.append(np.asarray(action, dtype=np.float64)[:N_ARM_JOINTS])
-        obs, _, terminated, truncated, info = wrapper.step(action)
-        if window_steps is None:
-            logs.append(info["ticks"])
-        if info["is_success"] and not success:
-            success, task_time = True, float(info["task_time"])
-        if window_steps is None and has_plan and policy.done:
-            window_steps = steps
-        if window_steps is None and not has_plan and terminated:
-            window_steps = steps
-        if window_steps is not None and success:
-            break
-        if truncated or (terminated and window_steps is not None):
-            break
-    if window_steps is None:
-        window_steps = steps
-    log = stack_tick_logs(logs[:window_steps])
+    window = MotionWindow(policy)
+    outcome = run_episode(
+        wrapper, policy, seed, max_steps=max_steps, observers=[window], stop=window.stop
+    )
+    window_steps = window.window_steps if window.window_steps is not None else outcome.steps
+    log = stack_tick_logs(window.logs[:window_steps])
     elapsed = log["time"] - (log["time"][0] - wrapper.control_period)
     reference = _reference_at(
-        elapsed, start, np.asarray(waypoints[:window_steps]), wrapper.waypoint_period
+        elapsed, window.start, np.asarray(window.waypoints[:window_steps]), wrapper.waypoint_period
     )
     return {
         "log": log,
         "reference": reference,
         "window_steps": window_steps,
-        "steps": steps,
-        "success": success,
-        "task_time_s": task_time,
+        "steps": outcome.steps,
+        "success": outcome.success,
+        "task_time_s": outcome.task_time_s,
         "smoother_stats": wrapper.smoother.stats_summary(),
     }
 
@@ -281,6 +307,98 @@ def _mean(values: list[float | None]) -> float:
     return float(np.mean(kept)) if kept else math.nan
 
 
+@dataclass(frozen=True)
+class ConditionTask:
+    """The episodes of one condition (picklable: what a worker process runs per seed).
+
+    Attributes
+    ----------
+    condition : Condition
+    policy : callable
+        ``policy(env, seed)`` returns the policy of one episode (a
+        :class:`~dpl_aug_env.rollout.NamedPolicy`, or any picklable factory for workers).
+    env : EnvSpec
+        The env under the wrapper.
+    preview : int
+        Waypoints per wrapper step.
+    max_steps : int, optional
+        Step limit per episode.
+    keep_log_for : int, optional
+        The seed whose dense log and reference the result keeps (for the figures).
+    """
+
+    condition: Condition
+    policy: Callable[[gym.Env, int], Any]
+    env: EnvSpec
+    preview: int = 5
+    max_steps: int | None = None
+    keep_log_for: int | None = None
+
+    def make_env(self) -> gym.Env:
+        """Build the env inside :class:`SpeedSmoothingWrapper` with the condition's smoother."""
+        env = self.env.make()
+        try:
+            return SpeedSmoothingWrapper(
+                env,
+                speed=self.condition.speed,
+                smoother=self.condition.smoother,
+                preview=self.preview,
+                **self.condition.smoother_options(),
+            )
+        except Exception:
+            env.close()
+            raise
+
+    def env_key(self) -> str:
+        """Identify the env and its wrapper."""
+        return f"{self.env.key()} {self.condition!r} {self.preview}"
+
+    def run(self, wrapper: gym.Env, seed: int) -> dict[str, Any]:
+        """Run the episode of ``seed``; return its figures (and ``trace`` for ``keep_log_for``)."""
+        policy = self.policy(wrapper.env, seed)
+        outcome = run_episode_motion(wrapper, policy, seed, max_steps=self.max_steps)
+        return _episode_row(self.condition, wrapper, outcome, seed, seed == self.keep_log_for)
+
+
+def _episode_row(
+    condition: Condition, wrapper: Any, outcome: dict[str, Any], seed: int, keep: bool
+) -> dict[str, Any]:
+    dt = wrapper.control_period
+    log = outcome["log"]
+    main = motion_metrics(
+        log["position"],
+        dt,
+        reference=outcome["reference"],
+        joints=condition.metric_joints,
+        task_time_s=outcome["task_time_s"],
+    )
+    every = motion_metrics(log["position"], dt, reference=outcome["reference"])
+    exceed = limit_exceedance(log["setpoint_position"], dt, wrapper.base_env.arm_limits)
+    stats = outcome["smoother_stats"]
+    row = {
+        "seed": int(seed),
+        "success": outcome["success"],
+        "task_time_s": outcome["task_time_s"],
+        "window_steps": outcome["window_steps"],
+        "metrics": {key: getattr(main, key) for key in METRIC_KEYS},
+        "metrics_all_joints": {key: getattr(every, key) for key in METRIC_KEYS},
+        "per_joint": {
+            key: every.per_joint[key].tolist()
+            for key in ("mean_abs_vel", "mean_abs_acc", "mean_abs_jerk")
+        },
+        "tick_time_median_s": stats["solve_time_median_s"],
+        "tick_time_p99_s": stats["solve_time_p99_s"],
+        "qp_fraction": stats["qp_fraction"],
+        "fallbacks": stats["fallbacks"],
+        "setpoints_over_velocity_limit": exceed["velocity"],
+        "setpoints_over_acceleration_limit": exceed["acceleration"],
+        "solver": getattr(wrapper.smoother, "solver", None),
+    }
+    if keep:
+        row["trace"] = {"log": log, "reference": outcome["reference"]}
+    return row
+
+
 def run_condition(
     condition: Condition,
     seeds: Sequence[int],
@@ -290,6 +408,9 @@ def run_condition(
     on_episode: Callable[[], None] | None = None,
     env_kwargs: dict[str, Any] | None = None,
     max_steps: int | None = None,
+    *,
+    workers: int = 1,
+    env_id: str = DEFAULT_ENV_ID,
 ) -> dict[str, Any]:
     """Run one condition on ``seeds``; return its row (JSON-ready) and, optionally, one log.
 
@@ -300,7 +421,8 @@ def run_condition(
     seeds : sequence of int
         Episode seeds.
     make_policy : callable
-        ``make_policy(env, seed)`` returns the policy for one episode.
+        ``make_policy(env, seed)`` returns the policy for one episode (picklable, e.g. a
+        :class:`~dpl_aug_env.rollout.NamedPolicy`, when ``workers > 1``).
     preview : int
         Waypoints per wrapper step.
     keep_log_for : int, optional
@@ -311,60 +433,30 @@ def run_condition(
         Passed to ``gym.make`` (``obs_mode`` defaults to ``"state"``).
     max_steps : int, optional
         Step limit per episode (default: the env's time limit).
+    workers : int
+        Processes running the episodes (the row does not depend on it).
+    env_id : str
+        Registered env id.
     """
-    env = gym.make(ENV_ID, **{"obs_mode": "state", **(env_kwargs or {})})
-    wrapper = SpeedSmoothingWrapper(
-        env,
-        speed=condition.speed,
-        smoother=condition.smoother,
+    task = ConditionTask(
+        condition,
+        make_policy,
+        EnvSpec(env_id, {"obs_mode": "state", **(env_kwargs or {})}),
         preview=preview,
-        **condition.smoother_options(),
+        max_steps=max_steps,
+        keep_log_for=keep_log_for,
     )
-    dt = wrapper.control_period
-    episodes: list[dict[str, Any]] = []
+    episodes = run_episodes(
+        task,
+        seeds,
+        workers=workers,
+        on_result=(lambda _: on_episode()) if on_episode is not None else None,
+    )
     trace = None
-    try:
-        for seed in seeds:
-            policy = make_policy(env, seed)
-            outcome = run_episode_motion(wrapper, policy, seed, max_steps=max_steps)
-            log = outcome["log"]
-            joints = condition.metric_joints
-            main = motion_metrics(
-                log["position"],
-                dt,
-                reference=outcome["reference"],
-                joints=joints,
-                task_time_s=outcome["task_time_s"],
-            )
-            every = motion_metrics(log["position"], dt, reference=outcome["reference"])
-            exceed = limit_exceedance(log["setpoint_position"], dt, wrapper.base_env.arm_limits)
-            stats = outcome["smoother_stats"]
-            episodes.append(
-                {
-                    "seed": int(seed),
-                    "success": outcome["success"],
-                    "task_time_s": outcome["task_time_s"],
-                    "window_steps": outcome["window_steps"],
-                    "metrics": {key: getattr(main, key) for key in METRIC_KEYS},
-                    "metrics_all_joints": {key: getattr(every, key) for key in METRIC_KEYS},
-                    "per_joint": {
-                        key: every.per_joint[key].tolist()
-                        for key in ("mean_abs_vel", "mean_abs_acc", "mean_abs_jerk")
-                    },
-                    "tick_time_median_s": stats["solve_time_median_s"],
-                    "tick_time_p99_s": stats["solve_time_p99_s"],
-                    "qp_fraction": stats["qp_fraction"],
-                    "fallbacks": stats["fallbacks"],
-                    "setpoints_over_velocity_limit": exceed["velocity"],
-                    "setpoints_over_acceleration_limit": exceed["acceleration"],
-                }
-            )
-            if keep_log_for is not None and seed == keep_log_for:
-                trace = {"log": log, "reference": outcome["reference"]}
-            if on_episode is not None:
-                on_episode()
-    finally:
-        env.close()
+    solvers = [episode.pop("solver") for episode in episodes]
+    for episode in episodes:
+        if "trace" in episode:
+            trace = episode.pop("trace")
     row: dict[str, Any] = {
         "label": condition.label,
         "smoother": condition.smoother,
@@ -372,9 +464,9 @@ def run_condition(
         "mpc_joints": list(condition.mpc_joints) if condition.mpc_joints is not None else None,
         "metric_joints": list(condition.metric_joints),
         "options": dict(condition.options),
-        "solver": getattr(wrapper.smoother, "solver", None),
+        "solver": solvers[0],
         "episodes": len(episodes),
-        "success_rate": float(np.mean([e["success"] for e in episodes])),
+        **_success_fields([e["success"] for e in episodes]),
         "mean_task_time_s": _mean([e["task_time_s"] for e in episodes if e["success"]]),
         "tick_time_median_s": _mean([e["tick_time_median_s"] for e in episodes]),
         "tick_time_p99_s": _mean([e["tick_time_p99_s"] for e in episodes]),
@@ -395,13 +487,23 @@ def run_condition(
     return {"row": row, "trace": trace}
 
 
+def _success_fields(successes: list[bool]) -> dict[str, Any]:
+    wins = int(sum(successes))
+    return {
+        "success_rate": wins / len(successes),
+        "success_ci95": wilson_interval(wins, len(successes)),
+    }
+
+
 def reductions(rows: Sequence[dict[str, Any]], speed: float) -> dict[str, Any]:
     """Relative change of each smoother's mean |v|, |a|, |j| against linear at ``speed``.
 
-    Returns ``{label: {"vel": ..., "acc": ..., "jerk": ..., "success_delta": ...}}`` with
-    ``(x - x_linear) / x_linear`` (negative: lower than linear), comparing on the joints of the
-    row (a 5-joint MPC row is compared with linear on the same 5 joints, from the per-episode
-    all-joint figures where needed).
+    Returns ``{label: {"vel": ..., "acc": ..., "jerk": ..., "success_delta": ..., "vel_ci95":
+    [low, high], ...}}`` with ``(x - x_linear) / x_linear`` (negative: lower than linear),
+    comparing on the joints of the row (a 5-joint MPC row is compared with linear on the same 5
+    joints, from the per-episode all-joint figures where needed). The ``*_ci95`` entries are
+    paired bootstrap 95 % intervals over the episodes (both rows ran the same seeds):
+    :func:`dpl_aug_env.stats.bootstrap_ratio_interval`.
     """
     linear = next(
         (r for r in rows if r["smoother"] == "linear" and math.isclose(r["speed"], speed)), None
@@ -412,35 +514,40 @@ def reductions(rows: Sequence[dict[str, Any]], speed: float) -> dict[str, Any]:
     for row in rows:
         if row is linear or not math.isclose(row["speed"], speed):
             continue
-        base = linear
-        if row["metric_joints"] != linear["metric_joints"]:
-            base = _restricted(linear, row["metric_joints"])
-        out[row["label"]] = {
-            "vel": row["mean_abs_vel"] / base["mean_abs_vel"] - 1,
-            "acc": row["mean_abs_acc"] / base["mean_abs_acc"] - 1,
-            "jerk": row["mean_abs_jerk"] / base["mean_abs_jerk"] - 1,
-            "success_delta": row["success_rate"] - linear["success_rate"],
-        }
+        joints = row["metric_joints"]
+        change: dict[str, Any] = {}
+        for name, key in (
+            ("vel", "mean_abs_vel"),
+            ("acc", "mean_abs_acc"),
+            ("jerk", "mean_abs_jerk"),
+        ):
+            ours = _per_episode(row, key, joints)
+            theirs = _per_episode(linear, key, joints)
+            change[name] = _mean(ours) / _mean(theirs) - 1
+            paired = [e["seed"] for e in row["per_episode"]] == [
+                e["seed"] for e in linear["per_episode"]
+            ]
+            change[f"{name}_ci95"] = bootstrap_ratio_interval(ours, theirs) if paired else None
+        change["success_delta"] = row["success_rate"] - linear["success_rate"]
+        out[row["label"]] = change
     return out
 
 
-def _restricted(row: dict[str, Any], joints: Sequence[int]) -> dict[str, float]:
-    """Mean |v|, |a|, |j| of ``row`` over ``joints`` only, from its per-joint episode figures."""
-    values = {}
-    for key in ("mean_abs_vel", "mean_abs_acc", "mean_abs_jerk"):
-        per_episode = [
-            np.mean(np.asarray(e["per_joint"][key])[list(joints)]) for e in row["per_episode"]
-        ]
-        values[key] = float(np.mean(per_episode))
-    return values
+def _per_episode(row: dict[str, Any], key: str, joints: Sequence[int]) -> list[float]:
+    """Per-episode mean |v|, |a| or |j| of ``row`` over ``joints``."""
+    if list(row["metric_joints"]) == list(joints):
+        return [e["metrics"][key] for e in row["per_episode"]]
+    return [
+        float(np.mean(np.asarray(e["per_joint"][key])[list(joints)])) for e in row["per_episode"]
+    ]
 
 
 TABLE_COLUMNS = (
     ("condition", "label", "{}"),
     ("joints", "metric_joints", "{}"),
-    ("mean |v| [rad/s]", "mean_abs_vel", "{:.3f}"),
-    ("mean |a| [rad/s²]", "mean_abs_acc", "{:.3f}"),
-    ("mean |j| [rad/s³]", "mean_abs_jerk", "{:.2f}"),
+    ("mean \\|v\\| [rad/s]", "mean_abs_vel", "{:.3f}"),
+    ("mean \\|a\\| [rad/s²]", "mean_abs_acc", "{:.3f}"),
+    ("mean \\|j\\| [rad/s³]", "mean_abs_jerk", "{:.2f}"),
     ("SPARC", "sparc", "{:.2f}"),
     ("success", "success_rate", "{:.0%}"),
     ("task time [s]", "mean_task_time_s", "{:.2f}"),
@@ -462,6 +569,9 @@ def run_table1(
     previous_traces: dict[str, dict[str, Any]] | None = None,
     on_condition: Callable[[dict[str, Any], dict[str, Any]], None] | None = None,
     max_steps: int | None = None,
+    *,
+    workers: int = 1,
+    env_id: str = DEFAULT_ENV_ID,
 ) -> tuple[dict[str, Any], dict[str, dict[str, np.ndarray]]]:
     """Run every condition on seeds ``first_seed .. first_seed + episodes - 1``.
 
@@ -492,6 +602,10 @@ def run_table1(
         save partial results).
     max_steps : int, optional
         Policy steps per episode at most (default: the env's time limit).
+    workers : int
+        Processes running the episodes of a condition (the result does not depend on it).
+    env_id : str
+        Registered env id.
 
     Returns
     -------
@@ -506,19 +620,17 @@ def run_table1(
     """
     from tqdm import tqdm
 
-    from dpl_aug_env.evaluation import PIXEL_POLICIES, POLICIES
-    from dpl_aug_env.evaluation import make_policy as make_named_policy
-
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be an int >= 1, got {episodes!r}")
-    if policy not in POLICIES:
-        raise ValueError(f"unknown policy {policy!r}; known policies: {', '.join(POLICIES)}")
+    check_workers(workers)
+    factory = NamedPolicy(policy, resolve_checkpoint(checkpoint)).validate()
     if policy in PIXEL_POLICIES:
         env_kwargs = {**(env_kwargs or {}), "obs_mode": "pixels"}
     conditions = list(conditions) if conditions is not None else default_conditions()
     seeds = list(range(first_seed, first_seed + episodes))
     bar = tqdm(total=len(conditions) * episodes, desc="table1", unit="ep", disable=not progress)
     settings = {
+        "env_id": env_id,
         "policy": policy,
         "checkpoint": checkpoint,
         "episodes": episodes,
@@ -550,12 +662,14 @@ def run_table1(
             out = run_condition(
                 condition,
                 seeds,
-                lambda env, seed: make_named_policy(policy, env, seed=seed, checkpoint=checkpoint),
+                factory,
                 preview=preview,
                 keep_log_for=seeds[0],
                 on_episode=lambda: bar.update(1),
                 env_kwargs=env_kwargs,
                 max_steps=max_steps,
+                workers=workers,
+                env_id=env_id,
             )
             rows.append(out["row"])
             traces[condition.label] = out["trace"]
@@ -567,7 +681,11 @@ def run_table1(
 
 
 def write_figures(
-    traces: dict[str, dict[str, Any]], speeds: Sequence[float], out_dir: str | Path
+    traces: dict[str, dict[str, Any]],
+    speeds: Sequence[float],
+    out_dir: str | Path,
+    policy: str | None = None,
+    seed: int | None = None,
 ) -> dict[str, Path]:
     """Write Figures 4 and 5 of the conditions that were run; return ``{"figure4": path, ...}``.
 
@@ -583,8 +701,21 @@ def write_figures(
         The speeds that were run.
     out_dir : path
         Folder of ``figure4_joint_angles.png`` and ``figure5_acc_jerk.png``.
+    policy : str, optional
+        The policy that made the traces (for the titles).
+    seed : int, optional
+        The traces' seed (for the titles).
     """
     from dpl_aug_env.plots import plot_acc_jerk, plot_joint_angles
+
+    what = ", ".join(
+        part
+        for part in (
+            f"policy {policy}" if policy is not None else None,
+            f"seed {seed}" if seed is not None else None,
+        )
+        if part
+    )
 
     slow, fast = min(speeds), max(speeds)
     original, sped_mpc, sped_lin = f"linear {slow:g}x", f"mpc {fast:g}x", f"linear {fast:g}x"
@@ -596,6 +727,7 @@ def write_figures(
                 traces[sped_mpc],
                 Path(out_dir) / "figure4_joint_angles.png",
                 labels=(original, sped_mpc),
+                title=f"{what}: {original} vs {sped_mpc}".lstrip(": "),
             )
         )
     if {sped_lin, sped_mpc} <= set(traces):
@@ -605,6 +737,7 @@ def write_figures(
                 traces[sped_mpc],
                 Path(out_dir) / "figure5_acc_jerk.png",
                 labels=(sped_lin, sped_mpc),
+                title=f"{what}: {sped_lin} vs {sped_mpc}".lstrip(": "),
             )
         )
     return written
@@ -613,7 +746,10 @@ def write_figures(
 def _result(settings: dict[str, Any], rows: list[dict[str, Any]]) -> dict[str, Any]:
     speeds = sorted({row["speed"] for row in rows})
     return {
-        **{key: settings[key] for key in ("policy", "checkpoint", "episodes", "seeds", "preview")},
+        **{
+            key: settings[key]
+            for key in ("env_id", "policy", "checkpoint", "episodes", "seeds", "preview")
+        },
         "settings": settings,
         "control_period_s": 0.005,
         "metrics_scheme": "measured joint angles every control period; central differences "
@@ -623,7 +759,7 @@ def _result(settings: dict[str, Any], rows: list[dict[str, Any]]) -> dict[str, A
     }
 
 
-TRACE_FIELDS = ("time", "position", "setpoint_position", "reference")
+TRACE_FIELDS = ("time", "position", "setpoint_position", "setpoint_acceleration", "reference")
 
 
 def save_traces(path: str | Path, traces: dict[str, dict[str, np.ndarray]]) -> Path:
@@ -631,6 +767,8 @@ def save_traces(path: str | Path, traces: dict[str, dict[str, np.ndarray]]) -> P
     arrays: dict[str, np.ndarray] = {"labels": np.array(list(traces))}
     for i, trace in enumerate(traces.values()):
         for name in TRACE_FIELDS:
+            if name != "reference" and name not in trace["log"]:
+                continue  # a trace read from an older file
             source = trace["reference"] if name == "reference" else trace["log"][name]
             arrays[f"c{i}_{name}"] = source
     target = Path(path)
@@ -650,7 +788,11 @@ def load_traces(path: str | Path) -> dict[str, dict[str, Any]]:
         labels = [str(label) for label in data["labels"]]
         out = {}
         for i, label in enumerate(labels):
-            log = {name: data[f"c{i}_{name}"] for name in TRACE_FIELDS if name != "reference"}
+            log = {
+                name: data[f"c{i}_{name}"]
+                for name in TRACE_FIELDS
+                if name != "reference" and f"c{i}_{name}" in data  # older files lack some
+            }
             out[label] = {"log": log, "reference": data[f"c{i}_reference"]}
     return out
 
@@ -669,7 +811,9 @@ def format_table1(result: dict[str, Any]) -> str:
                 value = value * 1e6
             if key == "metric_joints":
                 value = "all" if len(value) == N_ARM_JOINTS else f"{value[0]}-{value[-1]}"
-            if value is None or (isinstance(value, float) and not math.isfinite(value)):
+            if key == "success_rate":
+                cells.append(format_rate(value, row.get("success_ci95")))
+            elif value is None or (isinstance(value, float) and not math.isfinite(value)):
                 cells.append("n/a")
             else:
                 cells.append(fmt.format(value))
@@ -677,9 +821,20 @@ def format_table1(result: dict[str, Any]) -> str:
     lines.append("")
     for speed, table in result["reductions"].items():
         for label, change in table.items():
+            parts = [
+                f"{symbol} {_format_change(change[name], change.get(name + '_ci95'))}"
+                for symbol, name in (("|v|", "vel"), ("|a|", "acc"), ("|j|", "jerk"))
+            ]
             lines.append(
-                f"- {label} vs linear {speed}: |v| {100 * change['vel']:+.1f} %, "
-                f"|a| {100 * change['acc']:+.1f} %, |j| {100 * change['jerk']:+.1f} %, "
-                f"success {100 * change['success_delta']:+.0f} points"
+                f"- {label} vs linear {speed}: "
+                + ", ".join(parts)
+                + f", success {100 * change['success_delta']:+.0f} points"
             )
     return "\n".join(lines)
+
+
+def _format_change(value: float, interval: Sequence[float] | None) -> str:
+    text = f"{100 * value:+.1f} %"
+    if interval is not None:
+        text += f" [{100 * interval[0]:+.1f}, {100 * interval[1]:+.1f}]"
+    return text

@@ -9,14 +9,21 @@ One video frame per policy step, played at ``speed / 0.1 s`` frames per second: 
 
 from __future__ import annotations
 
-import inspect
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from dpl_aug_env.evaluation import ENV_ID, make_policy
+from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env.rollout import (
+    EpisodeObserver,
+    NamedPolicy,
+    Transition,
+    make_policy,
+    resolve_checkpoint,
+    run_episode,
+)
 
 HOLD_FRAMES = 10
 """Frames the last picture is held at the end of the video (1 s at 1x)."""
@@ -54,6 +61,74 @@ def _head_panel(pixels: np.ndarray, policy: Any, factor: int) -> np.ndarray:
     )
 
 
+def label_frame(
+    frame: np.ndarray,
+    text: str,
+    scene_width: int,
+    head_height: int,
+    legend: bool = False,
+    line: int = 0,
+) -> None:
+    """Write ``text`` on the scene view (top left) and, if ``legend``, the point legend.
+
+    Parameters
+    ----------
+    frame : numpy.ndarray
+        (H, W, 3) uint8 from :func:`side_by_side`, changed in place.
+    text : str
+        One line (policy, speed, smoother, time).
+    scene_width : int
+        Width of the scene view [px]; the head panel starts there.
+    head_height : int
+        Height of the head panel [px]; the legend goes below it.
+    legend : bool
+        Explain the attention markers (crosses: extracted; rings: predicted).
+    line : int
+        Line of the text (0: top).
+    """
+    from PIL import Image, ImageDraw
+
+    image = Image.fromarray(frame)
+    draw = ImageDraw.Draw(image)
+    y = 4 + 14 * line
+    box = draw.textbbox((6, y), text)
+    draw.rectangle((box[0] - 3, box[1] - 2, box[2] + 3, box[3] + 2), fill=(0, 0, 0))
+    draw.text((6, y), text, fill=(255, 255, 255))
+    if legend and frame.shape[0] - head_height >= 14:
+        draw.text(
+            (scene_width + 4, head_height + 2),
+            "x extracted point, o predicted",
+            fill=(230, 230, 230),
+        )
+    frame[:] = np.asarray(image)
+
+
+class _Recorder(EpisodeObserver):
+    """Keeps the scene after the reset and after each step, and the head camera each step saw."""
+
+    def __init__(self, policy: Any, height: int) -> None:
+        self.policy = policy
+        self.height = height
+        self.factor = 1
+        self.scenes: list[np.ndarray] = []
+        self.heads: list[np.ndarray] = []
+        self.last_pixels: np.ndarray | None = None
+
+    def on_reset(self, env: gym.Env, obs: Any, info: dict[str, Any]) -> None:
+        self.factor = max(1, self.height // obs["pixels"].shape[0])
+        self.scenes.append(env.render())
+        self.last_pixels = obs["pixels"]
+
+    def on_step(self, env: gym.Env, transition: Transition) -> None:
+        self.heads.append(_head_panel(transition.obs["pixels"], self.policy, self.factor))
+        self.scenes.append(env.render())
+        self.last_pixels = transition.next_obs["pixels"]
+
+    def finish(self) -> None:
+        """Add the last frame's head panel (no step has seen it, so no points)."""
+        self.heads.append(_head_panel(self.last_pixels, None, self.factor))
+
+
 def record_rollout(
     path: str | Path,
     policy: str = "expert",
@@ -65,6 +140,7 @@ def record_rollout(
     checkpoint: str | None = None,
     fast: bool = False,
     max_steps: int | None = None,
+    env_id: str = DEFAULT_ENV_ID,
 ) -> dict[str, Any]:
     """Run one episode and write it as an mp4 in real time.
 
@@ -88,6 +164,8 @@ def record_rollout(
         Smaller frames (240 x 320 scene view), for quick checks.
     max_steps : int, optional
         Policy steps at most (default: the env's time limit).
+    env_id : str
+        Registered env id.
 
     Returns
     -------
@@ -104,47 +182,39 @@ def record_rollout(
     path = Path(path)
     if path.suffix.lower() != ".mp4":
         raise ValueError(f"the video must be an .mp4 file, got {path.name!r}")
+    checkpoint = NamedPolicy(policy, resolve_checkpoint(checkpoint)).validate().checkpoint
     if smoother is None and speed != 1.0:
         smoother = "linear"
     if preview is None:
         preview = 5 if smoother == "mpc" else 1
     size = (240, 320) if fast else (480, 640)
     config = GarmentPickPlaceConfig(render_size=size)
-    env = gym.make(ENV_ID, render_mode="rgb_array", obs_mode="pixels", config=config)
-    scenes: list[np.ndarray] = []  # the scene after reset and after each step
-    heads: list[np.ndarray] = []  # the head camera each step saw, with the step's points
-    success, task_time, steps = False, float("nan"), 0
+    env = gym.make(env_id, render_mode="rgb_array", obs_mode="pixels", config=config)
     try:
         runner: gym.Env = env
         if smoother is not None:
             runner = SpeedSmoothingWrapper(env, speed=speed, smoother=smoother, preview=preview)
         agent = make_policy(policy, env, seed=seed, checkpoint=checkpoint)
-        obs, _ = runner.reset(seed=seed)
-        if "seed" in inspect.signature(agent.reset).parameters:
-            agent.reset(seed=seed)
-        else:
-            agent.reset()
-        factor = max(1, size[0] // obs["pixels"].shape[0])
-        scenes.append(runner.render())
-        limit = max_steps or (env.spec.max_episode_steps if env.spec else None) or 400
-        while steps < limit:
-            steps += 1
-            if preview > 1:
-                action = agent.reference(obs, preview, advance=True)
-            else:
-                action = agent.act(obs)
-            heads.append(_head_panel(obs["pixels"], agent, factor))
-            obs, _, terminated, truncated, info = runner.step(action)
-            scenes.append(runner.render())
-            if info["is_success"] and not success:
-                success, task_time = True, float(info["task_time"])
-            if terminated or truncated:
-                break
-        heads.append(_head_panel(obs["pixels"], None, factor))  # no step has seen the last one
+        recorder = _Recorder(agent, size[0])
+        outcome = run_episode(
+            runner, agent, seed, preview=preview, max_steps=max_steps, observers=[recorder]
+        )
+        recorder.finish()
     finally:
         env.close()
+    scenes, heads = recorder.scenes, recorder.heads
+    success, task_time, steps = outcome.success, outcome.task_time_s, outcome.steps
     frames = [side_by_side(scene, head) for scene, head in zip(scenes, heads, strict=True)]
-    frames += [frames[-1]] * HOLD_FRAMES
+    what = f"{policy} | {speed:g}x | {smoother or 'env (linear)'}"
+    period = config.policy_period / speed
+    has_points = getattr(agent, "last_enc_points", None) is not None
+    for i, frame in enumerate(frames):
+        label_frame(frame, f"{what} | t = {i * period:.1f} s", scene_width=scenes[0].shape[1],
+                    head_height=heads[0].shape[0], legend=has_points)  # fmt: skip
+    last = frames[-1].copy()
+    label_frame(last, "success" if success else "failure", scene_width=scenes[0].shape[1],
+                head_height=heads[0].shape[0], legend=False, line=1)  # fmt: skip
+    frames += [last] * HOLD_FRAMES
     fps = speed / config.policy_period
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp" + path.suffix)
@@ -162,4 +232,72 @@ def record_rollout(
         "frames": len(frames),
         "fps": fps,
         "video": str(path),
+    }
+
+
+class _AttentionFrames(EpisodeObserver):
+    """Draws the points each step extracted and predicted on the frame the step saw."""
+
+    def __init__(self, policy: Any) -> None:
+        from dpl_aug_env.policies.visualize import attention_frame
+
+        self.policy = policy
+        self.draw = attention_frame
+        self.frames: list[np.ndarray] = []
+
+    def on_step(self, env: gym.Env, transition: Transition) -> None:
+        self.frames.append(
+            self.draw(
+                transition.obs["pixels"],
+                self.policy.last_enc_points,
+                self.policy.last_dec_points,
+                feature_size=self.policy.config.feature_size,
+            )
+        )
+
+
+def record_attention(
+    path: str | Path,
+    checkpoint: str | None = None,
+    seed: int = 0,
+    env_kwargs: dict[str, Any] | None = None,
+    env_id: str = DEFAULT_ENV_ID,
+) -> dict[str, Any]:
+    """Run the SARNN policy for one episode and write its attention frames.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        ``.mp4`` (10 fps) or ``.png`` (a contact sheet of every 5th frame).
+    checkpoint : str, optional
+        Checkpoint (default: the packaged one).
+    seed : int
+        Seed of the episode.
+    env_kwargs : dict, optional
+        Passed to ``gym.make``.
+    env_id : str
+        Registered env id.
+
+    Returns
+    -------
+    dict
+        ``success``, ``steps``, ``seed``, ``out``, ``checkpoint``.
+    """
+    from dpl_aug_env.policies.policy import SARNNPolicy
+    from dpl_aug_env.policies.visualize import write_frames
+
+    policy = SARNNPolicy(resolve_checkpoint(checkpoint))
+    frames = _AttentionFrames(policy)
+    env = gym.make(env_id, **{"obs_mode": "pixels", **(env_kwargs or {})})
+    try:
+        outcome = run_episode(env, policy, seed, observers=[frames])
+    finally:
+        env.close()
+    out = write_frames(path, frames.frames)
+    return {
+        "success": outcome.success,
+        "steps": outcome.steps,
+        "seed": seed,
+        "out": str(out),
+        "checkpoint": str(policy.checkpoint.path),
     }

@@ -21,7 +21,7 @@ from __future__ import annotations
 import sys
 
 import dpl_aug_env  # noqa: F401  (import before mujoco; registers the ids)
-from dpl_aug_env.rl.commands import main
+from dpl_aug_env.cli import main
 
 if __name__ == "__main__":
-    sys.exit(main(["study", *sys.argv[1:]]))
+    sys.exit(main(["rl", "study", *sys.argv[1:]]))

@@ -55,8 +55,13 @@ want="$want $("$VENV/bin/python" -V 2>&1)"
 if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
     exit 0
 fi
+echo "bootstrap: setting up $VENV (a few minutes the first time)"
+echo "bootstrap: [1/3] upgrading pip"
 "$VENV/bin/python" -m pip install --quiet --upgrade pip
+echo "bootstrap: [2/3] installing PyTorch's CPU build ($TORCH_SPEC)"
 "$VENV/bin/python" -m pip install --quiet "$TORCH_SPEC"
-"$VENV/bin/python" -m pip install --quiet -e ".[$EXTRAS]"
+echo "bootstrap: [3/3] installing dpl-aug-env with the extras [$EXTRAS]"
+# PYTHONWARNINGS reaches the build backend: it silences setuptools' editable-install banner.
+PYTHONWARNINGS=ignore "$VENV/bin/python" -m pip install --quiet -e ".[$EXTRAS]"
 echo "$want" > "$stamp"
 echo "bootstrap: environment ready in $VENV"

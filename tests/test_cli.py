@@ -93,3 +93,92 @@ def test_video_draws_attention_points_for_sarnn(tmp_path):
     assert (np.abs(head - POINT_COLORS[0].astype(int)).sum(axis=1) < 60).any()
     with pytest.raises(ValueError, match="mp4"):
         record_rollout(tmp_path / "a.gif", "expert", fast=True, max_steps=1)
+
+
+def _all_parsers(parser):
+    import argparse
+
+    yield parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                yield from _all_parsers(child)
+
+
+def test_every_option_has_help_text():
+    missing = [
+        f"{p.prog} {'/'.join(a.option_strings)}"
+        for p in _all_parsers(build_parser())
+        for a in p._actions
+        if a.option_strings and a.dest != "help" and not a.help
+    ]
+    assert missing == []
+
+
+def test_the_command_line_package_registers_every_documented_command():
+    parser = build_parser()
+    top = {name for p in [parser] for a in p._actions if hasattr(a, "choices") and a.choices
+           for name in a.choices}  # fmt: skip
+    expected = {"evaluate", "table1", "video", "attention", "demo", "continual", "bench",
+                "demos", "augment", "train", "rl"}  # fmt: skip
+    assert expected <= top
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["evaluate", "--policy", "sarnn", "--checkpoint", "MISSING"],
+        ["video", "--policy", "sarnn", "--checkpoint", "MISSING"],
+        ["table1", "--policy", "sarnn", "--checkpoint", "MISSING"],
+        ["demo", "--checkpoint", "MISSING"],
+        ["attention", "--checkpoint", "MISSING"],
+        ["continual", "--checkpoint", "MISSING"],
+        ["continual", "--init", "MISSING"],
+        ["train", "--data", "MISSING.npz", "--out", "OUT/m.pt"],
+        ["train", "--data", "x.npz", "--init", "MISSING", "--out", "OUT/m.pt"],
+    ],
+)
+def test_missing_files_end_in_one_line_before_anything_is_created(argv, tmp_path, capsys):
+    argv = [a.replace("MISSING", str(tmp_path / "missing")).replace("OUT", str(tmp_path / "o"))
+            for a in argv]  # fmt: skip
+    if argv[0] in ("demo", "continual"):
+        argv += ["--out", str(tmp_path / "o")]
+    try:
+        code = main(argv)
+    except SystemExit as stop:
+        code = stop.code
+    assert code == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    assert "missing" in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_an_empty_checkpoint_is_a_checkpoint_error(tmp_path, capsys):
+    empty = tmp_path / "e.pt"
+    empty.write_bytes(b"")
+    assert main(["evaluate", "--policy", "sarnn", "--checkpoint", str(empty)]) == 2
+    err = capsys.readouterr().err
+    assert "not a readable SARNN checkpoint" in err and "empty" in err
+    assert "evaluate sarnn" not in err  # no progress bar was drawn
+
+
+def test_a_checkpoint_for_the_demonstrator_is_refused(capsys):
+    from dpl_aug_env.policies.checkpoint import default_checkpoint_path
+
+    ckpt = str(default_checkpoint_path())
+    assert main(["evaluate", "--policy", "expert", "--checkpoint", ckpt]) == 2
+    assert "--checkpoint is for --policy sarnn" in capsys.readouterr().err
+
+
+def test_bad_values_name_the_valid_range(capsys):
+    for argv, text in (
+        (["table1", "--speeds", "9"], "must be a speed in [0.25, 8]"),
+        (["evaluate", "--workers", "0"], "must be an integer >= 1"),
+        (["evaluate", "--pixels", "blind"], "invalid choice"),
+        (["table1", "--smoothers", "nope"], "invalid choice"),
+    ):
+        with pytest.raises(SystemExit):
+            main(argv)
+        err = capsys.readouterr().err
+        assert text in err and len(err.strip().splitlines()) == 1, err

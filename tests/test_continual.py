@@ -77,7 +77,7 @@ def test_one_round_runs_end_to_end_and_resumes(demos, tmp_path, capsys):
 @pytest.mark.parametrize(
     ("changes", "message"),
     [
-        ({"speed": 9.0}, "speed must lie in"),
+        ({"speed": 9.0}, r"speed must be a real number in \[0.25, 8.0\]"),
         ({"smoother": "spline"}, "available: "),
         ({"data": "old"}, "data must be one of"),
         ({"rounds": 0}, "rounds must be an int"),

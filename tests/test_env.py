@@ -265,6 +265,24 @@ def test_tick_rejects_bad_setpoints(state_env, position, velocity, message):
     assert np.array_equal(state_env.data.qpos, before), "a rejected setpoint changes nothing"
 
 
+def test_tick_rejects_a_non_finite_gripper_target_and_complex_setpoints(state_env):
+    state_env.reset(seed=0)
+    before = state_env.data.qpos.copy()
+    position = state_env.setpoint[0]
+    for gripper in (float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="gripper target must be a finite number"):
+            state_env.tick(position, None, gripper=gripper)
+    with pytest.raises(ValueError, match="must be real"):
+        state_env.tick(position.astype(complex), None)
+    assert np.array_equal(state_env.data.qpos, before)
+
+
+def test_step_rejects_a_complex_action(state_env):
+    state_env.reset(seed=0)
+    with pytest.raises(ValueError, match="action must be real"):
+        state_env.step(np.zeros(9, dtype=complex))
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
@@ -288,3 +306,28 @@ def test_large_render_size_gets_a_framebuffer():
     env.reset(seed=0)
     assert env.render().shape == (720, 960, 3)
     env.close()
+
+
+@pytest.mark.slow
+def test_a_vector_env_forked_after_rendering_fails_clearly_and_spawn_works():
+    import functools
+
+    make = functools.partial(
+        gym.make, "dpl_aug_env:dpl_aug_env/GarmentPickPlace-v0", image_size=32,
+        garment_resolution=7,
+    )  # fmt: skip
+    env = make()
+    first, _ = env.reset(seed=0)  # this process renders
+    env.close()
+    forked = gym.vector.AsyncVectorEnv([make] * 2, context="fork")
+    try:
+        with pytest.raises(RuntimeError, match="context='spawn'"):
+            forked.reset(seed=[0, 1])
+    finally:
+        forked.close(terminate=True)
+    spawned = gym.vector.AsyncVectorEnv([make] * 2, context="spawn")
+    try:
+        obs, _ = spawned.reset(seed=[0, 1])
+    finally:
+        spawned.close()
+    np.testing.assert_array_equal(obs["pixels"][0], first["pixels"])

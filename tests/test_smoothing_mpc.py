@@ -339,12 +339,25 @@ def test_failing_backend_uses_the_shifted_plan(monkeypatch):
 
     monkeypatch.setattr(qpsolvers, "solve_problem", broken)
     s.set_reference([[2.0]], 0.05)  # far outside: needs the QP
-    for _ in range(10):
-        sp = s.tick()
-        assert abs(sp.position[0]) <= 0.2 and abs(sp.velocity[0]) <= 0.5
-        assert abs(sp.acceleration[0]) <= 5.0
+    with pytest.warns(RuntimeWarning, match="raised RuntimeError") as caught:
+        for _ in range(10):
+            sp = s.tick()
+            assert abs(sp.position[0]) <= 0.2 and abs(sp.velocity[0]) <= 0.5
+            assert abs(sp.acceleration[0]) <= 5.0
+    assert len(caught) == 1, "the cause is told once, not every tick"
     stats = s.last_tick_stats
     assert stats.fallback and stats.status.startswith("shifted")
+    summary = s.stats_summary()
+    assert summary["solver_errors"] == 20  # 10 ticks, the hard and the soft QP each
+    assert summary["fallbacks"] == 10
+    s.reset([0.0])
+    assert s.stats_summary()["solver_errors"] == 0
+
+
+def test_unknown_solver_options_are_refused_at_construction():
+    with pytest.raises(ValueError, match=r"osqp backend rejects solver_options \['bogus'\]"):
+        make_smoother("mpc", 8, solver="osqp", solver_options={"bogus": 1})
+    make_smoother("mpc", 8, solver="osqp", solver_options={"eps_abs": 1e-6})  # a real option
 
 
 def test_mpc_on_a_subset_of_joints_interpolates_the_others():

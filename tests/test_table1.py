@@ -7,7 +7,13 @@ import pytest
 
 from dpl_aug_env.cli import main
 from dpl_aug_env.envs.garment_pick_place import HOME_POSTURE
-from dpl_aug_env.table1 import Condition, format_table1, reductions, run_condition
+from dpl_aug_env.table1 import (
+    Condition,
+    format_table1,
+    reductions,
+    run_condition,
+    select_conditions,
+)
 
 
 class SwingPlan:
@@ -112,8 +118,11 @@ def test_reference_is_the_waypoints_linear_interpolation(rows):
 
 
 def test_table1_rejects_bad_arguments(capsys):
-    assert main(["table1", "--smoothers", "spline", "--episodes", "1"]) == 2
-    assert "unknown smoothers" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["table1", "--smoothers", "spline", "--episodes", "1"])
+    assert "invalid choice: 'spline'" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="unknown smoothers"):
+        select_conditions([2.0], ["spline"])
     with pytest.raises(SystemExit):
         main(["table1", "--speeds", "0"])
 
@@ -123,6 +132,7 @@ def test_run_table1_reuses_finished_conditions_and_checks_settings(rows, tmp_pat
 
     linear = rows[0]
     settings = {
+        "env_id": "dpl_aug_env/GarmentPickPlace-v0",
         "policy": "expert",
         "checkpoint": None,
         "episodes": 2,
@@ -213,7 +223,8 @@ class WithoutPlanEnd:
 def test_a_policy_without_plan_end_is_measured_until_success():
     import gymnasium as gym
 
-    from dpl_aug_env.evaluation import ENV_ID, make_policy
+    from dpl_aug_env._registration import DEFAULT_ENV_ID as ENV_ID
+    from dpl_aug_env.rollout import make_policy
     from dpl_aug_env.table1 import run_episode_motion
     from dpl_aug_env.wrappers import SpeedSmoothingWrapper
 

@@ -4,7 +4,8 @@
   :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`) and writes a Minari dataset resampled to
   the dataset period, resumably, with parallel workers or on Ray (:mod:`.collect`);
 * :func:`load_sequences` reads one or several datasets for training: (image, joints) sequences
-  split by episode, with per-joint min/max statistics (:mod:`.loader`);
+  split by episode, with per-joint min/max statistics; :func:`load_training_episodes` turns
+  dataset ids or ``.npz`` files into SARNN training episodes (:mod:`.loader`);
 * :func:`open_dataset` opens a dataset with clear errors; :func:`episode_metadata` reads the
   per-episode metadata (:mod:`.store`);
 * :func:`grid_indices` and :func:`frames_per_dataset_period` are the resampling rule
@@ -14,24 +15,19 @@ Minari and h5py come with the ``data`` extra (``pip install 'dpl-aug-env[data]'`
 ``ray``.
 """
 
-from dpl_aug_env.data.collect import (
-    BACKENDS,
-    ENV_ID,
-    KEEP_MODES,
-    CollectionConfig,
-    CollectionResult,
-    collect,
-    make_env,
-    run_attempt,
-)
+from dpl_aug_env.data.collect import CollectionResult, collect
+from dpl_aug_env.data.config import KEEP_MODES, CollectionConfig, make_env
+from dpl_aug_env.data.episode import run_attempt
 from dpl_aug_env.data.loader import (
     EpisodeSequence,
     TrainingData,
     check_dataset_matches_env,
     load_sequences,
+    load_training_episodes,
 )
 from dpl_aug_env.data.resample import frames_per_dataset_period, grid_indices
 from dpl_aug_env.data.store import (
+    DEMOS_DATASET_ID,
     DatasetError,
     EpisodeRecord,
     dataset_path,
@@ -40,10 +36,11 @@ from dpl_aug_env.data.store import (
     open_dataset,
     package_metadata,
 )
+from dpl_aug_env.data.workers import BACKENDS
 
 __all__ = [
     "BACKENDS",
-    "ENV_ID",
+    "DEMOS_DATASET_ID",
     "KEEP_MODES",
     "CollectionConfig",
     "CollectionResult",
@@ -59,6 +56,7 @@ __all__ = [
     "frames_per_dataset_period",
     "grid_indices",
     "load_sequences",
+    "load_training_episodes",
     "make_env",
     "open_dataset",
     "package_metadata",

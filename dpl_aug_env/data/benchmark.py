@@ -32,15 +32,10 @@ from typing import Any
 
 import numpy as np
 
-from dpl_aug_env.data.collect import (
-    CollectionConfig,
-    _actor,
-    _reset_policy,
-    build_policy,
-    collect,
-    make_env,
-)
+from dpl_aug_env.data.collect import collect
+from dpl_aug_env.data.config import CollectionConfig, build_policy, make_env
 from dpl_aug_env.data.store import open_dataset
+from dpl_aug_env.rollout import run_episode
 
 
 def _children_cpu() -> float:
@@ -60,19 +55,12 @@ def _bare_rollouts(config: CollectionConfig, episodes: int) -> tuple[float, floa
     """Wall and CPU time [s] of the episodes, nothing recorded."""
     env = make_env(config)
     try:
-        limit = config.max_steps or env.spec.max_episode_steps or 400
         cpu = time.process_time()
         start = time.perf_counter()
         for attempt in range(episodes):
             seed = config.first_seed + attempt
             policy = build_policy(config.policy, env, seed)
-            obs, _ = env.reset(seed=seed)
-            _reset_policy(policy, seed)
-            act = _actor(policy, config.preview)
-            for _ in range(limit):
-                obs, _, terminated, truncated, _ = env.step(act(obs))
-                if terminated or truncated:
-                    break
+            run_episode(env, policy, seed, preview=config.preview, max_steps=config.max_steps)
         return time.perf_counter() - start, time.process_time() - cpu
     finally:
         env.close()

@@ -326,9 +326,56 @@ def load_sequences(
     )
 
 
+def load_training_episodes(
+    specs: list[str], root: str | None, val_fraction: float, seed: int
+) -> tuple[list[Any], list[Any] | None, dict[str, Any]]:
+    """Read training data: Minari dataset ids (via :mod:`dpl_aug_env.data`) or ``.npz`` files.
+
+    Parameters
+    ----------
+    specs : list of str
+        Dataset ids (under ``root``) or paths ending in ``.npz``; not mixed.
+    root : str, optional
+        Minari datasets directory.
+    val_fraction : float
+        Share of episodes held out, per dataset, by episode.
+    seed : int
+        Seed of the split.
+
+    Returns
+    -------
+    train, validation : list of Episode
+        ``validation`` is None for ``.npz`` input (:func:`train_sarnn` then splits).
+    summary : dict
+        What was read (for the checkpoint's metadata).
+    """
+    from dpl_aug_env.policies.train import Episode, load_npz_episodes
+
+    npz = [s for s in specs if s.endswith(".npz")]
+    if npz and len(npz) != len(specs):
+        raise ValueError("give either Minari dataset ids or .npz files, not both")
+    if npz:
+        episodes = [ep for path in npz for ep in load_npz_episodes(path)]
+        return episodes, None, {"files": npz, "episodes": len(episodes)}
+    data = load_sequences(specs, root, validation_fraction=val_fraction, seed=seed)
+
+    def convert(seq: Any) -> Episode:
+        targets = getattr(seq, "actions", None)
+        if targets is not None and len(targets) != len(seq.joints) - 1:
+            targets = None
+        return Episode(seq.images, seq.joints, targets, name=f"{seq.dataset_id}#{seq.episode_id}")
+
+    return (
+        [convert(s) for s in data.train],
+        [convert(s) for s in data.validation],
+        {**data.summary(), "root": root},
+    )
+
+
 __all__ = [
     "EpisodeSequence",
     "TrainingData",
     "check_dataset_matches_env",
     "load_sequences",
+    "load_training_episodes",
 ]

@@ -44,6 +44,8 @@ from typing import Any
 
 import numpy as np
 
+DEMOS_DATASET_ID = "dpl_aug_env/demos-v0"
+"""The id ``dpl-aug demos`` writes the scripted demonstrations under (and training reads)."""
 METADATA_KEY = "dpl_aug_env"
 """Key of this package's part of Minari's dataset metadata."""
 LEDGER_FILE = "collection.json"

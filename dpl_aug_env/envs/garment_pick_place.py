@@ -17,7 +17,9 @@ Two ways to drive the robot:
 
 from __future__ import annotations
 
+import math
 import numbers
+import os
 from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
@@ -35,6 +37,16 @@ from dpl_aug_env.robot import (
 )
 
 OBS_MODES = ("pixels", "privileged", "state")
+
+FORK_AFTER_RENDERING = (
+    "this process was forked from one that had already rendered with MuJoCo (EGL): a "
+    "rendering context cannot be created in such a child (Mesa's EGL hangs). Start the worker "
+    "processes with the 'spawn' context: gymnasium.vector.AsyncVectorEnv(env_fns, "
+    "context='spawn'), or multiprocessing.get_context('spawn'); or render nothing in the "
+    "parent before forking (obs_mode='state' renders nothing)"
+)
+_RENDERED_IN: int | None = None
+"""Process id of the process that created this module's first renderer (None: none yet)."""
 """``pixels``: head-camera image + ``agent_pos``; ``privileged``: those plus the garment and
 gripper state; ``state``: ``agent_pos`` and the privileged state, no image (fast, for RL)."""
 
@@ -412,8 +424,13 @@ class GarmentPickPlaceEnv(gym.Env):
         Raises
         ------
         ValueError
-            Wrong shape, or NaN/inf entries (named by index and joint).
+            Wrong shape, complex values, or NaN/inf entries (named by index and joint).
         """
+        if np.iscomplexobj(action):
+            raise ValueError(
+                f"action must be real: joint targets [rad] and the gripper opening [m]; got "
+                f"dtype {np.asarray(action).dtype}"
+            )
         target = np.asarray(action, dtype=np.float64)
         if target.shape != (N_ARM_JOINTS + 1,):
             raise ValueError(
@@ -450,7 +467,8 @@ class GarmentPickPlaceEnv(gym.Env):
         Raises
         ------
         ValueError
-            A setpoint of the wrong shape or with NaN/inf entries.
+            A setpoint of the wrong shape, with NaN/inf entries or complex values, or a
+            non-finite gripper target.
 
         Notes
         -----
@@ -476,8 +494,11 @@ class GarmentPickPlaceEnv(gym.Env):
                 out=self._setpoint_velocity,
             )
         if gripper is not None:
+            opening = float(gripper)
+            if not math.isfinite(opening):
+                raise ValueError(f"gripper target must be a finite number [m], got {gripper!r}")
             self._gripper_target = min(
-                max(float(gripper), GRIPPER_OPENING_RANGE[0]), GRIPPER_OPENING_RANGE[1]
+                max(opening, GRIPPER_OPENING_RANGE[0]), GRIPPER_OPENING_RANGE[1]
             )
         self._apply_setpoint()
         mujoco.mj_step(self.model, self.data, self.config.substeps)
@@ -485,6 +506,8 @@ class GarmentPickPlaceEnv(gym.Env):
     @staticmethod
     def _check_setpoint(value: np.ndarray, name: str) -> None:
         array = np.asarray(value)
+        if np.iscomplexobj(array):
+            raise ValueError(f"{name} setpoint must be real, got dtype {array.dtype}")
         if array.shape != (N_ARM_JOINTS,):
             raise ValueError(
                 f"{name} setpoint must have shape ({N_ARM_JOINTS},), got {array.shape}"
@@ -532,8 +555,13 @@ class GarmentPickPlaceEnv(gym.Env):
 
     # ------------------------------------------------------------------ internals
     def _make_renderer(self, height: int, width: int) -> mujoco.Renderer:
+        global _RENDERED_IN
+        if _RENDERED_IN is not None and _RENDERED_IN != os.getpid():
+            raise RuntimeError(FORK_AFTER_RENDERING)
         try:
-            return mujoco.Renderer(self.model, height, width)
+            renderer = mujoco.Renderer(self.model, height, width)
+            _RENDERED_IN = os.getpid()
+            return renderer
         except mujoco.FatalError as error:
             raise RuntimeError(
                 f"MuJoCo could not create an OpenGL context ({error}). Headless rendering needs "

@@ -1,6 +1,7 @@
 """Input augmentation for SARNN training: colour jitter, random erasing and noise (torch only).
 
-The reference implementation's image augmentation (``notes/sarnn.md`` section 3), without
+The reference implementation's image augmentation (``ogata-lab/eipl``,
+``eipl/data/dataset.py``, ``MultimodalDataset``), without
 torchvision: random erasing (p = 0.5, area 2-33 %, aspect 0.3-3.3, value 0), brightness
 0.6-1.4, contrast 0.6-1.4, hue shift 0-0.04 turns, saturation 0.6-1.4, then Gaussian pixel
 noise. One set of jitter and erasing parameters is drawn per sequence and shared by all its

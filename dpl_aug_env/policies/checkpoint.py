@@ -197,9 +197,13 @@ def load_checkpoint(path: str | Path | None = None) -> Checkpoint:
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:
+        lines = str(error).strip().splitlines()
+        detail = f"{type(error).__name__}: {lines[0][:200]}" if lines else type(error).__name__
+        if path.stat().st_size == 0:
+            detail = "the file is empty"
         raise CheckpointError(
             f"{path} is not a readable SARNN checkpoint (corrupt, truncated, or not saved by "
-            f"dpl_aug_env): {type(error).__name__}: {str(error).splitlines()[0][:200]}"
+            f"dpl_aug_env): {detail}"
         ) from error
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         kind = payload.get("format") if isinstance(payload, dict) else type(payload).__name__

@@ -1,7 +1,8 @@
 """SARNN: spatial attention with a recurrent neural network (deep predictive learning).
 
 The model of Ichiwara et al. (ICRA 2022) as the ``ogata-lab/eipl`` reference implementation
-builds it (facts in ``notes/sarnn.md``; the code here is written from those facts):
+builds it (``github.com/ogata-lab/eipl``, ``eipl/model/SARNN.py`` and ``eipl/layer``; the
+code here is written from the facts read there, not copied):
 
 1. a *position encoder* (three 3x3 convolutions, no padding) whose last feature maps end in a
    spatial softmax: k attention points (x, y) in [0, 1], x along columns, y along rows;

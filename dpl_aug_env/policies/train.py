@@ -7,7 +7,8 @@ produce it (``dpl_aug_env.data`` for Minari datasets, synthetic arrays in tests)
 Per step t the model sees the augmented frame t and the noisy joints t, and is trained to
 predict the clean frame t + 1, the joint target of step t (the commanded targets when the
 episodes carry them, else the joints at t + 1) and, through the point loss, the attention
-points that its position encoder extracts from frame t + 1 (``notes/sarnn.md`` section 2).
+points that its position encoder extracts from frame t + 1 (the full-BPTT loss of the
+reference implementation's tutorials, ``ogata-lab/eipl``, ``eipl/tutorials/*/sarnn/libs``).
 The point loss is ramped in with an s-curve over the first epochs, so the convolutions learn
 image features first.
 

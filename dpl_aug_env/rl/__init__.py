@@ -4,8 +4,8 @@
   (``dpl_aug_env/GarmentReachGrasp-v0``), action normalisation of the main task for SB3
   (:func:`normalized`), picklable env thunks for vector envs (:func:`env_factory`);
 * :mod:`dpl_aug_env.rl.train`: PPO / SAC training with checkpoints and resume, evaluation with
-  Table I's motion metrics, learning curves;
-* :mod:`dpl_aug_env.rl.commands`: the ``dpl-aug rl`` subcommands.
+  Table I's motion metrics, learning curves (the ``dpl-aug rl`` subcommands are in
+  :mod:`dpl_aug_env.cli.rl`).
 
 Importing this package does not import stable-baselines3; the functions that need it do.
 """

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -31,6 +30,7 @@ import numpy as np
 from dpl_aug_env.metrics import motion_metrics
 from dpl_aug_env.rl.envs import REACH_GRASP_ID, REACH_GRASP_STEPS
 from dpl_aug_env.robot import N_ARM_JOINTS, PAPER_MPC_JOINTS
+from dpl_aug_env.rollout import EpisodeObserver, Transition, run_episode
 from dpl_aug_env.wrappers import stack_tick_logs
 
 ALGOS = ("ppo", "sac")
@@ -244,6 +244,16 @@ def random_policy(action_space: gym.spaces.Box, seed: int = 0) -> Callable[[Any]
     return act
 
 
+class _TickLogs(EpisodeObserver):
+    """Keeps each step's dense tick log."""
+
+    def __init__(self) -> None:
+        self.logs: list[dict[str, np.ndarray]] = []
+
+    def on_step(self, env: gym.Env, transition: Transition) -> None:
+        self.logs.append(transition.info["ticks"])
+
+
 def evaluate_policy_motion(
     policy: Callable[[Any], np.ndarray] | str,
     smoother: str = "mpc",
@@ -295,16 +305,10 @@ def evaluate_policy_motion(
     rows: list[dict[str, Any]] = []
     start = time.perf_counter()
     for i in range(episodes):
-        obs, _ = env.reset(seed=seed + i)
-        logs, total, success, task_time = [], 0.0, False, math.nan
-        for _ in range(REACH_GRASP_STEPS):
-            obs, reward, terminated, truncated, info = env.step(act(obs))
-            logs.append(info["ticks"])
-            total += float(reward)
-            if info["is_success"] and not success:
-                success, task_time = True, float(info["task_time"])
-            if terminated or truncated:
-                break
+        ticks = _TickLogs()
+        outcome = run_episode(env, act, seed + i, max_steps=REACH_GRASP_STEPS, observers=[ticks])
+        logs = ticks.logs
+        total, success, task_time = outcome.episode_return, outcome.success, outcome.task_time_s
         position = stack_tick_logs(logs)["position"]
         dt = env.unwrapped.config.control_period
         every = motion_metrics(position, dt)

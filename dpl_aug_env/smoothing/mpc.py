@@ -35,6 +35,7 @@ setpoint is clipped into the position and velocity bounds, so setpoints never vi
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -522,6 +523,22 @@ class CondensedMPC:
         self.qp_joints: list[int] = []
         self.fallback_joints: list[int] = []
         self.status = "unconstrained"
+        self.solver_errors = 0  # backend calls that raised, since the last reset
+        self._warned_error = False
+        if solver_options:
+            self._check_solver_options(sorted(solver_options))
+
+    def _check_solver_options(self, given: list[str]) -> None:
+        """Solve joint 0's QP once with the options: a backend that rejects them raises here."""
+        qp = self._qps[0]
+        qp.update(np.zeros(self.horizon), np.zeros(2))
+        try:
+            qpsolvers.solve_problem(qp.problem, self.solver, **self.solver_options)
+        except Exception as exc:
+            raise ValueError(
+                f"the {self.solver} backend rejects solver_options {given}: "
+                f"{type(exc).__name__}: {str(exc).strip()[:200]}"
+            ) from exc
 
     # -- views on z ------------------------------------------------------------------------
 
@@ -550,6 +567,7 @@ class CondensedMPC:
         self.U[:] = 0.0
         self._u_prev_plan[:] = 0.0
         self.qp_joints, self.fallback_joints, self.status = [], [], "unconstrained"
+        self.solver_errors = 0
 
     # -- solving ---------------------------------------------------------------------------
 
@@ -623,6 +641,15 @@ class CondensedMPC:
                 problem, self.solver, initvals=init, **self.solver_options
             )
         except Exception as exc:  # a failed solve must never stop the control loop
+            self.solver_errors += 1
+            if not self._warned_error:
+                self._warned_error = True
+                warnings.warn(
+                    f"the {self.solver} backend raised {type(exc).__name__} ({exc}); the MPC "
+                    "falls back on such ticks (counted in stats_summary()['solver_errors'])",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
             return None, f"error: {type(exc).__name__}"
         x = sol.x
         if not sol.found or x is None or not np.isfinite(x).all():
@@ -810,6 +837,10 @@ class MPCSmoother(Smoother):
         self._vmax, self._neg_vmax = b.velocity_max, -b.velocity_max
         self._grid_pos: FloatArray = np.zeros((0, len(self.mpc_joints)))
         self._grid_vel: FloatArray = np.zeros((0, len(self.mpc_joints)))
+
+    def stats_summary(self) -> dict[str, float | int | str]:
+        """:meth:`Smoother.stats_summary` plus ``solver_errors`` (backend calls that raised)."""
+        return {**super().stats_summary(), "solver_errors": self.mpc.solver_errors}
 
     def _reset(self, position: FloatArray, velocity: FloatArray) -> None:
         self.mpc.reset()

@@ -10,8 +10,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from dpl_aug_env.validation import SPEED_RANGE
 from dpl_aug_env.wrappers.speed_smoothing import (
-    SPEED_RANGE,
     TICK_LOG_KEYS,
     SpeedSmoothingWrapper,
     make_smoothed_env,

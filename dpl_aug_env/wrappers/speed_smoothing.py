@@ -26,8 +26,8 @@ from gymnasium import spaces
 from dpl_aug_env.envs.garment_pick_place import GarmentPickPlaceEnv
 from dpl_aug_env.robot import N_ARM_JOINTS
 from dpl_aug_env.smoothing import JointBounds, Smoother, list_smoothers, make_smoother
+from dpl_aug_env.validation import check_speed
 
-SPEED_RANGE = (0.25, 8.0)
 """Speeds s accepted by :class:`SpeedSmoothingWrapper` (inclusive) [-]."""
 
 TICK_LOG_KEYS = (
@@ -146,16 +146,7 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         )
         gym.Wrapper.__init__(self, env)
         base, limit = _inner_env(env)
-        if (
-            isinstance(speed, bool)
-            or not isinstance(speed, numbers.Real)
-            or not math.isfinite(speed)
-            or not SPEED_RANGE[0] <= speed <= SPEED_RANGE[1]
-        ):
-            raise ValueError(
-                f"speed must be a real number in [{SPEED_RANGE[0]}, {SPEED_RANGE[1]}], "
-                f"got {speed!r}"
-            )
+        speed = check_speed(speed)
         if isinstance(preview, bool) or not isinstance(preview, numbers.Integral) or preview < 1:
             raise ValueError(f"preview must be an int >= 1 (waypoints per action), got {preview!r}")
         self.base_env = base

@@ -1,19 +1,27 @@
-"""The ``dpl-aug demos``, ``dpl-aug augment`` and ``dpl-aug bench collect`` subcommands.
+"""``dpl-aug demos``, ``augment`` and ``bench collect``: argument parsing only.
 
-Argument parsing only: each command calls :func:`dpl_aug_env.data.collect` or
+Each command calls :func:`dpl_aug_env.data.collect` or
 :func:`dpl_aug_env.data.benchmark.run_collect_benchmark`.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from typing import Any
 
-from dpl_aug_env.cli import _positive_int, _write_json
+from dpl_aug_env.cli.args import (
+    HelpFormatter,
+    add_env,
+    add_json,
+    key_value,
+    positive_float,
+    positive_int,
+    speed,
+    write_json,
+)
+from dpl_aug_env.data.store import DEMOS_DATASET_ID
 
-DEMOS_ID = "dpl_aug_env/demos-v0"
 JSON_KEYS = (
     "dataset_id, root (use it as MINARI_DATASETS_PATH), episodes (in the dataset), requested, "
     "added, resumed_from, attempts, successes, success_rate, complete, dataset_steps, "
@@ -21,25 +29,8 @@ JSON_KEYS = (
 )
 
 
-def _positive_float(text: str) -> float:
-    value = float(text)
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return value
-
-
-def _option(text: str) -> tuple[str, Any]:
-    key, sep, value = text.partition("=")
-    if not sep or not key:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    try:
-        return key, json.loads(value)
-    except json.JSONDecodeError:
-        return key, value
-
-
 def _add_common(p: argparse.ArgumentParser, default_seed: int = 0) -> None:
-    p.add_argument("--episodes", type=_positive_int, default=20, help="episodes in the dataset")
+    p.add_argument("--episodes", type=positive_int, default=20, help="episodes in the dataset")
     p.add_argument(
         "--out",
         default="data",
@@ -54,23 +45,28 @@ def _add_common(p: argparse.ArgumentParser, default_seed: int = 0) -> None:
     )
     p.add_argument(
         "--max-attempts",
-        type=_positive_int,
+        type=positive_int,
         help="cap on attempts (default: episodes with --keep all, else 3 x episodes)",
     )
-    p.add_argument("--max-steps", type=_positive_int, help="cap on policy steps per episode")
-    p.add_argument("--workers", type=_positive_int, default=1, help="parallel rollouts")
+    p.add_argument("--max-steps", type=positive_int, help="cap on policy steps per episode")
+    p.add_argument("--workers", type=positive_int, default=1, help="parallel rollouts")
     p.add_argument(
         "--backend",
         choices=("process", "ray"),
         default="process",
         help="process pool (default) or Ray tasks (pip install 'dpl-aug-env[ray]')",
     )
-    p.add_argument("--image-size", type=_positive_int, default=64, help="camera image [px]")
-    p.add_argument("--garment-resolution", type=_positive_int, default=9)
-    p.add_argument("--dataset-period", type=_positive_float, default=0.1, help="[s]")
+    p.add_argument("--image-size", type=positive_int, default=64, help="camera image [px]")
+    p.add_argument(
+        "--garment-resolution", type=positive_int, default=9, help="cloth vertices per side"
+    )
+    p.add_argument(
+        "--dataset-period", type=positive_float, default=0.1, help="period of the dataset [s]"
+    )
     p.add_argument("--overwrite", action="store_true", help="replace a dataset already at the path")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--json", metavar="PATH")
+    add_env(p)
+    add_json(p, "the collection's summary")
 
 
 def _collect(args: argparse.Namespace, **settings: Any) -> int:
@@ -81,6 +77,7 @@ def _collect(args: argparse.Namespace, **settings: Any) -> int:
         root=args.out,
         episodes=args.episodes,
         first_seed=args.seed,
+        env_id=args.env,
         env_kwargs={
             "obs_mode": "pixels",
             "image_size": args.image_size,
@@ -108,7 +105,7 @@ def _collect(args: argparse.Namespace, **settings: Any) -> int:
     if not result.complete:
         print(f"only {result.episodes} of {result.requested} episodes: --max-attempts ran out")
     print(f"load it with: MINARI_DATASETS_PATH={result.root} minari show {result.dataset_id}")
-    _write_json(args.json, result.to_json())
+    write_json(args.json, result.to_json())
     return 0 if result.complete else 1
 
 
@@ -144,14 +141,11 @@ def _cmd_bench_collect(args: argparse.Namespace) -> int:
         max_steps=args.max_steps,
     )
     print(format_collect_benchmark(result))
-    _write_json(args.json, result)
+    write_json(args.json, result)
     return 0
 
 
-def add_subcommands(
-    subparsers: argparse._SubParsersAction,
-    bench_subparsers: argparse._SubParsersAction | None = None,
-) -> None:
+def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
     """Add ``demos`` and ``augment`` to ``dpl-aug`` (and ``collect`` under ``bench``).
 
     Parameters
@@ -161,22 +155,26 @@ def add_subcommands(
     bench_subparsers
         The sub-parsers of ``dpl-aug bench``, if any.
     """
-    from dpl_aug_env.evaluation import POLICIES
+    from dpl_aug_env.rollout import POLICIES
 
     p = subparsers.add_parser(
         "demos",
+        formatter_class=HelpFormatter,
         help="record demonstrations (scripted demonstrator, 1x) as a Minari dataset",
         description="Run the scripted demonstrator at 1x and write a Minari dataset of "
         "(image, joints) at the dataset period under OUT. A rerun with the same arguments "
         f"resumes an interrupted collection. --json writes {{{JSON_KEYS}}}.",
     )
-    p.add_argument("--policy", choices=("expert", "expert-clean"), default="expert")
-    p.add_argument("--dataset-id", default=DEMOS_ID, help=f"default: {DEMOS_ID}")
+    p.add_argument(
+        "--policy", choices=("expert", "expert-clean"), default="expert", help="demonstrator"
+    )
+    p.add_argument("--dataset-id", default=DEMOS_DATASET_ID, help="dataset id")
     _add_common(p)
     p.set_defaults(func=_cmd_demos)
 
     p = subparsers.add_parser(
         "augment",
+        formatter_class=HelpFormatter,
         help="record augmented data: a policy played faster through the smoother",
         description="Run a policy through SpeedSmoothingWrapper (speed, smoother) and write "
         "the executed motion, resampled to the dataset period, as a Minari dataset under OUT "
@@ -188,34 +186,41 @@ def add_subcommands(
         required=True,
         help=f"a SARNN checkpoint path, or one of {', '.join(POLICIES)}",
     )
-    p.add_argument("--speed", type=_positive_float, default=2.0, help="speed multiplier")
+    p.add_argument("--speed", type=speed, default=2.0, help="speed multiplier")
     p.add_argument("--smoother", default="mpc", help="smoother name (default: mpc)")
     p.add_argument("--solver", help="QP backend of the mpc smoother (qpsolvers name)")
     p.add_argument(
         "--option",
-        type=_option,
+        type=key_value,
         action="append",
         metavar="KEY=VALUE",
         help="smoother option (VALUE parsed as JSON if it can be), repeatable",
     )
-    p.add_argument("--preview", type=_positive_int, default=1, help="waypoints per action")
-    p.add_argument("--dataset-id", help="default: dpl_aug_env/augmented-{speed}x-{smoother}-v0")
+    p.add_argument("--preview", type=positive_int, default=1, help="waypoints per action")
+    p.add_argument(
+        "--dataset-id", help="dataset id; default: dpl_aug_env/augmented-{speed}x-{smoother}-v0"
+    )
     _add_common(p)
     p.set_defaults(func=_cmd_augment)
 
     if bench_subparsers is not None:
         p = bench_subparsers.add_parser(
             "collect",
+            formatter_class=HelpFormatter,
             help="collection overhead over a bare rollout, and parallel speedup",
             description="Roll out the demonstrator bare, then collect the same episodes with "
             "1 worker and with N workers, in one process. --json writes {overhead, speedup, "
             "identical, bare_s, collect_s, parallel_s, load_average, ...}.",
         )
-        p.add_argument("--episodes", type=_positive_int, default=8)
-        p.add_argument("--workers", type=_positive_int, default=2)
+        p.add_argument("--episodes", type=positive_int, default=8, help="episodes per run")
+        p.add_argument(
+            "--workers", type=positive_int, default=2, help="workers of the parallel run"
+        )
         p.add_argument("--seed", type=int, default=5, help="seed of the first episode")
-        p.add_argument("--image-size", type=_positive_int, default=64)
-        p.add_argument("--garment-resolution", type=_positive_int, default=9)
-        p.add_argument("--max-steps", type=_positive_int)
-        p.add_argument("--json", metavar="PATH")
+        p.add_argument("--image-size", type=positive_int, default=64, help="camera image [px]")
+        p.add_argument(
+            "--garment-resolution", type=positive_int, default=9, help="cloth vertices per side"
+        )
+        p.add_argument("--max-steps", type=positive_int, help="policy steps per episode at most")
+        add_json(p)
         p.set_defaults(func=_cmd_bench_collect)

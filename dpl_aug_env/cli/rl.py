@@ -1,18 +1,23 @@
-"""The ``dpl-aug rl ...`` subcommands (argument parsing only; the work is in :mod:`dpl_aug_env.rl`).
+"""``dpl-aug rl train``, ``rl evaluate`` and ``rl study``: argument parsing only.
 
-* ``dpl-aug rl train``: train one PPO/SAC run (resumes from its ``last.zip``);
-* ``dpl-aug rl evaluate``: success and Table I's motion metrics of a model or a random policy,
-  with linear interpolation or MPC;
-* ``dpl-aug rl study``: the whole baseline study (``examples/train_sb3.py``).
+The work is in :mod:`dpl_aug_env.rl` (PPO/SAC on ``dpl_aug_env/GarmentReachGrasp-v0``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
-from pathlib import Path
 from typing import Any
+
+from dpl_aug_env._jsonio import json_ready
+from dpl_aug_env.cli.args import (
+    HelpFormatter,
+    add_json,
+    positive_float,
+    positive_int,
+    speed,
+    write_json,
+)
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -29,9 +34,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         speed=args.speed,
         progress_bar=not args.quiet,
     )
-    print(json.dumps(record, indent=2))
-    if args.json:
-        Path(args.json).write_text(json.dumps(record, indent=2))
+    print(json.dumps(json_ready(record), indent=2))
+    write_json(args.json, record)
     return 0
 
 
@@ -44,8 +48,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     )
     row = {"label": args.model, **row}
     print(summary_table([row]))
-    if args.json:
-        Path(args.json).write_text(json.dumps(row, indent=2, default=float))
+    write_json(args.json, row)
     return 0
 
 
@@ -68,7 +71,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_subcommands(subparsers: Any) -> None:
+def register(subparsers: Any) -> None:
     """Add ``rl`` with its ``train``, ``evaluate`` and ``study`` subcommands."""
     rl = subparsers.add_parser(
         "rl",
@@ -77,55 +80,61 @@ def add_subcommands(subparsers: Any) -> None:
     )
     sub = rl.add_subparsers(dest="rl_command", required=True)
 
-    p = sub.add_parser("train", help="train one run (resumes from OUT/last.zip)")
-    p.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
+    p = sub.add_parser(
+        "train", formatter_class=HelpFormatter, help="train one run (resumes from OUT/last.zip)"
+    )
+    p.add_argument("--algo", choices=("ppo", "sac"), default="ppo", help="SB3 algorithm")
     p.add_argument("--smoother", default="none", help="none, mpc, linear, ... (on the actions)")
-    p.add_argument("--out", default="runs/rl/ppo_none")
-    p.add_argument("--timesteps", type=int, default=300_000)
-    p.add_argument("--budget-min", type=float, default=12.0, help="wall-clock budget [min]")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--speed", type=float, default=1.0)
+    p.add_argument("--out", default="runs/rl/ppo_none", help="run folder")
+    p.add_argument(
+        "--timesteps", type=positive_int, default=300_000, help="environment steps at most"
+    )
+    p.add_argument(
+        "--budget-min", type=positive_float, default=12.0, help="wall-clock budget [min]"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the run")
+    p.add_argument("--speed", type=speed, default=1.0, help="speed multiplier")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--json", metavar="PATH")
+    add_json(p)
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser(
         "evaluate",
+        formatter_class=HelpFormatter,
         help="success and Table I's motion metrics of a model (or 'random')",
         description="--json writes {success_rate, metrics_all, metrics_mpc_joints, ...}.",
     )
     p.add_argument("--model", default="random", help="path of a saved SB3 model, or 'random'")
     p.add_argument("--smoother", default="mpc", help="linear (without MPC) or mpc")
-    p.add_argument("--speed", type=float, default=1.0)
-    p.add_argument("--episodes", type=int, default=30)
-    p.add_argument("--seed", type=int, default=10_000)
-    p.add_argument("--json", metavar="PATH")
+    p.add_argument("--speed", type=speed, default=1.0, help="speed multiplier")
+    p.add_argument("--episodes", type=positive_int, default=30, help="evaluation episodes")
+    p.add_argument("--seed", type=int, default=10_000, help="seed of the first episode")
+    add_json(p)
     p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser(
         "study",
+        formatter_class=HelpFormatter,
         help="train the runs, evaluate with and without MPC, plot (examples/train_sb3.py)",
         description="Writes RESULTS/rl_study.json and RESULTS/rl_learning_curves.png.",
     )
     p.add_argument(
         "--runs", nargs="+", default=["ppo:none", "ppo:mpc"], help="algo:smoother[:minutes]"
     )
-    p.add_argument("--runs-dir", default="runs/rl")
-    p.add_argument("--results", default="results")
-    p.add_argument("--budget-min", type=float, default=12.0)
-    p.add_argument("--timesteps", type=int, default=300_000)
-    p.add_argument("--episodes", type=int, default=30)
-    p.add_argument("--eval-seed", type=int, default=10_000)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--speed", type=float, default=1.0)
+    p.add_argument("--runs-dir", default="runs/rl", help="folder of the runs")
+    p.add_argument("--results", default="results", help="folder of the figures and JSON")
+    p.add_argument(
+        "--budget-min", type=positive_float, default=12.0, help="wall-clock budget per run [min]"
+    )
+    p.add_argument(
+        "--timesteps", type=positive_int, default=300_000, help="environment steps at most"
+    )
+    p.add_argument("--episodes", type=positive_int, default=30, help="evaluation episodes")
+    p.add_argument(
+        "--eval-seed", type=int, default=10_000, help="seed of the first evaluation episode"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the run")
+    p.add_argument("--speed", type=speed, default=1.0, help="speed multiplier")
     p.add_argument("--no-train", action="store_true", help="only evaluate existing models")
     p.add_argument("--progress", action="store_true", help="SB3 progress bar while training")
     p.set_defaults(func=_cmd_study)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Run ``rl`` subcommands without the rest of the CLI (used by ``examples/train_sb3.py``)."""
-    parser = argparse.ArgumentParser(prog="dpl-aug")
-    add_subcommands(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["rl", *(argv if argv is not None else sys.argv[1:])])
-    return int(args.func(args))

@@ -1,0 +1,198 @@
+"""Argument types and options shared by the ``dpl-aug`` subcommands, declared once.
+
+The types turn the library's checks (:mod:`dpl_aug_env.validation`) into argparse errors, so a
+bad value ends the command with one line before anything runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env.validation import SPEED_RANGE
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """Shows each option's default after its help text (unless the text states it, or none)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        default = action.default
+        if (
+            "default" in text
+            or default in (None, False, argparse.SUPPRESS)
+            or not action.option_strings
+        ):
+            return text
+        shown = " ".join(map(str, default)) if isinstance(default, list) else default
+        return f"{text} (default: {shown})".replace("%", "%%") if "%" not in text else text
+
+
+def _int_at_least(text: str, low: int) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text!r}") from None
+    if value < low:
+        raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """Parse an integer >= 1."""
+    return _int_at_least(text, 1)
+
+
+def non_negative_int(text: str) -> int:
+    """Parse an integer >= 0."""
+    return _int_at_least(text, 0)
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+
+
+def positive_float(text: str) -> float:
+    """Parse a finite number > 0."""
+    value = _number(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    """Parse a finite number >= 0."""
+    value = _number(text)
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
+
+
+def speed(text: str) -> float:
+    """Parse a speed multiplier in :data:`dpl_aug_env.validation.SPEED_RANGE`."""
+    value = _number(text)
+    low, high = SPEED_RANGE
+    if not (math.isfinite(value) and low <= value <= high):
+        raise argparse.ArgumentTypeError(f"must be a speed in [{low:g}, {high:g}], got {text}")
+    return value
+
+
+def fraction(text: str) -> float:
+    """Parse a number in [0, 1)."""
+    value = _number(text)
+    if not 0 <= value < 1:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text}")
+    return value
+
+
+def unit_fraction(text: str) -> float:
+    """Parse a number in (0, 1]."""
+    value = _number(text)
+    if not 0 < value <= 1:
+        raise argparse.ArgumentTypeError(f"must be in (0, 1], got {text}")
+    return value
+
+
+def existing_file(text: str) -> str:
+    """Parse the path of a file that exists."""
+    if not Path(text).expanduser().is_file():
+        raise argparse.ArgumentTypeError(f"no such file: {text}")
+    return text
+
+
+def key_value(text: str) -> tuple[str, Any]:
+    """Parse ``KEY=VALUE``, the value parsed as JSON when it can be (else kept as a string)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+def add_json(p: argparse.ArgumentParser, what: str = "the figures") -> None:
+    """Add ``--json PATH``."""
+    p.add_argument("--json", metavar="PATH", help=f"write {what} as JSON to PATH")
+
+
+def add_checkpoint(p: argparse.ArgumentParser, *aliases: str) -> None:
+    """Add ``--checkpoint CKPT`` (SARNN weights; checked to exist)."""
+    p.add_argument(
+        "--checkpoint",
+        *aliases,
+        dest="checkpoint",
+        type=existing_file,
+        metavar="CKPT",
+        help="SARNN weights (.pt); default: the packaged checkpoint",
+    )
+
+
+def add_episodes(p: argparse.ArgumentParser, default: int, what: str = "episodes") -> None:
+    """Add ``--episodes N``."""
+    p.add_argument("--episodes", type=positive_int, default=default, help=what)
+
+
+def add_seed(
+    p: argparse.ArgumentParser, default: int = 0, what: str = "seed of the first episode"
+) -> None:
+    """Add ``--seed S``."""
+    p.add_argument("--seed", type=int, default=default, help=what)
+
+
+def add_workers(p: argparse.ArgumentParser) -> None:
+    """Add ``--workers N`` (processes; results do not depend on it)."""
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="processes running episodes (the results are the same for any number)",
+    )
+
+
+def add_env(p: argparse.ArgumentParser) -> None:
+    """Add ``--env ID``."""
+    p.add_argument("--env", default=DEFAULT_ENV_ID, metavar="ID", help="Gymnasium env id")
+
+
+def add_policy(p: argparse.ArgumentParser, default: str = "expert") -> None:
+    """Add ``--policy NAME`` (one of :data:`dpl_aug_env.rollout.POLICIES`)."""
+    from dpl_aug_env.rollout import POLICIES
+
+    p.add_argument("--policy", choices=POLICIES, default=default, help="policy to run")
+
+
+def add_garment_resolution(p: argparse.ArgumentParser) -> None:
+    """Add ``--garment-resolution N``."""
+    p.add_argument(
+        "--garment-resolution", type=positive_int, default=9, help="cloth vertices per side"
+    )
+
+
+def write_json(path: str | None, payload: dict[str, Any], quiet: bool = False) -> None:
+    """Write ``payload`` to ``path`` (if given) atomically, and say so unless ``quiet``."""
+    if path is None:
+        return
+    from dpl_aug_env._jsonio import write_json as write
+
+    target = write(path, payload)
+    if not quiet:
+        print(f"wrote {target}")
+
+
+def check_policy_checkpoint(args: argparse.Namespace) -> None:
+    """Refuse ``--checkpoint`` with a policy that has no weights."""
+    if (
+        getattr(args, "checkpoint", None) is not None
+        and getattr(args, "policy", "sarnn") != "sarnn"
+    ):
+        raise ValueError(
+            f"--checkpoint is for --policy sarnn; policy {args.policy!r} has no weights"
+        )

@@ -1,0 +1,122 @@
+"""``dpl-aug bench env``, ``bench mpc``, ``bench workers``: parsing only (ratios in one run)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from dpl_aug_env.cli.args import (
+    HelpFormatter,
+    add_env,
+    add_json,
+    add_policy,
+    positive_int,
+    write_json,
+)
+
+
+def _cmd_bench_env(args: argparse.Namespace) -> int:
+    from dpl_aug_env.envs.benchmark import run_env_benchmark
+
+    result = run_env_benchmark(
+        steps=args.steps,
+        garment_resolution=args.garment_resolution,
+        obs_mode=args.obs_mode,
+        repeats=args.repeats,
+    )
+    print(
+        f"env.step: {result['realtime_factor']:.2f}x real time "
+        f"(bare mj_step {result['mj_step_realtime_factor']:.2f}x), "
+        f"overhead vs mj_step {100 * result['overhead_vs_mj_step']:.1f} %, "
+        f"{result['env_step_ms']:.1f} ms per step"
+    )
+    write_json(args.json, result)
+    return 0
+
+
+def _cmd_bench_mpc(args: argparse.Namespace) -> int:
+    from dpl_aug_env.smoothing.benchmark import format_mpc_benchmark, run_mpc_benchmark
+
+    result = run_mpc_benchmark(
+        joints=args.joints,
+        horizon=args.horizon,
+        ticks=args.ticks,
+        seed=args.seed,
+        solvers=args.solvers,
+        progress=not args.quiet,
+        baseline=not args.no_baseline,
+    )
+    print(format_mpc_benchmark(result))
+    write_json(args.json, result)
+    return 0
+
+
+def _cmd_bench_workers(args: argparse.Namespace) -> int:
+    from dpl_aug_env.rollout_benchmark import format_workers_benchmark, run_workers_benchmark
+
+    result = run_workers_benchmark(
+        policy=args.policy,
+        episodes=args.episodes,
+        workers=args.workers,
+        first_seed=args.seed,
+        env_id=args.env,
+    )
+    print(format_workers_benchmark(result))
+    write_json(args.json, result)
+    return 0
+
+
+def register(bench_sub: Any) -> None:
+    """Add ``env`` and ``mpc`` to the ``dpl-aug bench`` sub-parsers."""
+    from dpl_aug_env.envs.garment_pick_place import OBS_MODES
+
+    p = bench_sub.add_parser(
+        "env",
+        formatter_class=HelpFormatter,
+        help="real-time factor of env.step and its overhead over bare mj_step",
+        description="--json writes {realtime_factor, mj_step_realtime_factor, "
+        "overhead_vs_mj_step, env_step_ms, ...}.",
+    )
+    p.add_argument("--steps", type=positive_int, default=150, help="env steps per repeat")
+    p.add_argument(
+        "--garment-resolution", type=positive_int, default=9, help="cloth vertices per side"
+    )
+    p.add_argument("--obs-mode", default="pixels", choices=OBS_MODES, help="observation mode")
+    p.add_argument("--repeats", type=positive_int, default=3, help="repeats (the best counts)")
+    add_json(p)
+    p.set_defaults(func=_cmd_bench_env)
+
+    p = bench_sub.add_parser(
+        "mpc",
+        formatter_class=HelpFormatter,
+        help="MPC tick time per qpsolvers backend against CasADi + OSQP",
+        description="--json writes {speedup_vs_baseline, backends: [{solver, median_s, p99_s, "
+        "agrees}], ...}; see docs/smoothing.md.",
+    )
+    p.add_argument("--joints", type=positive_int, default=8, help="joints under MPC")
+    p.add_argument("--horizon", type=positive_int, default=30, help="N_m in control ticks")
+    p.add_argument("--ticks", type=positive_int, default=4000, help="control ticks")
+    p.add_argument("--seed", type=int, default=0, help="seed of the reference stream")
+    p.add_argument(
+        "--solvers", nargs="+", metavar="NAME", help="qpsolvers backends; default: all installed"
+    )
+    p.add_argument("--no-baseline", action="store_true", help="skip CasADi + OSQP")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    add_json(p)
+    p.set_defaults(func=_cmd_bench_mpc)
+
+    p = bench_sub.add_parser(
+        "workers",
+        formatter_class=HelpFormatter,
+        help="parallel evaluation: the speedup of N worker processes over one, same episodes",
+        description="Evaluate the same seeds with 1 worker, N workers, and 1 again, in one "
+        "run. --json writes {speedup, serial_s, parallel_s, identical, success_rate, "
+        "episodes, workers, load_average, ...}.",
+    )
+    add_policy(p)
+    p.add_argument("--episodes", type=positive_int, default=8, help="episodes per run")
+    p.add_argument("--workers", type=positive_int, default=2, help="workers of the parallel run")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    add_env(p)
+    add_json(p)
+    p.set_defaults(func=_cmd_bench_workers)

@@ -1,0 +1,109 @@
+"""``dpl-aug continual``: argument parsing only (the loop is :mod:`dpl_aug_env.continual`)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from dpl_aug_env.cli.args import (
+    HelpFormatter,
+    add_checkpoint,
+    add_env,
+    add_json,
+    add_seed,
+    add_workers,
+    fraction,
+    positive_float,
+    positive_int,
+    speed,
+    write_json,
+)
+from dpl_aug_env.data.store import DEMOS_DATASET_ID
+
+
+def _cmd_continual(args: argparse.Namespace) -> int:
+    from dpl_aug_env.continual import ContinualConfig, format_continual, run_continual
+
+    config = ContinualConfig(
+        rounds=args.rounds,
+        speed=args.speed,
+        smoother=args.smoother,
+        preview=args.preview,
+        episodes=args.episodes,
+        keep=args.keep,
+        collect_seed=args.collect_seed,
+        max_attempts=args.max_attempts,
+        data=args.data,
+        epochs=args.epochs,
+        lr=args.lr,
+        train_minutes=args.train_minutes,
+        val_fraction=args.val_fraction,
+        threads=args.threads,
+        seed=args.seed,
+        eval_episodes=args.eval_episodes,
+        eval_seed=args.eval_seed,
+        compare_sped_up=not args.no_compare,
+        max_steps=args.max_steps,
+    )
+    result = run_continual(
+        config,
+        args.out,
+        initial=args.checkpoint,
+        demos=args.demos,
+        demos_root=args.demos_root,
+        overwrite=args.overwrite,
+        progress=not args.quiet,
+        on_update=lambda state: write_json(args.json, state, quiet=True),
+        workers=args.workers,
+        env_id=args.env,
+    )
+    print(format_continual(result))
+    write_json(args.json, result)
+    return 0
+
+
+def register(sub: Any) -> None:
+    """Add ``continual`` to ``sub``."""
+    p = sub.add_parser(
+        "continual",
+        formatter_class=HelpFormatter,
+        help="continual learning: augment at SPEED with the smoother, fine-tune, evaluate at 1x",
+        description="Each round runs the current SARNN at --speed through the smoother, keeps "
+        "the successful episodes (10 Hz), fine-tunes on them (--data new) or on the "
+        "demonstrations and every round's episodes (--data all), and evaluates the new policy "
+        "at 1x on unseen seeds. Round 0 is the starting policy. --json writes {rounds: [{round, "
+        "success_rate, mean_task_time_s, speedup_vs_demos, mean_abs_vel, mean_abs_acc, "
+        "mean_abs_jerk, ...}], sped_up, demos_task_time_s, settings}, after every step; "
+        "a rerun with the same --out goes on from where a stopped one ended.",
+    )
+    p.add_argument("--rounds", type=positive_int, default=2, help="rounds of augmentation")
+    p.add_argument("--speed", type=speed, default=2.0, help="speed of the rollouts")
+    p.add_argument("--smoother", default="mpc", help="smoother of the rollouts (default mpc)")
+    p.add_argument("--preview", type=positive_int, default=5, help="waypoints per step")
+    p.add_argument("--episodes", type=positive_int, default=20, help="episodes kept per round")
+    p.add_argument("--keep", choices=("success", "all"), default="success", help="rollouts kept")
+    p.add_argument("--collect-seed", type=int, default=2000, help="first rollout seed")
+    p.add_argument("--max-attempts", type=positive_int, help="rollouts per round at most")
+    p.add_argument("--data", choices=("new", "all"), default="new", help="fine-tuning data")
+    p.add_argument("--epochs", type=positive_int, default=150, help="fine-tuning epochs")
+    p.add_argument("--lr", type=positive_float, default=1e-3, help="fine-tuning learning rate")
+    p.add_argument("--train-minutes", type=positive_float, default=20.0, help="per fine-tune")
+    p.add_argument("--val-fraction", type=fraction, default=0.2, help="episodes held out")
+    p.add_argument("--threads", type=positive_int, help="torch threads for fine-tuning")
+    add_seed(p, what="seed of the fine-tunes")
+    p.add_argument(
+        "--eval-episodes", type=positive_int, default=50, help="evaluation episodes per round"
+    )
+    p.add_argument("--eval-seed", type=int, default=0, help="first evaluation seed")
+    p.add_argument("--no-compare", action="store_true", help="skip round 0 at SPEED, linear")
+    p.add_argument("--max-steps", type=positive_int, help="policy steps per episode at most")
+    add_checkpoint(p, "--init")
+    p.add_argument("--demos", default=DEMOS_DATASET_ID, help="demonstrations dataset")
+    p.add_argument("--demos-root", default="out/data", help="its datasets directory")
+    p.add_argument("--out", default="out/continual", help="work directory")
+    p.add_argument("--overwrite", action="store_true", help="start again in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_workers(p)
+    add_env(p)
+    add_json(p, "the rounds so far (after every step)")
+    p.set_defaults(func=_cmd_continual)

@@ -1,0 +1,280 @@
+"""``dpl-aug evaluate``, ``table1``, ``video``, ``attention``, ``demo``: argument parsing only."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from dpl_aug_env.cli.args import (
+    HelpFormatter,
+    add_checkpoint,
+    add_env,
+    add_episodes,
+    add_garment_resolution,
+    add_json,
+    add_policy,
+    add_seed,
+    add_workers,
+    check_policy_checkpoint,
+    positive_int,
+    speed,
+    write_json,
+)
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from dpl_aug_env.evaluation import evaluate
+
+    check_policy_checkpoint(args)
+    result = evaluate(
+        args.policy,
+        episodes=args.episodes,
+        first_seed=args.seed,
+        env_kwargs={"obs_mode": "state", "garment_resolution": args.garment_resolution},
+        checkpoint=args.checkpoint,
+        workers=args.workers,
+        env_id=args.env,
+        pixels=args.pixels,
+    )
+    print(result.summary())
+    write_json(args.json, result.to_json())
+    return 0
+
+
+def _cmd_table1(args: argparse.Namespace) -> int:
+    from dpl_aug_env.table1 import format_table1, run_table1, select_conditions
+
+    check_policy_checkpoint(args)
+    conditions = select_conditions(args.speeds, args.smoothers)
+    previous, previous_traces, save = None, None, None
+    if args.json is not None:
+        from dpl_aug_env.table1 import load_traces, save_traces
+
+        json_path = Path(args.json)
+        traces_path = json_path.with_name(json_path.stem + ".traces.npz")
+        if json_path.exists() and not args.overwrite:
+            try:
+                previous = json.loads(json_path.read_text())
+            except json.JSONDecodeError as error:
+                raise ValueError(
+                    f"{json_path} is not readable JSON ({error}); pass --overwrite"
+                ) from None
+            previous_traces = load_traces(traces_path)
+
+        def save(partial: dict[str, Any], traces: dict[str, Any]) -> None:
+            write_json(args.json, partial, quiet=True)
+            save_traces(traces_path, traces)
+
+    result, traces = run_table1(
+        args.policy,
+        episodes=args.episodes,
+        first_seed=args.seed,
+        conditions=conditions,
+        preview=args.preview,
+        checkpoint=args.checkpoint,
+        previous=previous,
+        previous_traces=previous_traces,
+        on_condition=save,
+        workers=args.workers,
+        env_id=args.env,
+    )
+    print(format_table1(result))
+    plots_dir = args.plots
+    if plots_dir is None and args.json is not None:
+        plots_dir = str(Path(args.json).parent)
+    if plots_dir is not None:
+        from dpl_aug_env.table1 import write_figures
+
+        written = write_figures(
+            traces, args.speeds, plots_dir, policy=args.policy, seed=args.seed
+        ).values()
+        for path in written:
+            print(f"wrote {path}")
+        result["figures"] = [str(path) for path in written]
+    write_json(args.json, result)
+    return 0
+
+
+def _cmd_video(args: argparse.Namespace) -> int:
+    from dpl_aug_env.video import record_rollout
+
+    check_policy_checkpoint(args)
+    result = record_rollout(
+        Path(args.out),
+        policy=args.policy,
+        seed=args.seed,
+        speed=args.speed,
+        smoother=args.smoother,
+        preview=args.preview,
+        checkpoint=args.checkpoint,
+        fast=args.fast,
+        max_steps=args.max_steps,
+        env_id=args.env,
+    )
+    status = "success" if result["success"] else "failure"
+    print(
+        f"{result['policy']} at {result['speed']:g}x ({result['smoother'] or 'env'}), seed "
+        f"{result['seed']}: {status}, {result['steps']} steps; wrote {result['video']}"
+    )
+    write_json(args.json, result)
+    return 0
+
+
+def _cmd_attention(args: argparse.Namespace) -> int:
+    from dpl_aug_env.video import record_attention
+
+    result = record_attention(args.out, checkpoint=args.checkpoint, seed=args.seed, env_id=args.env)
+    status = "success" if result["success"] else "failure"
+    print(f"SARNN rollout, seed {args.seed}: {status}, {result['steps']} steps; wrote {args.out}")
+    write_json(args.json, result)
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from dpl_aug_env.demo import run_demo
+
+    result = run_demo(
+        args.out,
+        episodes=args.episodes,
+        first_seed=args.seed,
+        checkpoint=args.checkpoint,
+        fast=args.fast,
+        workers=args.workers,
+        env_id=args.env,
+    )
+    print(result["table"])
+    print()
+    for name in ("table1_json", "video", *(f"figure{i}" for i in (4, 5))):
+        if result.get(name):
+            print(f"{name}: {result[name]}")
+    print(f"demo finished in {result['wall_time_s'] / 60:.1f} min")
+    write_json(args.json, result)
+    return 0
+
+
+def register(sub: Any) -> None:
+    """Add ``evaluate``, ``table1``, ``video``, ``attention`` and ``demo`` to ``sub``."""
+    from dpl_aug_env.rollout import PIXEL_MODES
+    from dpl_aug_env.table1 import CONDITION_NAMES
+
+    p = sub.add_parser(
+        "evaluate",
+        formatter_class=HelpFormatter,
+        help="success rate (with its Wilson interval) and task time of a policy",
+        description="Run a policy for N episodes (seeds SEED, SEED+1, ...). --json writes "
+        "{policy, success_rate, success_ci95, mean_task_time_s, episodes, env_id, pixels, "
+        "checkpoint, first_seed, per_episode}.",
+    )
+    add_policy(p)
+    add_episodes(p, 50)
+    add_seed(p)
+    add_garment_resolution(p)
+    add_checkpoint(p)
+    p.add_argument(
+        "--pixels",
+        choices=PIXEL_MODES,
+        default="live",
+        help="what a pixel policy sees: the live camera, the reset frame throughout "
+        "(frozen), or another seed's reset frame throughout (shuffled)",
+    )
+    add_workers(p)
+    add_env(p)
+    add_json(p)
+    p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser(
+        "table1",
+        formatter_class=HelpFormatter,
+        help="the paper's Table I: smoothness of sped-up motion per smoother (+ Figures 4, 5)",
+        description="Run the policy's 10 Hz waypoints under {linear, mpc (8 joints), mpc on "
+        "joints 0-4 (the paper's set-up), zoh, minjerk, ruckig} x SPEEDS on the same seeds and "
+        "print a Markdown table. --json writes {conditions: [{smoother, speed, mpc_joints, "
+        "mean_abs_vel, mean_abs_acc, mean_abs_jerk, success_rate, success_ci95, "
+        "mean_task_time_s, tracking_rmse, fallbacks, ...}], reductions (with bootstrap "
+        "*_ci95), ...}; the figures go to --plots DIR (default: the JSON's folder).",
+    )
+    add_policy(p)
+    add_episodes(p, 20, "seeds per condition")
+    add_seed(p)
+    p.add_argument("--speeds", type=speed, nargs="+", default=[1.0, 2.0], help="speed multipliers")
+    p.add_argument(
+        "--smoothers",
+        nargs="+",
+        metavar="NAME",
+        choices=CONDITION_NAMES,
+        help=f"subset of {' '.join(CONDITION_NAMES)} (linear is always run); default: all",
+    )
+    p.add_argument("--preview", type=positive_int, default=5, help="waypoints per step")
+    add_checkpoint(p)
+    p.add_argument("--plots", metavar="DIR", help="folder of the figures")
+    p.add_argument(
+        "--json",
+        metavar="PATH",
+        help="written after every condition; a rerun with the same settings resumes from it",
+    )
+    p.add_argument("--overwrite", action="store_true", help="start again, ignoring --json")
+    add_workers(p)
+    add_env(p)
+    p.set_defaults(func=_cmd_table1)
+
+    p = sub.add_parser(
+        "video",
+        formatter_class=HelpFormatter,
+        help="an mp4 of one rollout: scene camera beside the head camera (+ attention points)",
+        description="Any policy at any speed and smoother (SARNN: attention points on the head "
+        "camera). --json writes {success, task_time_s, steps, seed, policy, speed, smoother, "
+        "preview, frames, fps, video}.",
+    )
+    p.add_argument("--out", default="out/rollout.mp4", help="the .mp4 to write")
+    add_policy(p)
+    add_seed(p, what="seed of the episode")
+    p.add_argument("--speed", type=speed, default=1.0, help="speed multiplier")
+    p.add_argument(
+        "--smoother", help="smoother; default: linear when --speed is not 1, else the bare env"
+    )
+    p.add_argument(
+        "--preview", type=positive_int, help="waypoints per step; default: 5 for mpc, else 1"
+    )
+    add_checkpoint(p)
+    p.add_argument("--max-steps", type=positive_int, help="policy steps at most")
+    p.add_argument("--fast", action="store_true", help="small frames")
+    add_env(p)
+    add_json(p, "the rollout's summary")
+    p.set_defaults(func=_cmd_video)
+
+    p = sub.add_parser(
+        "attention",
+        formatter_class=HelpFormatter,
+        help="a SARNN rollout with its attention points drawn on the head-camera frames",
+        description="Run the SARNN policy for one episode and write the head-camera frames "
+        "with the extracted (crosses) and predicted (rings) attention points, as an mp4 or a "
+        "PNG contact sheet. --json writes {success, steps, seed, out, checkpoint}.",
+    )
+    add_checkpoint(p)
+    add_seed(p, what="seed of the episode")
+    p.add_argument("--out", default="out/attention.mp4", help="output .mp4 or .png")
+    add_env(p)
+    add_json(p, "the rollout's summary")
+    p.set_defaults(func=_cmd_attention)
+
+    p = sub.add_parser(
+        "demo",
+        formatter_class=HelpFormatter,
+        help="the main job: a short Table I with the packaged SARNN, its figures and a video",
+        description="With the packaged SARNN checkpoint: {linear, mpc} x {1x, 2x} on EPISODES "
+        "seeds (Table I), Figures 4 and 5, and a video of the policy at 2x with MPC and its "
+        "attention points, all under OUT; prints the table and the files. --json writes "
+        "{table1_json, figure4, figure5, video, video_success, conditions, reductions, "
+        "wall_time_s}.",
+    )
+    p.add_argument("--out", default="out/demo", help="output folder")
+    add_episodes(p, 5, "seeds per condition")
+    add_seed(p, what="first seed")
+    add_checkpoint(p)
+    p.add_argument("--fast", action="store_true", help="1 episode of 20 steps, small video (CI)")
+    add_workers(p)
+    add_env(p)
+    add_json(p)
+    p.set_defaults(func=_cmd_demo)

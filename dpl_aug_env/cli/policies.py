@@ -1,0 +1,206 @@
+"""``dpl-aug train`` and ``bench policy``: argument parsing only.
+
+The work is done by :func:`~dpl_aug_env.policies.train_sarnn`,
+:func:`~dpl_aug_env.data.load_training_episodes` and
+:func:`~dpl_aug_env.policies.benchmark.run_policy_benchmark`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+from pathlib import Path
+from typing import Any
+
+from dpl_aug_env.cli.args import (
+    HelpFormatter,
+    add_checkpoint,
+    add_json,
+    existing_file,
+    fraction,
+    positive_float,
+    positive_int,
+    unit_fraction,
+    write_json,
+)
+
+
+def _command_line(name: str, args: argparse.Namespace) -> str:
+    """Rebuild the command from the parsed options (for the checkpoint's metadata)."""
+    words = ["dpl-aug", name]
+    for key, value in sorted(vars(args).items()):
+        if key in ("func", "command", "bench", "quiet", "json") or value in (None, False):
+            continue
+        flag = "--" + key.replace("_", "-")
+        words += [flag] if value is True else [flag, str(value)]
+    return shlex.join(words)
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from dpl_aug_env.data import load_training_episodes
+    from dpl_aug_env.policies.train import TrainConfig, loss_plot_path, train_sarnn
+
+    specs = [s for s in args.data.split(",") if s]
+    if not specs:
+        raise ValueError("--data needs at least one dataset")
+    for spec in specs:
+        if spec.endswith(".npz") and not Path(spec).is_file():
+            raise ValueError(f"--data: no such file: {spec}")
+    train, val, summary = load_training_episodes(specs, args.root, args.val_fraction, args.seed)
+    config = TrainConfig(
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        lr_final=args.lr_final if args.lr_final is not None else min(args.lr, 1e-4),
+        point_ramp_epochs=args.point_ramp,
+        image_loss_fraction=args.image_loss_fraction,
+        grad_clip=args.grad_clip if args.grad_clip > 0 else None,
+        val_fraction=args.val_fraction,
+        seed=args.seed,
+        threads=args.threads,
+        targets=args.targets,
+        time_limit_s=args.time_limit * 60 if args.time_limit else None,
+    )
+    meta = {"data": summary, "command": _command_line("train", args)}
+    result = train_sarnn(
+        train,
+        config,
+        val_episodes=val,
+        init=args.init,
+        out=args.out,
+        progress=not args.quiet,
+        metadata=meta,
+    )
+    m = result.metadata
+    print(
+        f"trained on {len(m['train_episodes'])} episodes ({m['train_frames']} frames), "
+        f"{len(m['val_episodes'])} held out; best epoch {result.best_epoch}/"
+        f"{m['epochs_run']} (selection loss {result.best_loss:.5f}); "
+        f"{result.wall_time_s / 60:.1f} min on {m['threads']} thread(s)"
+    )
+    print(f"wrote {result.checkpoint} and {loss_plot_path(args.out)}")
+    write_json(
+        args.json,
+        {
+            "checkpoint": str(result.checkpoint),
+            "loss_plot": str(loss_plot_path(args.out)),
+            "best_epoch": result.best_epoch,
+            "best_loss": result.best_loss,
+            "epochs_run": m["epochs_run"],
+            "wall_time_s": result.wall_time_s,
+            "threads": m["threads"],
+            "train_episodes": len(m["train_episodes"]),
+            "val_episodes": len(m["val_episodes"]),
+            "train_frames": m["train_frames"],
+            "targets": m["targets"],
+            "history": result.history,
+        },
+    )
+    return 0
+
+
+def _cmd_bench_policy(args: argparse.Namespace) -> int:
+    from dpl_aug_env.data import load_training_episodes
+    from dpl_aug_env.policies.benchmark import format_policy_benchmark, run_policy_benchmark
+
+    drift = None
+    if args.drift_data:
+        train, val, _ = load_training_episodes(args.drift_data.split(","), args.root, 0.0, 0)
+        episodes = (val or []) + train
+        drift = [
+            {"pixels": ep.images, "agent_pos": ep.joints} for ep in episodes[: args.drift_episodes]
+        ]
+    result = run_policy_benchmark(
+        args.checkpoint,
+        horizon=args.horizon,
+        repeats=args.repeats,
+        threads=args.threads,
+        drift_episodes=drift,
+    )
+    print(format_policy_benchmark(result))
+    write_json(args.json, result)
+    return 0
+
+
+def register(subparsers: Any, bench_sub: Any) -> None:
+    """Add ``train`` to ``dpl-aug`` and ``policy`` to ``dpl-aug bench``."""
+    p = subparsers.add_parser(
+        "train",
+        formatter_class=HelpFormatter,
+        help="train a SARNN on demonstrations (or fine-tune one: continual learning)",
+        description="Train SARNN on one or several datasets (full BPTT over episodes, held-out "
+        "episodes for model selection). Writes CKPT (the best weights) and <CKPT stem>."
+        "losses.png. --json writes {checkpoint, loss_plot, best_epoch, best_loss, epochs_run, "
+        "wall_time_s, threads, train_episodes, val_episodes, train_frames, targets, history}.",
+    )
+    p.add_argument(
+        "--data",
+        required=True,
+        metavar="DATASET[,DATASET...]",
+        help="Minari dataset ids (under --root) or .npz files",
+    )
+    p.add_argument("--root", help="Minari datasets directory (default $MINARI_DATASETS_PATH)")
+    p.add_argument("--out", required=True, metavar="CKPT", help="checkpoint to write (.pt)")
+    p.add_argument(
+        "--init",
+        metavar="CKPT",
+        type=existing_file,
+        help="start from this checkpoint (fine-tuning); default: from scratch",
+    )
+    p.add_argument("--epochs", type=positive_int, default=300, help="epochs at most")
+    p.add_argument("--batch-size", type=positive_int, default=1, help="episodes per step")
+    p.add_argument("--lr", type=positive_float, default=3e-3, help="initial learning rate")
+    p.add_argument("--lr-final", type=positive_float, help="final learning rate (cosine)")
+    p.add_argument(
+        "--point-ramp",
+        type=int,
+        metavar="EPOCHS",
+        help="epochs of the point-loss ramp (default: a quarter of --epochs; 0 with --init)",
+    )
+    p.add_argument(
+        "--image-loss-fraction",
+        type=unit_fraction,
+        default=0.5,
+        metavar="F",
+        help="share of steps (random per episode and epoch) with the image loss (default 0.5)",
+    )
+    p.add_argument(
+        "--grad-clip", type=float, default=1.0, help="gradient-norm clip (0: none; default 1)"
+    )
+    p.add_argument("--val-fraction", type=fraction, default=0.2, help="episodes held out")
+    p.add_argument(
+        "--targets",
+        choices=("auto", "targets", "next_joints"),
+        default="auto",
+        help="joint targets: the commanded ones if the data have them (auto) or the next joints",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the split and the training")
+    p.add_argument("--threads", type=positive_int, help="torch threads (default: up to 4)")
+    p.add_argument("--time-limit", type=positive_float, metavar="MIN", help="stop after MIN")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_json(p)
+    p.set_defaults(func=_cmd_train)
+
+    p = bench_sub.add_parser(
+        "policy",
+        formatter_class=HelpFormatter,
+        help="SARNN act/reference time: the fast path against plain eager PyTorch",
+        description="--json writes {act_median_s, reference_median_s, plain_act_median_s, "
+        "plain_reference_median_s, act_speedup, reference_speedup, reference_image_median_s, "
+        "max_abs_diff_act, threads, horizon, loadavg, ...}; see docs/policies.md.",
+    )
+    add_checkpoint(p)
+    p.add_argument("--horizon", type=positive_int, default=5, help="reference length")
+    p.add_argument("--repeats", type=positive_int, default=300, help="timed calls per path")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
+    p.add_argument(
+        "--drift-data",
+        metavar="DATASET[,DATASET...]",
+        help="also measure points- vs image-mode reference drift on these episodes",
+    )
+    p.add_argument(
+        "--drift-episodes", type=positive_int, default=2, help="episodes of the drift measurement"
+    )
+    p.add_argument("--root", help="Minari datasets directory")
+    add_json(p)
+    p.set_defaults(func=_cmd_bench_policy)

@@ -1,0 +1,583 @@
+"""The episode runner: every rollout of the package goes through :func:`run_episode`.
+
+One episode is: ``env.reset(seed=seed)``, the policy's reset (seeded when it takes a seed), then
+steps until the episode ends, each step asking the policy for an action and calling
+``env.step``. What differs between the package's uses (evaluation, Table I, videos, datasets,
+benchmarks, continual learning) is what is recorded and when the episode ends; both are given
+to the runner:
+
+* **observers** (:class:`EpisodeObserver`) see the reset and every :class:`Transition` (video
+  frames, tick logs, dataset recording, metric windows);
+* **stop** decides whether a step ends the episode (default: ``terminated``); truncation and
+  the step limit always end it.
+
+The policy can be anything the package runs (:func:`policy_actor`): an object with ``act(obs)``
+(the scripted demonstrator, :class:`~dpl_aug_env.policies.SARNNPolicy`), one with
+``reference(obs, P, advance=True)`` for a preview of P waypoints (what the MPC tracks), an
+SB3-style ``predict(obs, deterministic=True)`` (a stable-baselines3 model), or a plain callable
+``obs -> action``. Named policies (:data:`POLICIES`) are built by :func:`make_policy`.
+
+How the policy sees the world is a runner option too (``pixels``): ``"live"`` (the camera),
+``"frozen"`` (the reset frame for the whole episode) or ``"shuffled"`` (the reset frame of
+another seed, :func:`shuffled_seed`): the baselines that show whether a pixel policy uses its
+camera.
+
+:func:`run_episodes` runs an :class:`EpisodeTask` on many seeds, in this process or in
+``workers`` processes started with the ``spawn`` context; results come back in seed order and are
+the same for every worker count (each episode depends only on its seed).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import inspect
+import math
+import multiprocessing
+import os
+import sys
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import gymnasium as gym
+import numpy as np
+
+from dpl_aug_env._registration import DEFAULT_ENV_ID
+
+POLICIES = ("expert", "expert-clean", "sarnn")
+"""Policies :func:`make_policy` builds by name: the scripted demonstrator in its two styles
+(``human``: a varied pace; ``clean``: constant), and SARNN (the packaged checkpoint, or
+``checkpoint=``)."""
+PIXEL_POLICIES = frozenset({"sarnn"})
+"""Named policies that see the head camera (their env needs ``obs_mode="pixels"``)."""
+PIXEL_MODES = ("live", "frozen", "shuffled")
+"""What a pixel policy is shown: the live camera, the reset frame throughout, or the reset frame
+of another seed throughout."""
+SHUFFLE_OFFSET = 1_000_003
+"""``pixels="shuffled"`` shows seed ``s`` the reset frame of seed ``s + SHUFFLE_OFFSET``."""
+
+
+# ---------------------------------------------------------------------------------- policies
+def make_policy(
+    name: str, env: gym.Env, seed: int | None = None, checkpoint: str | os.PathLike | None = None
+) -> Any:
+    """Return the named policy for one episode in ``env``.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`POLICIES`.
+    env : gymnasium.Env
+        The env the policy acts in (the scripted demonstrator reads its privileged state).
+    seed : int, optional
+        Seed of the demonstrator's randomness (its pace and pauses).
+    checkpoint : path, optional
+        SARNN weights for ``name="sarnn"`` (default: the packaged checkpoint).
+
+    Raises
+    ------
+    ValueError
+        Unknown name (the message lists :data:`POLICIES`), or a checkpoint given to a policy
+        that has none.
+    """
+    if name not in POLICIES:
+        raise ValueError(f"unknown policy {name!r}; known policies: {', '.join(POLICIES)}")
+    if name == "sarnn":
+        from dpl_aug_env.policies import SARNNPolicy
+
+        return SARNNPolicy(checkpoint)
+    if checkpoint is not None:
+        raise ValueError(f"policy {name!r} takes no checkpoint (only 'sarnn' does)")
+    from dpl_aug_env.envs.expert import ScriptedDemonstrator
+
+    style = "human" if name == "expert" else "clean"
+    return ScriptedDemonstrator(env, style=style, seed=seed)
+
+
+@dataclass(frozen=True)
+class NamedPolicy:
+    """A picklable recipe for a named policy: ``NamedPolicy("sarnn", checkpoint)(env, seed)``.
+
+    Attributes
+    ----------
+    name : str
+        One of :data:`POLICIES`.
+    checkpoint : str, optional
+        SARNN weights (default: the packaged checkpoint).
+    """
+
+    name: str
+    checkpoint: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.name not in POLICIES:
+            raise ValueError(f"unknown policy {self.name!r}; known policies: {', '.join(POLICIES)}")
+        if self.checkpoint is not None and self.name != "sarnn":
+            raise ValueError(f"policy {self.name!r} takes no checkpoint (only 'sarnn' does)")
+
+    def validate(self) -> NamedPolicy:
+        """Load the checkpoint once, so that a bad file fails before any episode; return self.
+
+        Raises
+        ------
+        FileNotFoundError, dpl_aug_env.policies.checkpoint.CheckpointError
+            For a missing or unreadable checkpoint.
+        """
+        if self.name == "sarnn":
+            from dpl_aug_env.policies import load_checkpoint
+
+            load_checkpoint(self.checkpoint)
+        return self
+
+    @property
+    def sees_pixels(self) -> bool:
+        """Whether the policy reads the head camera."""
+        return self.name in PIXEL_POLICIES
+
+    def __call__(self, env: gym.Env, seed: int) -> Any:
+        """Build the policy for the episode of ``seed`` in ``env``."""
+        return make_policy(self.name, env, seed=seed, checkpoint=self.checkpoint)
+
+
+def reset_policy(policy: Any, seed: int) -> None:
+    """Call ``policy.reset(seed=seed)``, or ``policy.reset()`` when it takes no seed (if any)."""
+    reset = getattr(policy, "reset", None)
+    if reset is None:
+        return
+    if _accepts(reset, "seed"):
+        reset(seed=seed)
+    else:
+        reset()
+
+
+def _accepts(method: Any, name: str) -> bool:
+    try:
+        return name in inspect.signature(method).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def policy_actor(policy: Any, preview: int = 1) -> Callable[[Any], np.ndarray]:
+    """Return ``obs -> action`` for one episode: (9,) or, with ``preview = P > 1``, (P, 9) float32.
+
+    Parameters
+    ----------
+    policy
+        With ``preview > 1``: has ``reference(obs, P, advance=True)`` (the next P waypoints,
+        moving the policy on by one step), or ``reference(obs, P)`` and ``act(obs)`` (which
+        advances and gives row 0). Otherwise: ``act(obs)``, an SB3-style
+        ``predict(obs, deterministic=True)``, or a plain callable ``obs -> action``.
+    preview : int
+        Waypoints per action (>= 1).
+
+    Raises
+    ------
+    ValueError
+        When the policy has none of the methods the preview needs.
+    """
+    if preview > 1:
+        reference = getattr(policy, "reference", None)
+        if reference is None:
+            raise ValueError(f"preview={preview} needs a policy with reference(obs, horizon)")
+        if _accepts(reference, "advance"):
+            return lambda obs: np.asarray(reference(obs, preview, advance=True), np.float32)
+        if not hasattr(policy, "act"):
+            raise ValueError(f"preview={preview} needs reference(obs, horizon) and act(obs)")
+
+        def chunk(obs: Any) -> np.ndarray:
+            waypoints = np.array(reference(obs, preview), dtype=np.float32)
+            waypoints[0] = policy.act(obs)
+            return waypoints
+
+        return chunk
+    if hasattr(policy, "act"):
+        return lambda obs: np.asarray(policy.act(obs), dtype=np.float32)
+    if hasattr(policy, "predict"):
+        return lambda obs: np.asarray(policy.predict(obs, deterministic=True)[0], np.float32)
+    if callable(policy):
+        return lambda obs: np.asarray(policy(obs), dtype=np.float32)
+    raise ValueError(
+        f"a policy needs act(obs), predict(obs) or to be callable; {type(policy).__name__} "
+        "is none of these"
+    )
+
+
+class _OneTorchThread:
+    """Run torch (if loaded) on one thread inside the block, then restore the thread count.
+
+    Results then do not depend on how many workers share the machine.
+    """
+
+    def __enter__(self) -> None:
+        self._before = None
+        torch = sys.modules.get("torch")
+        if torch is not None:
+            self._before = torch.get_num_threads()
+            if self._before != 1:
+                torch.set_num_threads(1)
+
+    def __exit__(self, *exc: Any) -> None:
+        torch = sys.modules.get("torch")
+        if torch is not None and self._before not in (None, 1):
+            torch.set_num_threads(self._before)
+
+
+# ---------------------------------------------------------------------------------- episodes
+@dataclass
+class Transition:
+    """One step of an episode, as observers see it.
+
+    Attributes
+    ----------
+    step : int
+        1 for the first step.
+    obs : Any
+        The env's observation the policy acted on (the live one, whatever ``pixels`` showed).
+    action : numpy.ndarray
+        What the policy returned, float32 (9,) or (P, 9).
+    next_obs : Any
+        The observation after the step.
+    reward : float
+    terminated, truncated : bool
+    info : dict
+        The step's info.
+    """
+
+    step: int
+    obs: Any
+    action: np.ndarray
+    next_obs: Any
+    reward: float
+    terminated: bool
+    truncated: bool
+    info: dict[str, Any]
+
+
+@dataclass
+class EpisodeOutcome:
+    """How an episode went.
+
+    Attributes
+    ----------
+    seed : int
+    steps : int
+        Policy steps taken.
+    success : bool
+        ``info["is_success"]`` at some step.
+    task_time_s : float
+        Simulated time of the first success [s]; NaN without one.
+    final_time_s : float
+        ``info["task_time"]`` after the last step (or the reset) [s].
+    episode_return : float
+        Sum of the rewards.
+    terminated, truncated : bool
+        Of the last step (both False when the step limit or ``stop`` ended the episode).
+    final_info : dict
+        The last step's info (the reset's for an episode of no step).
+    """
+
+    seed: int
+    steps: int
+    success: bool
+    task_time_s: float
+    final_time_s: float
+    episode_return: float
+    terminated: bool
+    truncated: bool
+    final_info: dict[str, Any] = field(repr=False)
+
+
+class EpisodeObserver:
+    """Sees an episode: subclass and override what you need (both do nothing here)."""
+
+    def on_reset(self, env: gym.Env, obs: Any, info: dict[str, Any]) -> None:
+        """See the episode start (after ``env.reset`` and the policy's reset)."""
+
+    def on_step(self, env: gym.Env, transition: Transition) -> None:
+        """See one step (after every ``env.step``)."""
+
+
+def episode_step_limit(env: gym.Env, max_steps: int | None = None) -> int:
+    """Return the step limit of an episode in ``env``.
+
+    ``max_steps`` if given; else the limit of a :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`
+    (its own steps) or the env's registered ``max_episode_steps``.
+
+    Raises
+    ------
+    ValueError
+        When neither is known (an env made without ``gym.make`` and no ``max_steps``).
+    """
+    if max_steps is not None:
+        if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
+            raise ValueError(f"max_steps must be an int >= 1, got {max_steps!r}")
+        return max_steps
+    limit = getattr(env, "max_episode_steps", None)
+    if limit is None and env.spec is not None:
+        limit = env.spec.max_episode_steps
+    if not limit:
+        raise ValueError(
+            "the env has no step limit (not made by gym.make with max_episode_steps): pass "
+            "max_steps"
+        )
+    return int(limit)
+
+
+def shuffled_seed(seed: int) -> int:
+    """Return the seed whose reset frame ``pixels="shuffled"`` shows the episode of ``seed``."""
+    return seed + SHUFFLE_OFFSET
+
+
+def _check_pixel_mode(pixels: str) -> None:
+    if pixels not in PIXEL_MODES:
+        raise ValueError(f"pixels must be one of {', '.join(PIXEL_MODES)}, got {pixels!r}")
+
+
+def _reset_frame(env: gym.Env, seed: int) -> np.ndarray:
+    obs, _ = env.reset(seed=seed)
+    if not isinstance(obs, Mapping) or "pixels" not in obs:
+        raise ValueError("pixels='frozen' or 'shuffled' needs an env with pixel observations")
+    return np.array(obs["pixels"], copy=True)
+
+
+def run_episode(
+    env: gym.Env,
+    policy: Any,
+    seed: int,
+    *,
+    preview: int | None = None,
+    max_steps: int | None = None,
+    observers: Iterable[EpisodeObserver] = (),
+    stop: Callable[[Transition], bool] | None = None,
+    pixels: str = "live",
+) -> EpisodeOutcome:
+    """Run one seeded episode of ``policy`` in ``env``.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        Any env of the package, bare, from ``gym.make`` or wrapped (e.g. by
+        :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`).
+    policy
+        See :func:`policy_actor`; reset by :func:`reset_policy` after the env.
+    seed : int
+        Seed of the env's reset and of the policy's.
+    preview : int, optional
+        Waypoints per action; default the env's ``preview`` (the wrapper's) or 1.
+    max_steps : int, optional
+        Step limit (default :func:`episode_step_limit`).
+    observers : iterable of EpisodeObserver
+        Called after the reset and after every step, in order.
+    stop : callable, optional
+        ``stop(transition) -> bool`` ends the episode after that step; default
+        ``transition.terminated``. Truncation and the step limit end it in any case.
+    pixels : str
+        One of :data:`PIXEL_MODES`: what the policy sees as ``obs["pixels"]``.
+
+    Returns
+    -------
+    EpisodeOutcome
+    """
+    _check_pixel_mode(pixels)
+    observers = list(observers)
+    limit = episode_step_limit(env, max_steps)
+    if preview is None:
+        preview = int(getattr(env, "preview", 1))
+    shown = None
+    if pixels == "shuffled":
+        shown = _reset_frame(env, shuffled_seed(seed))
+    obs, info = env.reset(seed=seed)
+    if pixels == "frozen":
+        if not isinstance(obs, Mapping) or "pixels" not in obs:
+            raise ValueError("pixels='frozen' needs an env with pixel observations")
+        shown = np.array(obs["pixels"], copy=True)
+    with _OneTorchThread():
+        reset_policy(policy, seed)
+        act = policy_actor(policy, preview)
+        for observer in observers:
+            observer.on_reset(env, obs, info)
+        success, task_time, total = False, math.nan, 0.0
+        terminated = truncated = False
+        steps = 0
+        while steps < limit:
+            seen = obs if shown is None else {**obs, "pixels": shown}
+            action = act(seen)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            steps += 1
+            total += float(reward)
+            if not success and info.get("is_success", False):
+                success, task_time = True, float(info["task_time"])
+            transition = Transition(
+                steps, obs, action, next_obs, float(reward), terminated, truncated, info
+            )
+            for observer in observers:
+                observer.on_step(env, transition)
+            obs = next_obs
+            if truncated or (stop(transition) if stop is not None else terminated):
+                break
+    return EpisodeOutcome(
+        seed=seed,
+        steps=steps,
+        success=success,
+        task_time_s=task_time,
+        final_time_s=float(info.get("task_time", math.nan)),
+        episode_return=total,
+        terminated=bool(terminated),
+        truncated=bool(truncated),
+        final_info=info,
+    )
+
+
+# ---------------------------------------------------------------------------------- workers
+class EpisodeTask(Protocol):
+    """Work on one seed: what :func:`run_episodes` runs (picklable for ``workers > 1``)."""
+
+    def make_env(self) -> gym.Env:
+        """Build the env the episodes run in (one per process, reused across seeds)."""
+        ...
+
+    def env_key(self) -> str:
+        """Return what identifies the env (tasks with equal keys share a process's env)."""
+        ...
+
+    def run(self, env: gym.Env, seed: int) -> Any:
+        """Run the episode of ``seed`` in ``env``; return its (picklable) result."""
+        ...
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """A picklable recipe of an env: ``gym.make(env_id, **kwargs)``.
+
+    Attributes
+    ----------
+    env_id : str
+        A registered id (default :data:`dpl_aug_env._registration.DEFAULT_ENV_ID`).
+    kwargs : dict
+        Keyword arguments of ``gym.make``.
+    """
+
+    env_id: str = DEFAULT_ENV_ID
+    kwargs: Mapping[str, Any] = field(default_factory=dict)
+
+    def make(self) -> gym.Env:
+        """Return ``gym.make(env_id, **kwargs)``."""
+        return gym.make(self.env_id, **dict(self.kwargs))
+
+    def key(self) -> str:
+        """Return a string that identifies the recipe."""
+        return f"{self.env_id} {sorted((k, repr(v)) for k, v in self.kwargs.items())}"
+
+
+_WORKER_ENVS: dict[str, gym.Env] = {}
+
+
+def _worker_init() -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+
+def _run_in_worker(task: EpisodeTask, seed: int) -> Any:
+    key = task.env_key()
+    env = _WORKER_ENVS.get(key)
+    if env is None:
+        env = _WORKER_ENVS[key] = task.make_env()
+    return task.run(env, seed)
+
+
+def check_workers(workers: Any) -> int:
+    """Return ``workers`` as an int >= 1, or raise ``ValueError``."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an int >= 1, got {workers!r}")
+    return workers
+
+
+def run_episodes(
+    task: EpisodeTask,
+    seeds: Sequence[int],
+    workers: int = 1,
+    on_result: Callable[[Any], None] | None = None,
+) -> list[Any]:
+    """Run ``task`` on every seed; return the results in the order of ``seeds``.
+
+    Parameters
+    ----------
+    task : EpisodeTask
+        Picklable when ``workers > 1``.
+    seeds : sequence of int
+        Episode seeds.
+    workers : int
+        1: in this process, in one env. More: that many processes (``spawn`` context, one
+        env each, one torch thread each), the seeds handed out in order.
+    on_result : callable, optional
+        Called with each result as it arrives (progress bars); with workers, in the order
+        they finish.
+    """
+    check_workers(workers)
+    seeds = [int(seed) for seed in seeds]
+    if workers == 1 or len(seeds) <= 1:
+        env = task.make_env()
+        results = []
+        try:
+            for seed in seeds:
+                results.append(task.run(env, seed))
+                if on_result is not None:
+                    on_result(results[-1])
+        finally:
+            env.close()
+        return results
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(
+        max_workers=min(workers, len(seeds)), mp_context=context, initializer=_worker_init
+    ) as pool:
+        futures = {pool.submit(_run_in_worker, task, seed): i for i, seed in enumerate(seeds)}
+        ordered: list[Any] = [None] * len(seeds)
+        try:
+            for future in concurrent.futures.as_completed(futures):
+                ordered[futures[future]] = future.result()
+                if on_result is not None:
+                    on_result(ordered[futures[future]])
+        except BaseException:
+            for future in futures:
+                future.cancel()
+            raise
+    return ordered
+
+
+def resolve_checkpoint(path: str | os.PathLike | None) -> str | None:
+    """Return ``path`` as a string after checking that the file exists (None stays None).
+
+    Raises
+    ------
+    ValueError
+        For a missing file, naming it.
+    """
+    if path is None:
+        return None
+    target = Path(path).expanduser()
+    if not target.is_file():
+        raise ValueError(f"checkpoint {os.fspath(path)!r} does not exist (or is not a file)")
+    return os.fspath(target)
+
+
+__all__ = [
+    "PIXEL_MODES",
+    "PIXEL_POLICIES",
+    "POLICIES",
+    "EnvSpec",
+    "EpisodeObserver",
+    "EpisodeOutcome",
+    "EpisodeTask",
+    "NamedPolicy",
+    "Transition",
+    "check_workers",
+    "episode_step_limit",
+    "make_policy",
+    "policy_actor",
+    "reset_policy",
+    "resolve_checkpoint",
+    "run_episode",
+    "run_episodes",
+    "shuffled_seed",
+]

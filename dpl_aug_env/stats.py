@@ -1,0 +1,137 @@
+"""Intervals for the figures the package reports: success rates and relative changes.
+
+* :func:`wilson_interval`: the 95 % Wilson score interval of a success rate
+  (``scipy.stats.binomtest(...).proportion_ci(method="wilson")``). With 20 episodes one episode
+  is 5 points; the interval says what the seeds can tell apart.
+* :func:`bootstrap_ratio_interval`: a bootstrap interval of ``mean(x) / mean(y) - 1`` over
+  episodes, for reductions such as "MPC cuts mean jerk by 57 %" (``scipy.stats.bootstrap``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+CONFIDENCE = 0.95
+"""Confidence level of every interval the package reports."""
+
+
+def wilson_interval(successes: int, trials: int, confidence: float = CONFIDENCE) -> list[float]:
+    """Return the Wilson score interval ``[low, high]`` of ``successes / trials``.
+
+    Parameters
+    ----------
+    successes : int
+        Successful episodes (0 <= successes <= trials).
+    trials : int
+        Episodes (>= 1).
+    confidence : float
+        Confidence level in (0, 1).
+
+    Raises
+    ------
+    ValueError
+        For counts out of range.
+    """
+    from scipy.stats import binomtest
+
+    if isinstance(trials, bool) or int(trials) != trials or trials < 1:
+        raise ValueError(f"trials must be an int >= 1, got {trials!r}")
+    if int(successes) != successes or not 0 <= successes <= trials:
+        raise ValueError(f"successes must be an int in [0, {trials}], got {successes!r}")
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    ci = binomtest(int(successes), int(trials)).proportion_ci(
+        confidence_level=confidence, method="wilson"
+    )
+    return [float(ci.low), float(ci.high)]
+
+
+def success_summary(successes: Sequence[bool]) -> dict[str, float | list[float] | int]:
+    """Return ``success_rate``, ``success_ci95`` and ``episodes`` of per-episode outcomes."""
+    flags = [bool(s) for s in successes]
+    if not flags:
+        raise ValueError("no episodes: a success rate needs at least one")
+    k = sum(flags)
+    return {
+        "success_rate": k / len(flags),
+        "success_ci95": wilson_interval(k, len(flags)),
+        "episodes": len(flags),
+    }
+
+
+def format_rate(rate: float, interval: Sequence[float] | None) -> str:
+    """``90 % [74, 97]``: a rate and its interval in percent."""
+    if interval is None:
+        return f"{100 * rate:.0f} %"
+    return f"{100 * rate:.0f} % [{100 * interval[0]:.0f}, {100 * interval[1]:.0f}]"
+
+
+def bootstrap_ratio_interval(
+    treatment: Sequence[float],
+    baseline: Sequence[float],
+    confidence: float = CONFIDENCE,
+    resamples: int = 9999,
+    seed: int = 0,
+) -> list[float] | None:
+    """Bootstrap interval of ``mean(treatment) / mean(baseline) - 1``, paired by episode.
+
+    The episodes of both conditions share their seeds, so they are resampled together (the
+    percentile-BCa interval of ``scipy.stats.bootstrap`` with ``paired=True``).
+
+    Parameters
+    ----------
+    treatment, baseline : sequence of float
+        One value per episode, same length and order (the same seeds); NaN pairs are dropped.
+    confidence : float
+        Confidence level.
+    resamples : int
+        Bootstrap resamples.
+    seed : int
+        Seed of the resampling.
+
+    Returns
+    -------
+    list of float or None
+        ``[low, high]``; None with fewer than 2 usable pairs or a degenerate sample.
+    """
+    from scipy.stats import bootstrap
+
+    x = np.asarray(treatment, dtype=np.float64)
+    y = np.asarray(baseline, dtype=np.float64)
+    if x.shape != y.shape or x.ndim != 1:
+        raise ValueError(
+            f"treatment and baseline must be 1-D of one length, got {x.shape}, {y.shape}"
+        )
+    keep = np.isfinite(x) & np.isfinite(y)
+    x, y = x[keep], y[keep]
+    if x.size < 2 or (np.all(x == x[0]) and np.all(y == y[0])):
+        return None
+
+    def statistic(a: np.ndarray, b: np.ndarray, axis: int = -1) -> np.ndarray:
+        return np.mean(a, axis=axis) / np.mean(b, axis=axis) - 1.0
+
+    result = bootstrap(
+        (x, y),
+        statistic,
+        paired=True,
+        vectorized=True,
+        confidence_level=confidence,
+        n_resamples=resamples,
+        method="BCa",
+        random_state=np.random.default_rng(seed),
+    )
+    low, high = result.confidence_interval
+    if not (np.isfinite(low) and np.isfinite(high)):
+        return None
+    return [float(low), float(high)]
+
+
+__all__ = [
+    "CONFIDENCE",
+    "bootstrap_ratio_interval",
+    "format_rate",
+    "success_summary",
+    "wilson_interval",
+]

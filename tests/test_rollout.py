@@ -1,0 +1,245 @@
+"""The episode runner: one loop for every rollout, its policy adapters, pixel modes and workers."""
+
+import json
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from dpl_aug_env._jsonio import json_ready
+from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env.rollout import (
+    EpisodeObserver,
+    episode_step_limit,
+    make_policy,
+    policy_actor,
+    run_episode,
+    shuffled_seed,
+)
+
+BASELINE = json.loads((Path(__file__).parent / "data" / "rollout_baseline.json").read_text())
+"""Per-episode results recorded with the loops as they were before the runner (same seeds)."""
+TIMING_KEYS = {"tick_time_median_s", "tick_time_p99_s"}
+"""Wall-clock figures: they differ from run to run."""
+
+
+@pytest.fixture(scope="module")
+def state_env():
+    env = gym.make(DEFAULT_ENV_ID, obs_mode="state")
+    yield env
+    env.close()
+
+
+class Counting(EpisodeObserver):
+    """Counts the resets and notes the step numbers it sees."""
+
+    def __init__(self):
+        self.resets, self.steps = 0, []
+
+    def on_reset(self, env, obs, info):
+        """Count the reset."""
+        self.resets += 1
+
+    def on_step(self, env, transition):
+        """Note the step."""
+        self.steps.append(transition.step)
+
+
+def test_the_runner_calls_observers_and_honours_limits_and_stop(state_env):
+    policy = make_policy("expert", state_env, seed=3)
+    seen = Counting()
+    outcome = run_episode(state_env, policy, 3, max_steps=4, observers=[seen])
+    assert (seen.resets, seen.steps) == (1, [1, 2, 3, 4])
+    assert outcome.steps == 4 and not outcome.success and math.isnan(outcome.task_time_s)
+    assert not outcome.terminated and not outcome.truncated
+    np.testing.assert_allclose(outcome.final_time_s, 0.4, atol=1e-9)  # 4 steps of 100 ms
+    stopped = run_episode(state_env, policy, 3, max_steps=10, stop=lambda t: t.step == 2)
+    assert stopped.steps == 2
+
+
+def test_the_same_seed_gives_the_same_episode(state_env):
+    def run():
+        actions = []
+
+        class Keep(EpisodeObserver):
+            def on_step(self, env, transition):
+                actions.append(transition.next_obs["agent_pos"].copy())
+
+        run_episode(state_env, make_policy("expert", state_env, seed=1), 1, max_steps=6,
+                    observers=[Keep()])  # fmt: skip
+        return np.stack(actions)
+
+    np.testing.assert_array_equal(run(), run())
+
+
+def test_step_limit_comes_from_the_spec_or_must_be_given(state_env):
+    assert episode_step_limit(state_env) == 400
+    assert episode_step_limit(state_env, 7) == 7
+    with pytest.raises(ValueError, match="max_steps"):
+        episode_step_limit(state_env.unwrapped)
+    with pytest.raises(ValueError, match="max_steps"):
+        episode_step_limit(state_env, 0)
+
+
+def test_policy_adapters():
+    obs = {"agent_pos": np.zeros(9)}
+
+    class Acts:
+        def act(self, obs):
+            return np.ones(9)
+
+    class Predicts:
+        def predict(self, obs, deterministic=False):
+            assert deterministic
+            return np.full(9, 2.0), None
+
+    class Previews:
+        def __init__(self):
+            self.advanced = 0
+
+        def reference(self, obs, horizon, advance=False):
+            self.advanced += advance
+            return np.arange(horizon * 9, dtype=np.float64).reshape(horizon, 9)
+
+    assert policy_actor(Acts())(obs).tolist() == [1.0] * 9
+    assert policy_actor(Predicts())(obs).tolist() == [2.0] * 9
+    assert policy_actor(lambda o: np.full(9, 3.0))(obs).dtype == np.float32
+    previews = Previews()
+    chunk = policy_actor(previews, preview=3)(obs)
+    assert chunk.shape == (3, 9) and chunk.dtype == np.float32 and previews.advanced == 1
+    with pytest.raises(ValueError, match="reference"):
+        policy_actor(Acts(), preview=2)
+    with pytest.raises(ValueError, match="act"):
+        policy_actor(object())
+
+
+def test_make_policy_errors():
+    with pytest.raises(ValueError, match="known policies: expert, expert-clean, sarnn"):
+        make_policy("nope", None)
+    with pytest.raises(ValueError, match="no checkpoint"):
+        make_policy("expert", None, checkpoint="x.pt")
+
+
+class PixelSpy:
+    """Records the frames it is shown; acts like the demonstrator."""
+
+    def __init__(self, env, seed):
+        self.inner = make_policy("expert", env, seed=seed)
+        self.frames = []
+
+    def reset(self, seed=None):
+        """Reset the demonstrator and forget the frames."""
+        self.inner.reset(seed=seed)
+        self.frames = []
+
+    def act(self, obs):
+        """Keep the frame, act like the demonstrator."""
+        self.frames.append(obs["pixels"].copy())
+        return self.inner.act(obs)
+
+
+@pytest.mark.slow
+def test_pixel_modes_show_live_frozen_or_another_seeds_frame():
+    env = gym.make(DEFAULT_ENV_ID, obs_mode="pixels", image_size=32, garment_resolution=7)
+    try:
+        spy = PixelSpy(env, 0)
+        run_episode(env, spy, 0, max_steps=8)
+        live = spy.frames
+        run_episode(env, spy, 0, max_steps=8, pixels="frozen")
+        frozen = spy.frames
+        run_episode(env, spy, 0, max_steps=8, pixels="shuffled")
+        shuffled = spy.frames
+        other, _ = env.reset(seed=shuffled_seed(0))
+    finally:
+        env.close()
+    assert not all(np.array_equal(live[0], f) for f in live)  # the arm moves in view
+    np.testing.assert_array_equal(frozen[0], live[0])
+    assert all(np.array_equal(frozen[0], f) for f in frozen)
+    assert all(np.array_equal(other["pixels"], f) for f in shuffled)
+    assert not np.array_equal(other["pixels"], live[0])
+    with pytest.raises(ValueError, match="pixels must be one of live, frozen, shuffled"):
+        run_episode(env, spy, 0, pixels="blind")
+
+
+def test_frozen_pixels_need_pixel_observations(state_env):
+    with pytest.raises(ValueError, match="pixel observations"):
+        run_episode(state_env, make_policy("expert", state_env, seed=0), 0, pixels="frozen")
+
+
+def _close(a, b, path=""):
+    """Equal, floats to 1e-9 relative (the reference track's last bits changed)."""
+    if isinstance(b, dict):
+        assert set(a) == set(b) | (set(a) - set(b)), path
+        for key in b:
+            if key not in TIMING_KEYS:
+                _close(a[key], b[key], f"{path}.{key}")
+    elif isinstance(b, list):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _close(x, y, f"{path}[{i}]")
+    elif isinstance(b, float):
+        assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12), (path, a, b)
+    else:
+        assert a == b, (path, a, b)
+
+
+@pytest.mark.slow
+def test_evaluate_gives_the_results_recorded_before_the_runner():
+    from dpl_aug_env.evaluation import evaluate
+
+    expert = evaluate("expert", episodes=2, first_seed=0, progress=False).to_json()
+    _close(expert["per_episode"], BASELINE["evaluate_expert"]["per_episode"][:2])
+    sarnn = evaluate("sarnn", episodes=1, first_seed=0, progress=False).to_json()
+    _close(sarnn["per_episode"], BASELINE["evaluate_sarnn"]["per_episode"][:1])
+
+
+@pytest.mark.slow
+def test_table1_gives_the_results_recorded_before_the_runner():
+    from dpl_aug_env.table1 import Condition, run_table1
+
+    result, _ = run_table1(
+        "expert",
+        episodes=2,
+        conditions=[Condition("linear", 2.0), Condition("mpc", 2.0)],
+        progress=False,
+    )
+    result = json_ready(result)
+    for ours, theirs in zip(result["conditions"], BASELINE["table1_expert"]["conditions"],
+                            strict=True):  # fmt: skip
+        _close(ours["per_episode"], theirs["per_episode"][:2], ours["label"])
+
+
+@pytest.mark.slow
+def test_two_workers_give_the_json_of_one():
+    from dpl_aug_env.evaluation import evaluate
+    from dpl_aug_env.table1 import Condition, run_table1
+
+    def table(workers):
+        result, traces = run_table1(
+            "expert",
+            episodes=3,
+            conditions=[Condition("mpc", 2.0)],
+            progress=False,
+            max_steps=12,
+            workers=workers,
+        )
+        for row in result["conditions"]:
+            for episode in row["per_episode"]:
+                for key in TIMING_KEYS:
+                    episode.pop(key)
+            for key in TIMING_KEYS:
+                row.pop(key)
+        return json.dumps(json_ready(result), sort_keys=True), traces
+
+    serial, serial_traces = table(1)
+    parallel, parallel_traces = table(2)
+    assert serial == parallel
+    np.testing.assert_array_equal(
+        serial_traces["mpc 2x"]["log"]["position"], parallel_traces["mpc 2x"]["log"]["position"]
+    )
+    one = evaluate("sarnn", episodes=2, progress=False).to_json()
+    two = evaluate("sarnn", episodes=2, progress=False, workers=2).to_json()
+    assert one == two
+    _close(one["per_episode"], BASELINE["evaluate_sarnn"]["per_episode"])
