@@ -18,6 +18,7 @@ from dpl_aug_env.rollout import (
     PIXEL_MODES,
     PIXEL_POLICIES,
     POLICIES,
+    REPLAY_SEED,
     EnvSpec,
     NamedPolicy,
     check_workers,
@@ -144,6 +145,7 @@ def evaluate(
     workers: int = 1,
     env_id: str = DEFAULT_ENV_ID,
     pixels: str = "live",
+    replay_seed: int = REPLAY_SEED,
 ) -> EvaluationResult:
     """Evaluate a policy over ``episodes`` seeds ``first_seed, first_seed + 1, ...``.
 
@@ -167,6 +169,8 @@ def evaluate(
         Registered env id.
     pixels : str
         What a pixel policy sees (:data:`dpl_aug_env.rollout.PIXEL_MODES`).
+    replay_seed : int
+        Source seed of ``policy="replay"`` (the demonstration replayed on every seed).
 
     Raises
     ------
@@ -179,7 +183,7 @@ def evaluate(
     check_workers(workers)
     if pixels not in PIXEL_MODES:
         raise ValueError(f"pixels must be one of {', '.join(PIXEL_MODES)}, got {pixels!r}")
-    spec = NamedPolicy(policy, resolve_checkpoint(checkpoint)).validate()
+    spec = NamedPolicy(policy, resolve_checkpoint(checkpoint), replay_seed).validate()
     from tqdm import tqdm
 
     kwargs = {"obs_mode": "state", **(env_kwargs or {})}
@@ -213,6 +217,7 @@ def evaluate(
             "pixels": pixels,
             "checkpoint": spec.checkpoint,
             "first_seed": first_seed,
+            **({"replay_seed": replay_seed} if policy == "replay" else {}),
         },
     )
 

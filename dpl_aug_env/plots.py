@@ -129,7 +129,7 @@ def plot_acc_jerk(
     The raw measured traces are drawn thin; over them, bold, their rolling RMS over
     ``window_s`` (what the table's means average), and dashed the MPC's commanded acceleration.
     The y-range is set by the rolling RMS, not by the largest sample. Stretches where the
-    measured linear-interpolation trace's rolling RMS exceeds ``spike_factor`` times its median
+    measured linear-interpolation trace's rolling RMS exceeds ``spike_factor`` times its mean
     are shaded: bursts of the measured motion (the raw samples there run off the range).
 
     Parameters
@@ -149,7 +149,7 @@ def plot_acc_jerk(
     window_s : float
         Window of the rolling RMS [s].
     spike_factor : float
-        Threshold of the shaded bursts, in medians of the rolling RMS.
+        Threshold of the shaded bursts, in means of the rolling RMS.
     """
     plt = _pyplot()
     _, acc_lin, jerk_lin = derivatives(linear["log"]["position"], dt)
@@ -174,7 +174,7 @@ def plot_acc_jerk(
                     label=f"{labels[1]}, commanded (setpoint)")  # fmt: skip
         top = 1.6 * max(np.percentile(rms_lin, 99), np.percentile(rms_mpc, 99))
         ax.set_ylim(-0.6 * top, top)
-        burst = rms_lin > spike_factor * np.median(rms_lin)
+        burst = rms_lin > spike_factor * np.mean(rms_lin)
         for start, stop in _spans(burst):
             ax.axvspan(t_lin[start], t_lin[stop - 1], color="0.85", zorder=0)
         ax.set_ylabel(unit)
@@ -182,7 +182,7 @@ def plot_acc_jerk(
         ax.legend(fontsize=7, loc="upper left", ncol=3)
     ax_j.set_xlabel(
         f"time [s]   (thin: measured samples; bold: RMS over {window_s:g} s; shaded: the "
-        f"{labels[0]} RMS above {spike_factor:g}x its median)",
+        f"{labels[0]} RMS above {spike_factor:g}x its mean)",
         fontsize=8,
     )
     head = f"Acceleration and jerk of {ARM_JOINT_NAMES[joint]} (measured)"

@@ -45,10 +45,14 @@ import numpy as np
 
 from dpl_aug_env._registration import DEFAULT_ENV_ID
 
-POLICIES = ("expert", "expert-clean", "sarnn")
+POLICIES = ("expert", "expert-clean", "sarnn", "replay")
 """Policies :func:`make_policy` builds by name: the scripted demonstrator in its two styles
-(``human``: a varied pace; ``clean``: constant), and SARNN (the packaged checkpoint, or
-``checkpoint=``)."""
+(``human``: a varied pace; ``clean``: constant), SARNN (the packaged checkpoint, or
+``checkpoint=``), and ``replay``: the demonstrator's actions on one source seed
+(:data:`REPLAY_SEED`), replayed open loop on every seed (:class:`ReplayPolicy`), the baseline
+that a task which needs perception must defeat."""
+REPLAY_SEED = 1000
+"""Default source seed of the ``replay`` policy (the first demonstration seed)."""
 PIXEL_POLICIES = frozenset({"sarnn"})
 """Named policies that see the head camera (their env needs ``obs_mode="pixels"``)."""
 PIXEL_MODES = ("live", "frozen", "shuffled")
@@ -60,7 +64,11 @@ SHUFFLE_OFFSET = 1_000_003
 
 # ---------------------------------------------------------------------------------- policies
 def make_policy(
-    name: str, env: gym.Env, seed: int | None = None, checkpoint: str | os.PathLike | None = None
+    name: str,
+    env: gym.Env,
+    seed: int | None = None,
+    checkpoint: str | os.PathLike | None = None,
+    replay_seed: int = REPLAY_SEED,
 ) -> Any:
     """Return the named policy for one episode in ``env``.
 
@@ -69,11 +77,14 @@ def make_policy(
     name : str
         One of :data:`POLICIES`.
     env : gymnasium.Env
-        The env the policy acts in (the scripted demonstrator reads its privileged state).
+        The env the policy acts in (the scripted demonstrator reads its privileged state; the
+        ``replay`` policy records its source episode in it, before the episode's own reset).
     seed : int, optional
         Seed of the demonstrator's randomness (its pace and pauses).
     checkpoint : path, optional
         SARNN weights for ``name="sarnn"`` (default: the packaged checkpoint).
+    replay_seed : int
+        Source seed of the ``replay`` policy.
 
     Raises
     ------
@@ -89,10 +100,83 @@ def make_policy(
         return SARNNPolicy(checkpoint)
     if checkpoint is not None:
         raise ValueError(f"policy {name!r} takes no checkpoint (only 'sarnn' does)")
+    if name == "replay":
+        return ReplayPolicy(recorded_actions(env, replay_seed))
     from dpl_aug_env.envs.expert import ScriptedDemonstrator
 
     style = "human" if name == "expert" else "clean"
     return ScriptedDemonstrator(env, style=style, seed=seed)
+
+
+class ReplayPolicy:
+    """Plays recorded actions open loop, one per step, whatever it observes.
+
+    Parameters
+    ----------
+    actions : numpy.ndarray
+        (T, 9) actions [rad, gripper m]; after the last one it is held.
+    """
+
+    def __init__(self, actions: np.ndarray) -> None:
+        actions = np.asarray(actions, dtype=np.float32)
+        if actions.ndim != 2 or actions.shape[0] < 1:
+            raise ValueError(f"actions must be (T, dim) with T >= 1, got {actions.shape}")
+        self.actions = actions
+        self._step = 0
+
+    def reset(self) -> None:
+        """Start from the first action."""
+        self._step = 0
+
+    @property
+    def done(self) -> bool:
+        """Whether every recorded action was played (the end of its plan)."""
+        return self._step >= self.actions.shape[0]
+
+    def act(self, obs: Any = None) -> np.ndarray:
+        """Return the next recorded action (the observation is not used)."""
+        row = self.actions[min(self._step, self.actions.shape[0] - 1)]
+        self._step += 1
+        return row.copy()
+
+    def reference(self, obs: Any = None, horizon: int = 1, *, advance: bool = False) -> np.ndarray:
+        """Return the next ``horizon`` recorded actions (the last one repeated past the end)."""
+        rows = np.minimum(np.arange(self._step, self._step + horizon), self.actions.shape[0] - 1)
+        if advance:
+            self._step += 1
+        return self.actions[rows].copy()
+
+
+_RECORDINGS: dict[tuple[str, int], np.ndarray] = {}
+
+
+def recorded_actions(env: gym.Env, seed: int = REPLAY_SEED) -> np.ndarray:
+    """Return the scripted demonstrator's actions in an episode of ``seed`` in ``env``.
+
+    Recorded once per process and env recipe (cached), by :func:`run_episode` in ``env`` itself:
+    call it before the episode the replay is for resets ``env``.
+
+    Returns
+    -------
+    numpy.ndarray
+        (T, 9) float32, T the episode's steps.
+    """
+    spec = env.spec
+    key = (repr((spec.id, sorted((k, repr(v)) for k, v in spec.kwargs.items()))) if spec else
+           repr(type(env.unwrapped)), int(seed))  # fmt: skip
+    if key not in _RECORDINGS:
+        from dpl_aug_env.envs.expert import ScriptedDemonstrator
+
+        rows: list[np.ndarray] = []
+
+        class Keep(EpisodeObserver):
+            def on_step(self, env: gym.Env, transition: Transition) -> None:
+                rows.append(transition.action)
+
+        run_episode(env, ScriptedDemonstrator(env, style="human", seed=seed), seed,
+                    observers=[Keep()])  # fmt: skip
+        _RECORDINGS[key] = np.stack(rows)
+    return _RECORDINGS[key].copy()
 
 
 @dataclass(frozen=True)
@@ -105,10 +189,13 @@ class NamedPolicy:
         One of :data:`POLICIES`.
     checkpoint : str, optional
         SARNN weights (default: the packaged checkpoint).
+    replay_seed : int
+        Source seed of the ``replay`` policy.
     """
 
     name: str
     checkpoint: str | None = None
+    replay_seed: int = REPLAY_SEED
 
     def __post_init__(self) -> None:
         if self.name not in POLICIES:
@@ -137,7 +224,9 @@ class NamedPolicy:
 
     def __call__(self, env: gym.Env, seed: int) -> Any:
         """Build the policy for the episode of ``seed`` in ``env``."""
-        return make_policy(self.name, env, seed=seed, checkpoint=self.checkpoint)
+        return make_policy(
+            self.name, env, seed=seed, checkpoint=self.checkpoint, replay_seed=self.replay_seed
+        )
 
 
 def reset_policy(policy: Any, seed: int) -> None:
@@ -565,16 +654,19 @@ __all__ = [
     "PIXEL_MODES",
     "PIXEL_POLICIES",
     "POLICIES",
+    "REPLAY_SEED",
     "EnvSpec",
     "EpisodeObserver",
     "EpisodeOutcome",
     "EpisodeTask",
     "NamedPolicy",
+    "ReplayPolicy",
     "Transition",
     "check_workers",
     "episode_step_limit",
     "make_policy",
     "policy_actor",
+    "recorded_actions",
     "reset_policy",
     "resolve_checkpoint",
     "run_episode",

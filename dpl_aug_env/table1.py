@@ -487,6 +487,18 @@ def run_condition(
     return {"row": row, "trace": trace}
 
 
+LEGACY_ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
+"""The env of a result whose settings name none (written before the settings held the env id)."""
+
+
+def _with_interval(row: dict[str, Any]) -> dict[str, Any]:
+    """Return a reused row with its success interval (computed from its episodes if absent)."""
+    if "success_ci95" in row:
+        return row
+    fields = _success_fields([e["success"] for e in row["per_episode"]])
+    return {**row, "success_ci95": fields["success_ci95"]}
+
+
 def _success_fields(successes: list[bool]) -> dict[str, Any]:
     wins = int(sum(successes))
     return {
@@ -642,8 +654,10 @@ def run_table1(
         settings["max_steps"] = max_steps
     reuse = {}
     if previous is not None:
-        if previous.get("settings") == settings:
-            reuse = {row["label"]: row for row in previous.get("conditions", [])}
+        earlier = dict(previous.get("settings") or {})
+        earlier.setdefault("env_id", LEGACY_ENV_ID)  # results from before --env named none
+        if earlier == settings:
+            reuse = {row["label"]: _with_interval(row) for row in previous.get("conditions", [])}
         else:
             raise ValueError(
                 "the earlier result was made with other settings "

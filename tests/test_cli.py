@@ -91,6 +91,12 @@ def test_video_draws_attention_points_for_sarnn(tmp_path):
     head = frame[: 3 * 64, 320:].reshape(-1, 3).astype(int)
     # The first point's colour is drawn on the head view (video compression blurs it a bit).
     assert (np.abs(head - POINT_COLORS[0].astype(int)).sum(axis=1) < 60).any()
+    # The caption (policy, speed, smoother, time) is written on a black box, top left, and
+    # the legend of the markers below the head view.
+    caption = frame[4:16, 6:200].astype(int)
+    assert (caption.min(axis=2) > 180).sum() > 50 and (caption.max(axis=2) < 40).sum() > 50
+    legend = frame[3 * 64 + 2 : 3 * 64 + 14, 320:].astype(int)
+    assert (legend.min(axis=2) > 150).sum() > 30
     with pytest.raises(ValueError, match="mp4"):
         record_rollout(tmp_path / "a.gif", "expert", fast=True, max_steps=1)
 

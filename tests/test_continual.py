@@ -37,6 +37,7 @@ def tiny(**changes):
     return ContinualConfig(**settings)
 
 
+@pytest.mark.slow
 def test_one_round_runs_end_to_end_and_resumes(demos, tmp_path, capsys):
     work, report = tmp_path / "work", tmp_path / "continual.json"
     code = main(

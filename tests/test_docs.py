@@ -73,9 +73,12 @@ def test_the_readme_snippets_run_as_written(tmp_path):
     blocks = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), re.S)
     assert len(blocks) >= 6
     script = "\n".join(f"# block {i}\n{block}" for i, block in enumerate(blocks))
+    # The last block (SARNN at 2x through the MPC) says what it ends with in a comment.
+    script += '\nprint("last:", info["is_success"], round(float(info["task_time"]), 1))\n'
     done = subprocess.run(
         [sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True,
         timeout=600, check=False,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-3000:]
     assert "True 183 183" in done.stdout  # the runner snippet's printed line, as the README says
+    assert "last: True 8.2" in done.stdout  # the SARNN snippet's comment: True, 8.2 s

@@ -29,6 +29,7 @@ def test_make_without_prior_import():
     assert "agent_pos" in out.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("obs_mode", ["pixels", "state"])
 def test_gymnasium_check_env(obs_mode):
     from gymnasium.utils.env_checker import check_env

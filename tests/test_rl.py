@@ -163,6 +163,7 @@ def _subproc_rollout(seed: int) -> list[np.ndarray]:
     return out
 
 
+@pytest.mark.slow
 def test_subproc_vec_env_seeding_is_reproducible():
     first, second = _subproc_rollout(5), _subproc_rollout(5)
     for a, b in zip(first, second, strict=True):
@@ -187,6 +188,7 @@ def test_async_vector_env_seeding_is_reproducible():
     assert not np.allclose(first[0][0], first[0][1])
 
 
+@pytest.mark.slow
 def test_train_checkpoints_resumes_and_logs_curves(tmp_path):
     from dpl_aug_env.rl.train import learning_curve, load_agent, plot_learning_curves, train
 

@@ -243,3 +243,30 @@ def test_two_workers_give_the_json_of_one():
     two = evaluate("sarnn", episodes=2, progress=False, workers=2).to_json()
     assert one == two
     _close(one["per_episode"], BASELINE["evaluate_sarnn"]["per_episode"])
+
+
+def test_replay_policy_plays_its_actions_open_loop():
+    from dpl_aug_env.rollout import ReplayPolicy
+
+    actions = np.arange(27, dtype=np.float32).reshape(3, 9)
+    policy = ReplayPolicy(actions)
+    policy.reset()
+    assert not policy.done
+    np.testing.assert_array_equal(policy.reference(None, 4), actions[[0, 1, 2, 2]])
+    assert [policy.act({"pixels": None})[0] for _ in range(4)] == [0, 9, 18, 18]  # then held
+    assert policy.done
+    policy.reset()
+    policy.reference(None, 2, advance=True)
+    np.testing.assert_array_equal(policy.act(), actions[1])
+    with pytest.raises(ValueError, match="actions must be"):
+        ReplayPolicy(np.zeros(9))
+
+
+@pytest.mark.slow
+def test_replaying_a_seeds_demonstration_on_that_seed_is_the_demonstration():
+    from dpl_aug_env.evaluation import evaluate
+
+    expert = evaluate("expert", episodes=1, first_seed=7, progress=False).to_json()
+    replay = evaluate("replay", episodes=1, first_seed=7, progress=False, replay_seed=7).to_json()
+    assert replay["per_episode"] == expert["per_episode"]
+    assert replay["replay_seed"] == 7

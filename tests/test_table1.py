@@ -220,6 +220,7 @@ class WithoutPlanEnd:
         return self._policy.reference(obs, horizon, advance=advance)
 
 
+@pytest.mark.slow
 def test_a_policy_without_plan_end_is_measured_until_success():
     import gymnasium as gym
 

@@ -240,6 +240,7 @@ def test_step_before_reset_raises():
     env.close()
 
 
+@pytest.mark.slow
 def test_registered_smooth_env_passes_gymnasium_checks():
     from gymnasium.utils.env_checker import check_env
 

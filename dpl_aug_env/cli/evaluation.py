@@ -37,6 +37,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         workers=args.workers,
         env_id=args.env,
         pixels=args.pixels,
+        replay_seed=args.replay_seed,
     )
     print(result.summary())
     write_json(args.json, result.to_json())
@@ -156,7 +157,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def register(sub: Any) -> None:
     """Add ``evaluate``, ``table1``, ``video``, ``attention`` and ``demo`` to ``sub``."""
-    from dpl_aug_env.rollout import PIXEL_MODES
+    from dpl_aug_env.rollout import PIXEL_MODES, REPLAY_SEED
     from dpl_aug_env.table1 import CONDITION_NAMES
 
     p = sub.add_parser(
@@ -178,6 +179,12 @@ def register(sub: Any) -> None:
         default="live",
         help="what a pixel policy sees: the live camera, the reset frame throughout "
         "(frozen), or another seed's reset frame throughout (shuffled)",
+    )
+    p.add_argument(
+        "--replay-seed",
+        type=int,
+        default=REPLAY_SEED,
+        help="--policy replay: the seed whose demonstration is replayed open loop on every seed",
     )
     add_workers(p)
     add_env(p)

@@ -37,6 +37,8 @@ from dpl_aug_env.robot import (
 )
 
 OBS_MODES = ("pixels", "privileged", "state")
+"""``pixels``: head-camera image + ``agent_pos``; ``privileged``: those plus the garment and
+gripper state; ``state``: ``agent_pos`` and the privileged state, no image (fast, for RL)."""
 
 FORK_AFTER_RENDERING = (
     "this process was forked from one that had already rendered with MuJoCo (EGL): a "
@@ -47,8 +49,6 @@ FORK_AFTER_RENDERING = (
 )
 _RENDERED_IN: int | None = None
 """Process id of the process that created this module's first renderer (None: none yet)."""
-"""``pixels``: head-camera image + ``agent_pos``; ``privileged``: those plus the garment and
-gripper state; ``state``: ``agent_pos`` and the privileged state, no image (fast, for RL)."""
 
 HOME_POSTURE = np.array([-0.4, 0.25, 0.0, 1.7, 0.0, -1.3, 0.0, 0.0])
 """Arm posture at the start and end of an episode [rad]: hand down, clear of the machine."""

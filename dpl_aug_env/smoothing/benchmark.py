@@ -238,6 +238,7 @@ class CasadiOsqpBaseline:
         self._u_plan[:] = 0.0
         self._th_plan = self._v_plan = None
         self.failures = 0
+        self.failure_reasons: dict[str, int] = {}
 
     def solve(
         self,
@@ -260,13 +261,18 @@ class CasadiOsqpBaseline:
             th_plan, v_plan = self._th_plan, self._v_plan
             opti.set_initial(self.th, np.concatenate([th_plan[:, 1:], th_plan[:, -1:]], 1))
             opti.set_initial(self.vel, np.concatenate([v_plan[:, 1:], v_plan[:, -1:]], 1))
+        reason = ""
         try:
             sol = opti.solve_limited()
-            value, ok = sol.value, bool(sol.stats().get("success", False))
-        except RuntimeError:  # a failed solve must not stop the loop: last iterate, counted
+            stats = sol.stats()
+            value, ok = sol.value, bool(stats.get("success", False))
+            reason = str(stats.get("return_status", "unsuccessful"))
+        except RuntimeError as exc:  # a failed solve must not stop the loop: last iterate
             value, ok = opti.debug.value, False
+            reason = str(opti.stats().get("return_status", "")) or str(exc).splitlines()[0][:80]
         if not ok:
             self.failures += 1
+            self.failure_reasons[reason] = self.failure_reasons.get(reason, 0) + 1
         u = np.asarray(value(self.u)).reshape(self._u_plan.shape)
         self._u_plan = u
         self._th_plan = np.asarray(value(self.th)).reshape(u.shape[0], -1)
@@ -455,11 +461,13 @@ def _run_mpc_benchmark(
     matmul_floor = (time.perf_counter() - t0) / reps
 
     backends = []
+    qp_ticks: dict[str, np.ndarray] = {}
     for name in names:
         _log(progress, f"backend {name}")
         s = smoother(name)
         _run(s, waypoints[:20], period, preview)
         times, sp, qp = _run(s, waypoints, period, preview)
+        qp_ticks[name] = qp
         dev = _deviation(sp, ref_sp)
         summary = s.stats_summary()
         backends.append(
@@ -481,7 +489,7 @@ def _run_mpc_benchmark(
     default = next(b for b in backends if b["solver"] == default_solver)
 
     base: dict[str, Any] = {"stack": "CasADi Opti('conic') + OSQP (CasADi defaults)"}
-    speedup = None
+    speedup = speedup_qp = None
     if baseline:
         try:
             cas = CasadiOsqpBaseline(
@@ -495,17 +503,23 @@ def _run_mpc_benchmark(
             _run_baseline(cas, ref_track, waypoints[:20], period, preview)
             b_times, b_sp = _run_baseline(cas, ref_track, waypoints, period, preview)
             dev = _deviation(b_sp, ref_sp)
+            qp = qp_ticks[default_solver]
             base.update(
                 {
                     "median_s": float(np.median(b_times)),
                     "p99_s": float(np.percentile(b_times, 99)),
                     "max_s": float(b_times.max()),
+                    "median_on_qp_ticks_s": float(np.median(b_times[qp])) if qp.any() else None,
                     "failures": cas.failures,
+                    "solves": int(b_times.size),
+                    "failure_reasons": dict(cas.failure_reasons),
                     "agrees": _agrees(dev),
                     "max_deviation": dev,
                 }
             )
             speedup = base["median_s"] / default["median_s"]
+            if qp.any():
+                speedup_qp = base["median_on_qp_ticks_s"] / default["median_qp_tick_s"]
 
     floor = {
         "median_s": float(np.median(floor_times)),
@@ -542,6 +556,7 @@ def _run_mpc_benchmark(
         "machine": _machine(),
         "default_solver": default_solver,
         "speedup_vs_baseline": speedup,
+        "speedup_vs_baseline_on_qp_ticks": speedup_qp,
         "qp_fraction": default["qp_fraction"],
         "unconstrained_ratio_to_floor": ratio,
         "backends": backends,
@@ -594,6 +609,13 @@ def format_mpc_benchmark(result: dict[str, Any]) -> str:
         )
     else:
         lines.append(f"| baseline | skipped: {base.get('skipped', '')} | | | | | |")
+    failures = None
+    if base.get("failures"):
+        reasons = ", ".join(f"{k or 'unknown'}: {v}" for k, v in base["failure_reasons"].items())
+        failures = (
+            f"The baseline failed {base['failures']} of {base['solves']} solves ({reasons}); "
+            "its setpoint on such a tick is the solver's last iterate."
+        )
     fl = result["floor"]
     lines.append(
         f"| floor: unconstrained optimum (no bounds) | {us(fl['median_s'])} | {us(fl['p99_s'])} "
@@ -601,12 +623,18 @@ def format_mpc_benchmark(result: dict[str, Any]) -> str:
     )
     lines.append("")
     speedup = result["speedup_vs_baseline"]
+    speedup_qp = result.get("speedup_vs_baseline_on_qp_ticks")
     ratio = result["unconstrained_ratio_to_floor"]
     lines.append(
         f"Default backend: {result['default_solver']}; speed-up over the baseline (median): "
         + ("-" if speedup is None else f"{speedup:.1f}x")
+        + " over all ticks, "
+        + ("-" if speedup_qp is None else f"{speedup_qp:.1f}x")
+        + " on the ticks that send a QP"
         + "; default on ticks without a QP vs floor: "
         + ("-" if ratio is None else f"{ratio:.2f}x")
         + f"; bare gain product: {us(fl['matmul_only_s'])} µs."
     )
+    if failures is not None:
+        lines.append(failures)
     return "\n".join(lines)
