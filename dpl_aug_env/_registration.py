@@ -4,6 +4,7 @@ from __future__ import annotations
 
 ENV_IDS = (
     "dpl_aug_env/GarmentPickPlace-v0",
+    "dpl_aug_env/GarmentPickPlace-v1",
     "dpl_aug_env/GarmentPickPlaceSmooth-v0",
     "dpl_aug_env/GarmentReachGrasp-v0",
 )
@@ -25,6 +26,14 @@ def register_envs() -> None:
         gym.register(
             id="dpl_aug_env/GarmentPickPlace-v0",
             entry_point="dpl_aug_env.envs.garment_pick_place:GarmentPickPlaceEnv",
+            max_episode_steps=400,
+        )
+    if "dpl_aug_env/GarmentPickPlace-v1" not in registry:
+        # v0 with the garment's place, look and build, the basket, the drum and the light drawn
+        # per reset: a task that needs the camera.
+        gym.register(
+            id="dpl_aug_env/GarmentPickPlace-v1",
+            entry_point="dpl_aug_env.envs.garment_pick_place_v1:GarmentPickPlaceV1Env",
             max_episode_steps=400,
         )
     if "dpl_aug_env/GarmentPickPlaceSmooth-v0" not in registry:

@@ -32,15 +32,19 @@ from dpl_aug_env.stats import format_rate, wilson_interval
 
 @dataclass
 class EpisodeResult:
-    """One episode: seed, success, task time [s] and step count.
+    """One episode: seed, success, task time [s], step count and arm-washer contacts.
 
     The task time is simulated: the time of success, or the episode's length without one.
+    ``arm_washer_contact_ticks`` counts the control ticks (5 ms) that ended with the arm or the
+    hand touching the washing machine (``info["arm_washer_contacts"]``; None for an env
+    without that count).
     """
 
     seed: int
     success: bool
     task_time_s: float
     steps: int
+    arm_washer_contact_ticks: int | None = None
 
 
 @dataclass
@@ -76,12 +80,15 @@ class EvaluationResult:
     def to_json(self) -> dict[str, Any]:
         """Return the JSON object: ``success_rate``, ``success_ci95``, ``mean_task_time_s``, ..."""
         mean = None if np.isnan(self.mean_task_time_s) else self.mean_task_time_s
+        contacts = [r.arm_washer_contact_ticks for r in self.episode_results]
+        clean = None if None in contacts else sum(c == 0 for c in contacts)
         return {
             "policy": self.policy,
             "success_rate": self.success_rate,
             "success_ci95": list(self.success_ci95),
             "mean_task_time_s": mean,
             "episodes": self.episodes,
+            "episodes_without_arm_washer_contact": clean,
             **self.settings,
             "per_episode": [asdict(r) for r in self.episode_results],
         }
@@ -126,11 +133,13 @@ class EvaluationTask:
         """Run the episode of ``seed``."""
         agent = self.policy(env, seed)
         outcome = run_episode(env, agent, seed, pixels=self.pixels)
+        contacts = outcome.final_info.get("arm_washer_contacts")
         return EpisodeResult(
             seed=seed,
             success=bool(outcome.final_info["is_success"]),
             task_time_s=outcome.final_time_s,
             steps=outcome.steps,
+            arm_washer_contact_ticks=None if contacts is None else int(contacts),
         )
 
 

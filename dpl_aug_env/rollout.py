@@ -391,7 +391,7 @@ def episode_step_limit(env: gym.Env, max_steps: int | None = None) -> int:
     """Return the step limit of an episode in ``env``.
 
     ``max_steps`` if given; else the limit of a :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`
-    (its own steps) or the env's registered ``max_episode_steps``.
+    (its own steps), of a ``TimeLimit`` wrapper, or the env's registered ``max_episode_steps``.
 
     Raises
     ------
@@ -403,6 +403,11 @@ def episode_step_limit(env: gym.Env, max_steps: int | None = None) -> int:
             raise ValueError(f"max_steps must be an int >= 1, got {max_steps!r}")
         return max_steps
     limit = getattr(env, "max_episode_steps", None)
+    inner = env
+    while limit is None and isinstance(inner, gym.Wrapper):
+        if isinstance(inner, gym.wrappers.TimeLimit):
+            limit = inner._max_episode_steps
+        inner = inner.env
     if limit is None and env.spec is not None:
         limit = env.spec.max_episode_steps
     if not limit:

@@ -332,3 +332,29 @@ def test_a_vector_env_forked_after_rendering_fails_clearly_and_spawn_works():
     finally:
         spawned.close()
     np.testing.assert_array_equal(obs["pixels"][0], first["pixels"])
+
+
+@pytest.mark.slow
+def test_arm_washer_contacts_are_counted_per_tick_and_cleared_by_reset(state_env):
+    from dpl_aug_env.rollout import make_policy, run_episode
+
+    seen = []
+
+    class Count:
+        def on_reset(self, env, obs, info):
+            seen.append(info["arm_washer_contacts"])
+
+        def on_step(self, env, transition):
+            seen.append(transition.info["arm_washer_contacts"])
+
+    policy = make_policy("expert", state_env, seed=0)
+    run_episode(state_env, policy, 0, max_steps=145, observers=[Count()])
+    counts = np.array(seen)
+    assert counts[0] == 0 and np.all(np.diff(counts) >= 0)
+    assert counts[110] == 0, "no contact while the hand reaches in and grasps"
+    # The demonstrator's palm and wrist brush the door ring while pulling the garment out
+    # (steps 116-139 on seed 0): some but not all of those steps' 10 ticks touch.
+    assert 0 < counts[140] - counts[110] < 30 * 10
+    assert state_env.unwrapped.arm_washer_contact_ticks == counts[-1]
+    _, info = state_env.reset(seed=0)
+    assert info["arm_washer_contacts"] == 0

@@ -165,7 +165,8 @@ def register(sub: Any) -> None:
         formatter_class=HelpFormatter,
         help="success rate (with its Wilson interval) and task time of a policy",
         description="Run a policy for N episodes (seeds SEED, SEED+1, ...). --json writes "
-        "{policy, success_rate, success_ci95, mean_task_time_s, episodes, env_id, pixels, "
+        "{policy, success_rate, success_ci95, mean_task_time_s, episodes, "
+        "episodes_without_arm_washer_contact, env_id, pixels, "
         "checkpoint, first_seed, per_episode}.",
     )
     add_policy(p)

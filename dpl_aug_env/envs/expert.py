@@ -154,7 +154,7 @@ class ScriptedDemonstrator:
         door_out_rot = _pitch(-1.0)
         door_rot = _pitch(-0.8)
         clear_of_door = (0.26, scene.DRUM_AXIS_Y - 0.08, 0.86)
-        bx, by, _ = scene.BASKET_CENTRE
+        bx, by, _ = getattr(self.env.unwrapped, "basket_centre", scene.BASKET_CENTRE)
         above_basket = (bx + jitter_xy[0], by - 0.03 + jitter_xy[1], 0.86)
         over_basket = (above_basket[0], above_basket[1], 0.52)
         return [

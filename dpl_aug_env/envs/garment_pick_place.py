@@ -229,7 +229,9 @@ class GarmentPickPlaceEnv(gym.Env):
 
     ``info`` holds each reward term (``reward_reach``, ``reward_grasp``, ``reward_lift``,
     ``reward_place``, ``reward_success``), ``is_success``, ``is_grasped``, ``task_time`` [s]
-    (simulated time since reset) and ``garment_out_of_drum`` (fraction of vertices).
+    (simulated time since reset), ``garment_out_of_drum`` (fraction of vertices) and
+    ``arm_washer_contacts`` (control ticks since reset that ended with the arm or the hand
+    touching the washing machine).
     The episode terminates on success; the registered ``max_episode_steps`` truncates it.
     """
 
@@ -350,6 +352,36 @@ class GarmentPickPlaceEnv(gym.Env):
         self._garment_rest = m.body_pos[self._garment_bodies].copy()
         self._garment_qpos_index = (self._garment_qpos[:, None] + np.arange(3)).reshape(-1)
         self._garment_dof_index = (self._garment_dof[:, None] + np.arange(3)).reshape(-1)
+        arm = self._subtree_geoms("r_shoulder_pitch_link")
+        washer = self._subtree_geoms("washing_machine")
+        # One extra row and column, False: a flex contact names geom -1.
+        pairs = np.zeros((m.ngeom + 1, m.ngeom + 1), dtype=bool)
+        pairs[np.ix_(arm, washer)] = True
+        pairs[np.ix_(washer, arm)] = True
+        self._arm_washer_pairs = pairs
+        self._arm_washer_ticks = 0
+        self._basket_centre = np.asarray(scene.BASKET_CENTRE, dtype=np.float64)
+
+    def _subtree_geoms(self, body_name: str) -> np.ndarray:
+        """Geom ids of a body and its descendants (empty if the model has no such body)."""
+        m = self.model
+        root = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body_name)
+        if root < 0:
+            return np.zeros(0, dtype=int)
+        inside = np.zeros(m.nbody, dtype=bool)
+        for body in range(m.nbody):  # parents come before their children
+            inside[body] = body == root or (body > 0 and inside[m.body_parentid[body]])
+        return np.flatnonzero(inside[m.geom_bodyid])
+
+    @property
+    def basket_centre(self) -> np.ndarray:
+        """Centre of the basket's inner floor (3,) [m] (a copy; v1 moves it per reset)."""
+        return self._basket_centre.copy()
+
+    @property
+    def arm_washer_contact_ticks(self) -> int:
+        """Control ticks since reset that ended with the arm or hand touching the washer."""
+        return self._arm_washer_ticks
 
     # ------------------------------------------------------------------ Gymnasium API
     def reset(
@@ -362,10 +394,12 @@ class GarmentPickPlaceEnv(gym.Env):
         """
         super().reset(seed=seed)
         m, d = self.model, self.data
+        self._vary_task()
         mujoco.mj_resetData(m, d)
         d.qpos[self._arm_qpos] = HOME_POSTURE
         d.qpos[self._finger_qpos] = GRIPPER_OPENING_RANGE[1] / 2
         self._place_garment()
+        self._arm_washer_ticks = 0
         self._setpoint_position = HOME_POSTURE.copy()
         self._setpoint_velocity[:] = 0.0
         self._gripper_target = GRIPPER_OPENING_RANGE[1]
@@ -502,6 +536,9 @@ class GarmentPickPlaceEnv(gym.Env):
             )
         self._apply_setpoint()
         mujoco.mj_step(self.model, self.data, self.config.substeps)
+        ncon = self.data.ncon
+        if ncon and self._arm_washer_pairs[tuple(self.data.contact.geom[:ncon].T)].any():
+            self._arm_washer_ticks += 1
 
     @staticmethod
     def _check_setpoint(value: np.ndarray, name: str) -> None:
@@ -575,6 +612,9 @@ class GarmentPickPlaceEnv(gym.Env):
         ctrl[self._vel_actuators] = self._setpoint_velocity
         ctrl[self._gripper_actuator] = 0.5 * self._gripper_target
 
+    def _vary_task(self) -> None:
+        """Change the task per reset before the scene is reset (a hook: v0 changes nothing)."""
+
     def _place_garment(self) -> None:
         """Put the flat garment at a random offset, yaw and fold above the drum floor."""
         rng = self.np_random
@@ -632,7 +672,7 @@ class GarmentPickPlaceEnv(gym.Env):
         grasped = left and right
         out_of_drum = float(np.mean(vertices[:, 0] < scene.DRUM_X_RANGE[0] - 0.02))
         centroid = vertices.mean(axis=0)
-        basket = np.asarray(scene.BASKET_CENTRE)
+        basket = self._basket_centre
         half = np.asarray(scene.BASKET_INNER_HALF_SIZE)
         relative = vertices - basket
         inside = (
@@ -665,6 +705,7 @@ class GarmentPickPlaceEnv(gym.Env):
     def _info(self, terms: dict[str, Any]) -> dict[str, Any]:
         info = dict(terms)
         info["task_time"] = self.sim_time
+        info["arm_washer_contacts"] = self._arm_washer_ticks
         return info
 
     def _observation(self) -> dict[str, np.ndarray]:

@@ -1,0 +1,324 @@
+"""``GarmentPickPlace-v1``: the garment task with what a camera must see varying per reset.
+
+v0 varies the garment's pose by a few centimetres, so one memorised trajectory solves it (an
+open-loop replay of one demonstration succeeds as often as the learned policy). v1 draws, per
+reset and from the seed, the garment's place on the drum floor, its yaw, fold and crumple, its
+colour, size, mass and stiffness, the basket's position, the drum's rotation and the lighting
+(:class:`TaskVariation`); the drawn values are in the reset ``info["task"]``. Everything else
+(the robot, the time bases, the reward, success) is v0's. v0 stays registered unchanged so
+that its published figures stay reproducible.
+
+The variation changes the compiled model in place (vertex rest positions and masses, the edge
+constraints' rest lengths through ``mj_setConst``, colours, geom and body positions, lights):
+no recompilation, and the garment keeps its vertex count, so the spaces do not change.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from dpl_aug_env.envs import scene
+from dpl_aug_env.envs.garment_pick_place import GarmentPickPlaceEnv
+
+GARMENT_COLOURS = (
+    (0.85, 0.30, 0.35),  # red (v0's)
+    (0.25, 0.45, 0.85),  # blue
+    (0.30, 0.68, 0.35),  # green
+    (0.92, 0.78, 0.25),  # yellow
+    (0.93, 0.93, 0.88),  # off-white
+    (0.28, 0.28, 0.32),  # charcoal
+    (0.58, 0.36, 0.75),  # purple
+)
+"""RGB of the garments v1 draws from."""
+
+
+@dataclass(frozen=True)
+class HeadCamera:
+    """Where v1's head camera sits and looks (the policy's 64 x 64 input is unchanged).
+
+    v0's camera, 10 cm in front of the head, sees the drum's opening at a grazing angle past the
+    door ring: the garment deep in the drum is hidden. v1 raises it above the right shoulder,
+    from where the drum's floor, the gripper and the basket are in view together.
+
+    Attributes
+    ----------
+    position : tuple of float
+        In the head's frame [m] (the head does not move: its frame is the world's, shifted).
+    look_at : tuple of float
+        World point on the optical axis [m], between the drum's floor and the basket.
+    fovy : float
+        Vertical field of view [deg].
+    """
+
+    position: tuple[float, float, float] = (-0.11, -0.30, 0.18)
+    look_at: tuple[float, float, float] = (0.36, -0.36, 0.52)
+    fovy: float = 62.0
+
+
+def look_at_quaternion(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Return the camera quaternion (w, x, y, z) that looks from ``eye`` to ``target``, +Z up.
+
+    A MuJoCo camera looks along its frame's -Z with +Y up.
+    """
+    forward = np.asarray(target, dtype=float) - np.asarray(eye, dtype=float)
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.column_stack([right, up, -forward]).flatten())
+    return quat
+
+
+def _check_range(name: str, value: tuple[float, float], low: float = -math.inf) -> None:
+    if (
+        len(value) != 2
+        or not all(isinstance(v, int | float) and math.isfinite(v) for v in value)
+        or value[0] > value[1]
+        or value[0] < low
+    ):
+        raise ValueError(
+            f"{name} must be a (low, high) pair of finite numbers >= {low}, got {value}"
+        )
+
+
+@dataclass(frozen=True)
+class TaskVariation:
+    """What ``GarmentPickPlace-v1`` draws per reset (uniform in each range).
+
+    Attributes
+    ----------
+    garment_offset_x : tuple of float
+        Offset of the garment's drop point along the drum axis from v0's [m] (negative: towards
+        the door).
+    garment_offset_y : tuple of float
+        Sideways offset of the drop point [m]; on the curved floor the cloth slides part of it
+        back.
+    fold_probability : float
+        Probability that the garment is dropped folded over once.
+    crumple : tuple of float
+        Amplitude of the random waves laid over the garment before it drops [m].
+    garment_size : tuple of float
+        Side of the square garment [m] (v0: 0.22).
+    garment_mass : tuple of float
+        Total mass of the garment [kg] (v0: 0.12).
+    garment_stiffness : tuple of float
+        Time constant of the edge-length constraints [s] (MuJoCo ``solref``; larger is softer,
+        more stretchable; v0: 0.02).
+    colours : tuple of RGB
+        Garment colours, one drawn per reset.
+    basket_offset_x, basket_offset_y : tuple of float
+        Offset of the basket from v0's place [m] (x: towards the washer's front; y: towards the
+        washer's side). The span is what the arm reaches over: measured with the
+        demonstrator's inverse kinematics, the hand misses a pose above the basket by more than
+        2 cm once the basket is more than 4 cm nearer the robot or moved away from the washer
+        (negative y); positive x would put it against the machine.
+    drum_angle : tuple of float
+        Rotation of the drum about its axis [rad]; its 16 panels repeat every 2π/16.
+    light_scale : tuple of float
+        Factor on the diffuse and ambient light.
+    """
+
+    garment_offset_x: tuple[float, float] = (-0.06, 0.06)
+    garment_offset_y: tuple[float, float] = (-0.06, 0.06)
+    fold_probability: float = 0.5
+    crumple: tuple[float, float] = (0.0, 0.03)
+    garment_size: tuple[float, float] = (0.18, 0.26)
+    garment_mass: tuple[float, float] = (0.06, 0.14)
+    garment_stiffness: tuple[float, float] = (0.01, 0.03)
+    colours: tuple[tuple[float, float, float], ...] = field(default=GARMENT_COLOURS)
+    basket_offset_x: tuple[float, float] = (-0.04, 0.0)
+    basket_offset_y: tuple[float, float] = (0.0, 0.10)
+    drum_angle: tuple[float, float] = (0.0, 2 * math.pi / 16)
+    light_scale: tuple[float, float] = (0.75, 1.25)
+
+    def __post_init__(self) -> None:
+        for name in ("garment_offset_x", "garment_offset_y", "basket_offset_x", "basket_offset_y",
+                     "drum_angle"):  # fmt: skip
+            _check_range(name, getattr(self, name))
+        for name in ("crumple", "garment_stiffness", "light_scale"):
+            _check_range(name, getattr(self, name), 0.0)
+        _check_range("garment_size", self.garment_size, 0.1)
+        _check_range("garment_mass", self.garment_mass, 1e-3)
+        if not 0 <= self.fold_probability <= 1:
+            raise ValueError(f"fold_probability must be in [0, 1], got {self.fold_probability}")
+        if not self.colours or any(
+            len(c) != 3 or not all(0 <= v <= 1 for v in c) for c in self.colours
+        ):
+            raise ValueError(f"colours must be RGB triples in [0, 1], got {self.colours}")
+
+
+class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
+    """v0's task with the garment, the basket, the drum and the light varied per reset.
+
+    Parameters
+    ----------
+    variation : TaskVariation, optional
+        What is drawn per reset (default: :class:`TaskVariation`).
+    camera : HeadCamera, optional
+        The head camera's place and aim (default: :class:`HeadCamera`).
+    **kwargs
+        As :class:`~dpl_aug_env.envs.GarmentPickPlaceEnv`.
+    """
+
+    def __init__(
+        self,
+        variation: TaskVariation | None = None,
+        camera: HeadCamera | None = None,
+        **kwargs: Any,
+    ) -> None:
+        variation = variation or TaskVariation()
+        if not isinstance(variation, TaskVariation):
+            raise ValueError(f"variation must be a TaskVariation, got {type(variation).__name__}")
+        camera = camera or HeadCamera()
+        if not isinstance(camera, HeadCamera):
+            raise ValueError(f"camera must be a HeadCamera, got {type(camera).__name__}")
+        self.variation = variation
+        self.camera = camera
+        super().__init__(**kwargs)
+        m = self.model
+        cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "head_camera")
+        body = m.cam_bodyid[cam]
+        mujoco.mj_kinematics(m, self.data)  # the head's pose (it has no joint)
+        head_pos, head_quat = self.data.xpos[body].copy(), self.data.xquat[body].copy()
+        head_mat = self.data.xmat[body].reshape(3, 3)
+        world = look_at_quaternion(head_pos + head_mat @ np.asarray(camera.position),
+                                   camera.look_at)  # fmt: skip
+        inverse = np.zeros(4)
+        mujoco.mju_negQuat(inverse, head_quat)
+        mujoco.mju_mulQuat(m.cam_quat[cam], inverse, world)
+        m.cam_pos[cam] = camera.position
+        m.cam_fovy[cam] = camera.fovy
+        self._compiled_rest = m.body_pos[self._garment_bodies].copy()
+        self._compiled_size = self.config.garment.size
+        self._flex_edge_eq = np.flatnonzero(m.eq_type == mujoco.mjtEq.mjEQ_FLEX)
+        self._basket_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "basket")
+        self._basket_pos0 = m.body_pos[self._basket_body].copy()
+        self._drum_geoms = np.array(
+            [i for i in range(m.ngeom) if (m.geom(i).name or "").startswith("drum_panel")]
+        )
+        self._drum_pos0 = m.geom_pos[self._drum_geoms].copy()
+        self._drum_quat0 = m.geom_quat[self._drum_geoms].copy()
+        self._light_diffuse0 = m.light_diffuse.copy()
+        self._light_ambient0 = m.light_ambient.copy()
+        self._headlight0 = (m.vis.headlight.diffuse.copy(), m.vis.headlight.ambient.copy())
+        self._task: dict[str, Any] = {}
+        self._crumple = 0.0
+
+    def _vary_task(self) -> None:
+        rng = self.np_random
+        v = self.variation
+        m = self.model
+
+        def draw(bounds: tuple[float, float]) -> float:
+            return float(rng.uniform(bounds[0], bounds[1]))
+
+        size = draw(v.garment_size)
+        mass = draw(v.garment_mass)
+        stiffness = draw(v.garment_stiffness)
+        colour = v.colours[int(rng.integers(len(v.colours)))]
+        basket = (draw(v.basket_offset_x), draw(v.basket_offset_y))
+        angle = draw(v.drum_angle)
+        light = draw(v.light_scale)
+        self._crumple = draw(v.crumple)
+        # The garment: rest positions scaled about their centre, then the constraints' rest
+        # lengths follow (mj_setConst reads them from the rest configuration).
+        rest = self._compiled_rest
+        centre = rest.mean(axis=0)
+        scaled = centre + (size / self._compiled_size) * (rest - centre)
+        m.body_pos[self._garment_bodies] = scaled
+        m.body_mass[self._garment_bodies] = mass / len(self._garment_bodies)
+        m.eq_solref[self._flex_edge_eq, 0] = stiffness
+        m.flex_rgba[self._garment_flex, :3] = colour
+        m.body_pos[self._basket_body] = self._basket_pos0 + np.array([basket[0], basket[1], 0.0])
+        self._basket_centre = np.asarray(scene.BASKET_CENTRE) + np.array([*basket, 0.0])
+        self._rotate_drum(angle)
+        m.light_diffuse[:] = np.clip(self._light_diffuse0 * light, 0, 1)
+        m.light_ambient[:] = np.clip(self._light_ambient0 * light, 0, 1)
+        m.vis.headlight.diffuse[:] = np.clip(self._headlight0[0] * light, 0, 1)
+        m.vis.headlight.ambient[:] = np.clip(self._headlight0[1] * light, 0, 1)
+        mujoco.mj_setConst(m, self.data)
+        self._garment_rest = scaled.copy()
+        self._task = {
+            "garment_size_m": size,
+            "garment_mass_kg": mass,
+            "garment_stiffness_s": stiffness,
+            "garment_colour": list(colour),
+            "garment_crumple_m": self._crumple,
+            "basket_offset_m": list(basket),
+            "drum_angle_rad": angle,
+            "light_scale": light,
+        }
+
+    def _rotate_drum(self, angle: float) -> None:
+        """Turn the drum's panels by ``angle`` [rad] about the drum's axis (x)."""
+        c, s = math.cos(angle), math.sin(angle)
+        rotation = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+        axis = np.array([0.0, scene.DRUM_AXIS_Y, scene.DRUM_AXIS_Z])
+        m = self.model
+        m.geom_pos[self._drum_geoms] = axis + (self._drum_pos0 - axis) @ rotation.T
+        turn = np.array([math.cos(angle / 2), math.sin(angle / 2), 0.0, 0.0])
+        for row, geom in enumerate(self._drum_geoms):
+            mujoco.mju_mulQuat(m.geom_quat[geom], turn, self._drum_quat0[row])
+
+    def _place_garment(self) -> None:
+        """Drop the garment at a drawn place, yaw, fold and crumple above the drum floor."""
+        rng = self.np_random
+        v = self.variation
+        rest = self._garment_rest
+        centre = rest.mean(axis=0)
+        local = rest - centre
+        size = self._task["garment_size_m"]
+        folded = bool(rng.random() < v.fold_probability)
+        if folded:
+            fold_line = rng.uniform(-0.3, 0.3) * size
+            over = local[:, 0] > fold_line if fold_line > 0 else local[:, 0] < fold_line
+            local[over, 0] = 2 * fold_line - local[over, 0]
+            local[over, 2] += 2.5 * self.config.garment.radius
+        yaw = float(rng.uniform(-np.pi, np.pi))
+        c, s = np.cos(yaw), np.sin(yaw)
+        rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        offset = np.array(
+            [float(rng.uniform(*v.garment_offset_x)), float(rng.uniform(*v.garment_offset_y)), 0.0]
+        )
+        waves = rng.uniform(5.0, 14.0, size=2)
+        phases = rng.uniform(0.0, 2 * np.pi, size=2)
+        amplitude = self._crumple * rng.uniform(0.5, 1.0, size=2)
+        local[:, 2] += amplitude[0] * np.sin(waves[0] * local[:, 0] + phases[0])
+        local[:, 2] += amplitude[1] * np.sin(waves[1] * local[:, 1] + phases[1])
+        world = local @ rotation.T + centre + offset
+        self.data.qpos[self._garment_qpos_index] = (world - rest).reshape(-1)
+        self._task.update(
+            {
+                "garment_offset_m": offset[:2].tolist(),
+                "garment_yaw_rad": yaw,
+                "garment_folded": folded,
+            }
+        )
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Draw the task, reset as v0 does; ``info["task"]`` holds what was drawn."""
+        obs, info = super().reset(seed=seed, options=options)
+        info["task"] = dict(self._task)
+        return obs, info
+
+    @property
+    def task(self) -> dict[str, Any]:
+        """What the last reset drew (a copy)."""
+        return dict(self._task)
+
+
+__all__ = [
+    "GARMENT_COLOURS",
+    "GarmentPickPlaceV1Env",
+    "HeadCamera",
+    "TaskVariation",
+    "look_at_quaternion",
+]
