@@ -8,6 +8,7 @@ already set: set it before the first import of ``mujoco`` to choose another back
 """
 
 import os
+import warnings
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -21,5 +22,8 @@ except ImportError:  # the smoothers and metrics work without it; the environmen
     pass
 else:
     register_envs()
+    # Gymnasium calls every version below the newest "out of date"; v0 is kept on purpose (its
+    # published figures stay reproducible) and is not deprecated.
+    warnings.filterwarnings("ignore", message=r".*GarmentPickPlace-v0 is out of date.*")
 
 __all__ = ["__version__", "register_envs"]

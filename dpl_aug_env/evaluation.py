@@ -28,6 +28,7 @@ from dpl_aug_env.rollout import (
     run_episodes,
 )
 from dpl_aug_env.stats import format_rate, wilson_interval
+from dpl_aug_env.validation import check_positive_int
 
 
 @dataclass
@@ -187,8 +188,7 @@ def evaluate(
         Bad counts, an unknown policy or pixel mode, a missing checkpoint, or a checkpoint
         for a policy that has none.
     """
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"episodes must be an int >= 1, got {episodes!r}")
+    check_positive_int(episodes, "episodes")
     check_workers(workers)
     if pixels not in PIXEL_MODES:
         raise ValueError(f"pixels must be one of {', '.join(PIXEL_MODES)}, got {pixels!r}")

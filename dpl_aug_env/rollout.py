@@ -44,6 +44,7 @@ import gymnasium as gym
 import numpy as np
 
 from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env.validation import check_positive_int
 
 POLICIES = ("expert", "expert-clean", "sarnn", "replay")
 """Policies :func:`make_policy` builds by name: the scripted demonstrator in its two styles
@@ -399,9 +400,7 @@ def episode_step_limit(env: gym.Env, max_steps: int | None = None) -> int:
         When neither is known (an env made without ``gym.make`` and no ``max_steps``).
     """
     if max_steps is not None:
-        if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
-            raise ValueError(f"max_steps must be an int >= 1, got {max_steps!r}")
-        return max_steps
+        return check_positive_int(max_steps, "max_steps")
     limit = getattr(env, "max_episode_steps", None)
     inner = env
     while limit is None and isinstance(inner, gym.Wrapper):
@@ -582,9 +581,7 @@ def _run_in_worker(task: EpisodeTask, seed: int) -> Any:
 
 def check_workers(workers: Any) -> int:
     """Return ``workers`` as an int >= 1, or raise ``ValueError``."""
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be an int >= 1, got {workers!r}")
-    return workers
+    return check_positive_int(workers, "workers")
 
 
 def run_episodes(

@@ -54,6 +54,7 @@ from dpl_aug_env.rollout import (
 )
 from dpl_aug_env.smoothing.base import ReferenceTrack
 from dpl_aug_env.stats import bootstrap_ratio_interval, format_rate, wilson_interval
+from dpl_aug_env.validation import check_positive_int
 from dpl_aug_env.wrappers import SpeedSmoothingWrapper, stack_tick_logs
 
 METRIC_KEYS = (
@@ -632,8 +633,7 @@ def run_table1(
     """
     from tqdm import tqdm
 
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"episodes must be an int >= 1, got {episodes!r}")
+    check_positive_int(episodes, "episodes")
     check_workers(workers)
     factory = NamedPolicy(policy, resolve_checkpoint(checkpoint)).validate()
     if policy in PIXEL_POLICIES:

@@ -358,3 +358,16 @@ def test_arm_washer_contacts_are_counted_per_tick_and_cleared_by_reset(state_env
     assert state_env.unwrapped.arm_washer_contact_ticks == counts[-1]
     _, info = state_env.reset(seed=0)
     assert info["arm_washer_contacts"] == 0
+
+
+def test_env_benchmark_runs_v1_and_v0_on_one_stream():
+    from dpl_aug_env.envs.benchmark import run_env_benchmark
+
+    result = run_env_benchmark(steps=4, obs_mode="state", repeats=1, garment_resolution=7)
+    assert result["env_id"].endswith("-v1") and result["baseline_env_id"].endswith("-v0")
+    for key in ("realtime_factor", "v0_realtime_factor", "mj_step_realtime_factor",
+                "v0_mj_step_realtime_factor", "speedup_vs_v0"):  # fmt: skip
+        assert np.isfinite(result[key]) and result[key] > 0, key
+    assert result["speedup_vs_v0"] == result["realtime_factor"] / result["v0_realtime_factor"]
+    # The bare mj_step replay follows the env's own trajectory (the same physics).
+    assert result["baseline_state_drift"] < 1e-6 and result["v0_baseline_state_drift"] < 1e-6

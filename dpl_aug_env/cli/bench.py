@@ -23,13 +23,18 @@ def _cmd_bench_env(args: argparse.Namespace) -> int:
         garment_resolution=args.garment_resolution,
         obs_mode=args.obs_mode,
         repeats=args.repeats,
+        env_id=args.env,
+        baseline_env_id=args.baseline_env,
     )
-    print(
-        f"env.step: {result['realtime_factor']:.2f}x real time "
-        f"(bare mj_step {result['mj_step_realtime_factor']:.2f}x), "
-        f"overhead vs mj_step {100 * result['overhead_vs_mj_step']:.1f} %, "
-        f"{result['env_step_ms']:.1f} ms per step"
-    )
+    for prefix, name in (("", result["env_id"]), ("v0_", result["baseline_env_id"])):
+        print(
+            f"{name}: env.step {result[prefix + 'realtime_factor']:.2f}x real time "
+            f"(bare mj_step {result[prefix + 'mj_step_realtime_factor']:.2f}x), overhead vs "
+            f"mj_step {100 * result[prefix + 'overhead_vs_mj_step']:.1f} %, "
+            f"{result[prefix + 'env_step_ms']:.1f} ms per step"
+        )
+    print(f"speedup of {result['env_id']} over {result['baseline_env_id']}: "
+          f"{result['speedup_vs_v0']:.2f}x (same control stream, same process)")  # fmt: skip
     write_json(args.json, result)
     return 0
 
@@ -68,15 +73,19 @@ def _cmd_bench_workers(args: argparse.Namespace) -> int:
 
 def register(bench_sub: Any) -> None:
     """Add ``env`` and ``mpc`` to the ``dpl-aug bench`` sub-parsers."""
+    from dpl_aug_env.envs.benchmark import V0, V1
     from dpl_aug_env.envs.garment_pick_place import OBS_MODES
 
     p = bench_sub.add_parser(
         "env",
         formatter_class=HelpFormatter,
-        help="real-time factor of env.step and its overhead over bare mj_step",
-        description="--json writes {realtime_factor, mj_step_realtime_factor, "
-        "overhead_vs_mj_step, env_step_ms, ...}.",
+        help="real-time factor of env.step, v1 against v0 on one control stream, and the "
+        "overhead over bare mj_step",
+        description="--json writes {realtime_factor, v0_realtime_factor, speedup_vs_v0, "
+        "mj_step_realtime_factor, overhead_vs_mj_step, env_step_ms, v0_..., ...}.",
     )
+    p.add_argument("--env", default=V1, metavar="ID", help="the env measured")
+    p.add_argument("--baseline-env", default=V0, metavar="ID", help="the env compared with")
     p.add_argument("--steps", type=positive_int, default=150, help="env steps per repeat")
     p.add_argument(
         "--garment-resolution", type=positive_int, default=9, help="cloth vertices per side"

@@ -22,7 +22,7 @@ import gymnasium as gym
 
 from dpl_aug_env._registration import DEFAULT_ENV_ID
 from dpl_aug_env.rollout import POLICIES, make_policy
-from dpl_aug_env.validation import check_speed
+from dpl_aug_env.validation import check_positive_int, check_speed
 
 KEEP_MODES = ("success", "all")
 DEFAULT_ENV_KWARGS: dict[str, Any] = {"obs_mode": "pixels"}
@@ -147,8 +147,7 @@ class CollectionConfig:
                 raise ValueError("smoother_options and preview need a smoother")
         elif not isinstance(self.smoother, str):
             raise ValueError(f"smoother must be a name (str), got {self.smoother!r}")
-        if isinstance(self.preview, bool) or not isinstance(self.preview, int) or self.preview < 1:
-            raise ValueError(f"preview must be an int >= 1, got {self.preview!r}")
+        check_positive_int(self.preview, "preview")
         if not (_is_real(self.dataset_period) and self.dataset_period > 0):
             raise ValueError(f"dataset_period must be a positive number, got {self.dataset_period}")
         object.__setattr__(self, "dataset_period", float(self.dataset_period))
