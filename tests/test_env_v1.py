@@ -141,3 +141,39 @@ def test_check_env_is_clean():
         check_env(env.unwrapped, skip_render_check=True)
     finally:
         env.close()
+
+
+@pytest.mark.slow
+def test_the_cloth_stays_out_of_the_drum_and_the_fingers_over_an_episode():
+    """Penetration depth of the cloth's vertex spheres over a whole demonstrated episode.
+
+    Bounds: into a drum panel less than the panel's half thickness (15 mm of 30: a vertex's
+    centre never reaches the panel's far half, so it cannot pass through), into a finger pad
+    less than a vertex's radius (6.5 mm).
+    """
+    from dpl_aug_env.rollout import EpisodeObserver, make_policy, run_episode
+
+    env = gym.make(V1, obs_mode="state")
+    base = env.unwrapped
+    model, data = base.model, base.data
+    deepest: dict[str, float] = {"drum": 0.0, "pad": 0.0}
+
+    class Depth(EpisodeObserver):
+        def on_step(self, env, transition):
+            for i in range(data.ncon):
+                contact = data.contact[i]
+                if base._garment_flex not in (contact.flex[0], contact.flex[1]):
+                    continue
+                geom = max(contact.geom[0], contact.geom[1])
+                name = model.geom(geom).name if geom >= 0 else ""
+                kind = "drum" if name.startswith("drum_panel") else "pad" if "pad" in name else None
+                if kind is not None:
+                    deepest[kind] = max(deepest[kind], -contact.dist)
+
+    try:
+        outcome = run_episode(env, make_policy("expert", env, seed=6), 6, observers=[Depth()])
+    finally:
+        env.close()
+    assert outcome.success
+    assert deepest["drum"] < 0.015, deepest
+    assert deepest["pad"] < base.config.garment.radius, deepest
