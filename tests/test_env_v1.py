@@ -133,6 +133,7 @@ def test_the_garment_is_in_the_first_frame_of_100_resets():
     assert HeadCamera().fovy == 62.0
 
 
+@pytest.mark.slow
 def test_check_env_is_clean():
     from gymnasium.utils.env_checker import check_env
 
