@@ -50,7 +50,8 @@ PY
 # A venv whose pip is missing (an interrupted or failed creation) is built again.
 "$VENV/bin/python" -m pip --version >/dev/null 2>&1 || "$PYTHON" -m venv --clear "$VENV"
 stamp="$VENV/.installed"
-want="$(cat pyproject.toml scripts/bootstrap.sh | sha256sum | cut -d' ' -f1) $EXTRAS $TORCH_SPEC"
+want="$(cat pyproject.toml scripts/bootstrap.sh scripts/constraints.txt | sha256sum | cut -d' ' -f1)"
+want="$want $EXTRAS $TORCH_SPEC"
 want="$want $("$VENV/bin/python" -V 2>&1)"
 if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
     exit 0
@@ -62,6 +63,7 @@ echo "bootstrap: [2/3] installing PyTorch's CPU build ($TORCH_SPEC)"
 "$VENV/bin/python" -m pip install --quiet "$TORCH_SPEC"
 echo "bootstrap: [3/3] installing dpl-aug-env with the extras [$EXTRAS]"
 # PYTHONWARNINGS reaches the build backend: it silences setuptools' editable-install banner.
-PYTHONWARNINGS=ignore "$VENV/bin/python" -m pip install --quiet -e ".[$EXTRAS]"
+PYTHONWARNINGS=ignore "$VENV/bin/python" -m pip install --quiet -c scripts/constraints.txt \
+    -e ".[$EXTRAS]"
 echo "$want" > "$stamp"
 echo "bootstrap: environment ready in $VENV"
