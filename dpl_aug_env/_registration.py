@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+V0_ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
+"""The garment task as first published (its figures stay reproducible)."""
+V1_ENV_ID = "dpl_aug_env/GarmentPickPlace-v1"
+"""The garment task with its look, build and place drawn per reset."""
 ENV_IDS = (
-    "dpl_aug_env/GarmentPickPlace-v0",
-    "dpl_aug_env/GarmentPickPlace-v1",
+    V0_ENV_ID,
+    V1_ENV_ID,
     "dpl_aug_env/GarmentPickPlaceSmooth-v0",
     "dpl_aug_env/GarmentReachGrasp-v0",
 )
 """Every environment id this package registers."""
-DEFAULT_ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
+DEFAULT_ENV_ID = V0_ENV_ID
 """The garment task every command runs unless told otherwise (``--env ID``)."""
 
 
@@ -22,17 +26,17 @@ def register_envs() -> None:
     import gymnasium as gym
 
     registry = gym.envs.registration.registry
-    if "dpl_aug_env/GarmentPickPlace-v0" not in registry:
+    if V0_ENV_ID not in registry:
         gym.register(
-            id="dpl_aug_env/GarmentPickPlace-v0",
+            id=V0_ENV_ID,
             entry_point="dpl_aug_env.envs.garment_pick_place:GarmentPickPlaceEnv",
             max_episode_steps=400,
         )
-    if "dpl_aug_env/GarmentPickPlace-v1" not in registry:
+    if V1_ENV_ID not in registry:
         # v0 with the garment's place, look and build, the basket, the drum and the light drawn
         # per reset: a task that needs the camera.
         gym.register(
-            id="dpl_aug_env/GarmentPickPlace-v1",
+            id=V1_ENV_ID,
             entry_point="dpl_aug_env.envs.garment_pick_place_v1:GarmentPickPlaceV1Env",
             max_episode_steps=400,
         )

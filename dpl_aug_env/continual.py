@@ -38,10 +38,9 @@ from typing import Any
 import numpy as np
 
 from dpl_aug_env._jsonio import json_ready, write_json
-from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
 from dpl_aug_env.data.store import DEMOS_DATASET_ID
 from dpl_aug_env.rollout import NamedPolicy, check_workers
-from dpl_aug_env.table1 import LEGACY_ENV_ID
 from dpl_aug_env.validation import check_positive_int, check_speed
 
 DATA_MODES = ("new", "all")
@@ -385,7 +384,7 @@ def run_continual(
     }
     state = None if overwrite else _read_state(state_path)
     if state is not None and isinstance(state.get("settings"), dict):
-        state["settings"].setdefault("env_id", LEGACY_ENV_ID)  # written before the env id
+        state["settings"].setdefault("env_id", V0_ENV_ID)  # written before the env id
     if state is not None and _plan(state.get("settings")) != _plan(settings):
         raise ValueError(
             f"{work} holds a continual run with other settings ({state.get('settings')}); "

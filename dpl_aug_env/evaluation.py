@@ -27,7 +27,7 @@ from dpl_aug_env.rollout import (
     run_episode,
     run_episodes,
 )
-from dpl_aug_env.stats import format_rate, wilson_interval
+from dpl_aug_env.stats import format_rate, success_summary
 from dpl_aug_env.validation import check_positive_int
 
 
@@ -213,12 +213,12 @@ def evaluate(
     finally:
         bar.close()
     times = [r.task_time_s for r in results if r.success]
-    wins = sum(r.success for r in results)
+    summary = success_summary([r.success for r in results])
     return EvaluationResult(
         policy=policy,
         episodes=len(results),
-        success_rate=wins / len(results),
-        success_ci95=wilson_interval(wins, len(results)),
+        success_rate=summary["success_rate"],
+        success_ci95=summary["success_ci95"],
         mean_task_time_s=float(np.mean(times)) if times else float("nan"),
         episode_results=results,
         settings={

@@ -38,7 +38,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
 from dpl_aug_env.metrics import motion_metrics
 from dpl_aug_env.robot import N_ARM_JOINTS, PAPER_MPC_JOINTS
 from dpl_aug_env.rollout import (
@@ -53,7 +53,7 @@ from dpl_aug_env.rollout import (
     run_episodes,
 )
 from dpl_aug_env.smoothing.base import ReferenceTrack
-from dpl_aug_env.stats import bootstrap_ratio_interval, format_rate, wilson_interval
+from dpl_aug_env.stats import bootstrap_ratio_interval, format_rate, success_summary
 from dpl_aug_env.validation import check_positive_int
 from dpl_aug_env.wrappers import SpeedSmoothingWrapper, stack_tick_logs
 
@@ -169,9 +169,14 @@ def select_conditions(
     return [c for c in conditions if name(c) in wanted]
 
 
-def _reference_at(times: np.ndarray, start: np.ndarray, waypoints: np.ndarray, period: float):
-    """Sample the smoothers' linear reference track through ``start`` (t=0) and the waypoints."""
-    track = ReferenceTrack(start.shape[0], period)
+def _reference_at(
+    times: np.ndarray, start: np.ndarray, waypoints: np.ndarray, period: float, dt: float
+):
+    """Sample the smoothers' linear reference track through ``start`` (t=0) and the waypoints.
+
+    ``period`` is the waypoint period, ``dt`` the control period [s]; ``times`` [s] after t=0.
+    """
+    track = ReferenceTrack(start.shape[0], dt)
     track.reset(np.asarray(start, dtype=np.float64))
     track.set(np.asarray(waypoints, dtype=np.float64), period)
     return track.sample(np.asarray(times, dtype=np.float64), "linear")[0]
@@ -258,7 +263,11 @@ def run_episode_motion(
     log = stack_tick_logs(window.logs[:window_steps])
     elapsed = log["time"] - (log["time"][0] - wrapper.control_period)
     reference = _reference_at(
-        elapsed, window.start, np.asarray(window.waypoints[:window_steps]), wrapper.waypoint_period
+        elapsed,
+        window.start,
+        np.asarray(window.waypoints[:window_steps]),
+        wrapper.waypoint_period,
+        wrapper.control_period,
     )
     return {
         "log": log,
@@ -467,7 +476,7 @@ def run_condition(
         "options": dict(condition.options),
         "solver": solvers[0],
         "episodes": len(episodes),
-        **_success_fields([e["success"] for e in episodes]),
+        **_success_fields(episodes),
         "mean_task_time_s": _mean([e["task_time_s"] for e in episodes if e["success"]]),
         "tick_time_median_s": _mean([e["tick_time_median_s"] for e in episodes]),
         "tick_time_p99_s": _mean([e["tick_time_p99_s"] for e in episodes]),
@@ -488,24 +497,16 @@ def run_condition(
     return {"row": row, "trace": trace}
 
 
-LEGACY_ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
-"""The env of a result whose settings name none (written before the settings held the env id)."""
+def _success_fields(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    summary = success_summary([e["success"] for e in episodes])
+    return {key: summary[key] for key in ("success_rate", "success_ci95")}
 
 
 def _with_interval(row: dict[str, Any]) -> dict[str, Any]:
     """Return a reused row with its success interval (computed from its episodes if absent)."""
     if "success_ci95" in row:
         return row
-    fields = _success_fields([e["success"] for e in row["per_episode"]])
-    return {**row, "success_ci95": fields["success_ci95"]}
-
-
-def _success_fields(successes: list[bool]) -> dict[str, Any]:
-    wins = int(sum(successes))
-    return {
-        "success_rate": wins / len(successes),
-        "success_ci95": wilson_interval(wins, len(successes)),
-    }
+    return {**row, "success_ci95": _success_fields(row["per_episode"])["success_ci95"]}
 
 
 def reductions(rows: Sequence[dict[str, Any]], speed: float) -> dict[str, Any]:
@@ -655,7 +656,7 @@ def run_table1(
     reuse = {}
     if previous is not None:
         earlier = dict(previous.get("settings") or {})
-        earlier.setdefault("env_id", LEGACY_ENV_ID)  # results from before --env named none
+        earlier.setdefault("env_id", V0_ENV_ID)  # results written before the settings held it
         if earlier == settings:
             reuse = {row["label"]: _with_interval(row) for row in previous.get("conditions", [])}
         else:

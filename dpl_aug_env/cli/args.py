@@ -32,24 +32,15 @@ class HelpFormatter(argparse.HelpFormatter):
         return f"{text} (default: {shown})".replace("%", "%%") if "%" not in text else text
 
 
-def _int_at_least(text: str, low: int) -> int:
+def positive_int(text: str) -> int:
+    """Parse an integer >= 1."""
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text!r}") from None
-    if value < low:
-        raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text}")
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text}")
     return value
-
-
-def positive_int(text: str) -> int:
-    """Parse an integer >= 1."""
-    return _int_at_least(text, 1)
-
-
-def non_negative_int(text: str) -> int:
-    """Parse an integer >= 0."""
-    return _int_at_least(text, 0)
 
 
 def _number(text: str) -> float:
@@ -64,14 +55,6 @@ def positive_float(text: str) -> float:
     value = _number(text)
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
-    return value
-
-
-def non_negative_float(text: str) -> float:
-    """Parse a finite number >= 0."""
-    value = _number(text)
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
     return value
 
 

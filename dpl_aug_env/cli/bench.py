@@ -73,7 +73,8 @@ def _cmd_bench_workers(args: argparse.Namespace) -> int:
 
 def register(bench_sub: Any) -> None:
     """Add ``env`` and ``mpc`` to the ``dpl-aug bench`` sub-parsers."""
-    from dpl_aug_env.envs.benchmark import V0, V1
+    from dpl_aug_env._registration import V0_ENV_ID as V0
+    from dpl_aug_env._registration import V1_ENV_ID as V1
     from dpl_aug_env.envs.garment_pick_place import OBS_MODES
 
     p = bench_sub.add_parser(

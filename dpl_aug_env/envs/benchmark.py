@@ -17,8 +17,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-V0 = "dpl_aug_env/GarmentPickPlace-v0"
-V1 = "dpl_aug_env/GarmentPickPlace-v1"
+from dpl_aug_env._registration import V0_ENV_ID as V0
+from dpl_aug_env._registration import V1_ENV_ID as V1
 
 
 def _make(env_id: str, obs_mode: str, garment_resolution: int) -> Any:
