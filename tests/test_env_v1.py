@@ -96,6 +96,10 @@ def test_bad_variations_are_refused():
         TaskVariation(colours=((1.0, 2.0, 0.0),))
     with pytest.raises(ValueError, match="variation must be a TaskVariation"):
         GarmentPickPlaceV1Env(variation={"garment_size": (0.2, 0.2)})
+    with pytest.raises(ValueError, match="fovy must be in"):
+        HeadCamera(fovy=200.0)
+    with pytest.raises(ValueError, match="look_at must be 3 finite"):
+        HeadCamera(look_at=(0.0, float("nan"), 0.5))
     with pytest.raises(ValueError, match="camera must be a HeadCamera"):
         GarmentPickPlaceV1Env(camera=(0, 0, 0))
 

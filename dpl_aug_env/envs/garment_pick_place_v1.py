@@ -59,6 +59,14 @@ class HeadCamera:
     look_at: tuple[float, float, float] = (0.36, -0.36, 0.52)
     fovy: float = 62.0
 
+    def __post_init__(self) -> None:
+        for name in ("position", "look_at"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.shape != (3,) or not np.isfinite(value).all():
+                raise ValueError(f"{name} must be 3 finite coordinates [m], got {value.tolist()}")
+        if not (isinstance(self.fovy, int | float) and 0 < self.fovy < 180):
+            raise ValueError(f"fovy must be in (0, 180) degrees, got {self.fovy!r}")
+
 
 def look_at_quaternion(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Return the camera quaternion (w, x, y, z) that looks from ``eye`` to ``target``, +Z up.
