@@ -2,6 +2,8 @@
 
 * :class:`GarmentPickPlaceEnv` (``dpl_aug_env/GarmentPickPlace-v0``) and its configuration
   dataclasses :class:`GarmentPickPlaceConfig`, :class:`RewardConfig`, :class:`GarmentConfig`;
+* :class:`GarmentPickPlaceV1Env` (``dpl_aug_env/GarmentPickPlace-v1``), with what it draws per
+  reset (:class:`TaskVariation`) and its camera (:class:`HeadCamera`);
 * :class:`ScriptedDemonstrator`, the privileged-state expert that stands in for teleoperation;
 * :class:`ArmIK`, damped-least-squares inverse kinematics of the arm.
 """
@@ -14,6 +16,11 @@ from dpl_aug_env.envs.garment_pick_place import (
     GarmentPickPlaceEnv,
     RewardConfig,
 )
+from dpl_aug_env.envs.garment_pick_place_v1 import (
+    GarmentPickPlaceV1Env,
+    HeadCamera,
+    TaskVariation,
+)
 from dpl_aug_env.envs.kinematics import ArmIK
 from dpl_aug_env.envs.scene import GarmentConfig
 
@@ -24,6 +31,9 @@ __all__ = [
     "GarmentConfig",
     "GarmentPickPlaceConfig",
     "GarmentPickPlaceEnv",
+    "GarmentPickPlaceV1Env",
+    "HeadCamera",
     "RewardConfig",
     "ScriptedDemonstrator",
+    "TaskVariation",
 ]
