@@ -34,11 +34,12 @@ def register_envs() -> None:
         )
     if V1_ENV_ID not in registry:
         # v0 with the garment's place, look and build, the basket, the drum and the light drawn
-        # per reset: a task that needs the camera.
+        # per reset: a task that needs the camera. 60 s: a demonstrator at a person's pace has
+        # time for three grasps.
         gym.register(
             id=V1_ENV_ID,
             entry_point="dpl_aug_env.envs.garment_pick_place_v1:GarmentPickPlaceV1Env",
-            max_episode_steps=400,
+            max_episode_steps=600,
         )
     if "dpl_aug_env/GarmentPickPlaceSmooth-v0" not in registry:
         # The same task played at a speed multiplier through a smoother (MPC by default).

@@ -103,9 +103,25 @@ def make_policy(
         raise ValueError(f"policy {name!r} takes no checkpoint (only 'sarnn' does)")
     if name == "replay":
         return ReplayPolicy(recorded_actions(env, replay_seed))
+    return make_demonstrator(env, "human" if name == "expert" else "clean", seed)
+
+
+def make_demonstrator(env: gym.Env, style: str = "human", seed: int | None = None) -> Any:
+    """Return the scripted demonstrator of the env's task version.
+
+    v1 (:class:`~dpl_aug_env.envs.GarmentPickPlaceV1Env`) gets the collision-free, closed-loop
+    :class:`~dpl_aug_env.envs.expert_v1.ScriptedDemonstratorV1`; v0 and the other garment envs
+    keep :class:`~dpl_aug_env.envs.expert.ScriptedDemonstrator`, so their figures stay
+    reproducible.
+    """
+    from dpl_aug_env.envs.garment_pick_place_v1 import GarmentPickPlaceV1Env
+
+    if isinstance(env.unwrapped, GarmentPickPlaceV1Env):
+        from dpl_aug_env.envs.expert_v1 import ScriptedDemonstratorV1
+
+        return ScriptedDemonstratorV1(env, style=style, seed=seed)
     from dpl_aug_env.envs.expert import ScriptedDemonstrator
 
-    style = "human" if name == "expert" else "clean"
     return ScriptedDemonstrator(env, style=style, seed=seed)
 
 
@@ -166,15 +182,13 @@ def recorded_actions(env: gym.Env, seed: int = REPLAY_SEED) -> np.ndarray:
     key = (repr((spec.id, sorted((k, repr(v)) for k, v in spec.kwargs.items()))) if spec else
            repr(type(env.unwrapped)), int(seed))  # fmt: skip
     if key not in _RECORDINGS:
-        from dpl_aug_env.envs.expert import ScriptedDemonstrator
-
         rows: list[np.ndarray] = []
 
         class Keep(EpisodeObserver):
             def on_step(self, env: gym.Env, transition: Transition) -> None:
                 rows.append(transition.action)
 
-        run_episode(env, ScriptedDemonstrator(env, style="human", seed=seed), seed,
+        run_episode(env, make_demonstrator(env, "human", seed), seed,
                     observers=[Keep()])  # fmt: skip
         _RECORDINGS[key] = np.stack(rows)
     return _RECORDINGS[key].copy()
@@ -666,6 +680,7 @@ __all__ = [
     "Transition",
     "check_workers",
     "episode_step_limit",
+    "make_demonstrator",
     "make_policy",
     "policy_actor",
     "recorded_actions",

@@ -384,6 +384,8 @@ def _episode_row(
     )
     every = motion_metrics(log["position"], dt, reference=outcome["reference"])
     exceed = limit_exceedance(log["setpoint_position"], dt, wrapper.base_env.arm_limits)
+    setpoints = motion_metrics(log["setpoint_position"], dt)
+    velocity_limit = wrapper.base_env.arm_limits.velocity_max
     stats = outcome["smoother_stats"]
     row = {
         "seed": int(seed),
@@ -402,6 +404,13 @@ def _episode_row(
         "fallbacks": stats["fallbacks"],
         "setpoints_over_velocity_limit": exceed["velocity"],
         "setpoints_over_acceleration_limit": exceed["acceleration"],
+        # Measured against commanded motion (all joints): contact shocks and servo overshoot
+        # show as a ratio above 1.
+        "setpoint_mean_abs_acc": setpoints.mean_abs_acc,
+        "measured_over_setpoint_acc": every.mean_abs_acc / setpoints.mean_abs_acc
+        if setpoints.mean_abs_acc > 0
+        else None,
+        "peak_speed_over_limit": float(np.max(every.per_joint["peak_abs_vel"] / velocity_limit)),
         "solver": getattr(wrapper.smoother, "solver", None),
     }
     if keep:
@@ -487,6 +496,8 @@ def run_condition(
         "setpoints_over_acceleration_limit": _mean(
             [e["setpoints_over_acceleration_limit"] for e in episodes]
         ),
+        "measured_over_setpoint_acc": _mean([e["measured_over_setpoint_acc"] for e in episodes]),
+        "peak_speed_over_limit": max(e["peak_speed_over_limit"] for e in episodes),
     }
     for key in METRIC_KEYS:
         row[key] = _mean([e["metrics"][key] for e in episodes])

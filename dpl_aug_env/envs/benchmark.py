@@ -21,10 +21,13 @@ from dpl_aug_env._registration import V0_ENV_ID as V0
 from dpl_aug_env._registration import V1_ENV_ID as V1
 
 
-def _make(env_id: str, obs_mode: str, garment_resolution: int) -> Any:
+def _make(env_id: str, obs_mode: str, garment_resolution: int, config: Any = None) -> Any:
     import gymnasium as gym
 
-    return gym.make(env_id, obs_mode=obs_mode, garment_resolution=garment_resolution).unwrapped
+    extra = {} if config is None else {"config": config}
+    return gym.make(
+        env_id, obs_mode=obs_mode, garment_resolution=garment_resolution, **extra
+    ).unwrapped
 
 
 def _stream(env: Any, steps: int, seed: int) -> list[np.ndarray]:
@@ -79,6 +82,7 @@ def run_env_benchmark(
     seed: int = 0,
     env_id: str = V1,
     baseline_env_id: str = V0,
+    config: Any = None,
 ) -> dict[str, Any]:
     """Time ``env.step`` of ``env_id`` and ``baseline_env_id`` on one stream, in one process.
 
@@ -96,6 +100,8 @@ def run_env_benchmark(
         Seed of the resets and of the stream.
     env_id, baseline_env_id : str
         The env measured and the one it is compared with.
+    config : GarmentPickPlaceConfig, optional
+        Configuration of the measured env (default: its own), e.g. one physics setting changed.
 
     Returns
     -------
@@ -108,7 +114,7 @@ def run_env_benchmark(
     if steps < 1 or repeats < 1:
         raise ValueError(f"steps and repeats must be >= 1, got steps={steps}, repeats={repeats}")
     envs = {
-        "measured": _make(env_id, obs_mode, garment_resolution),
+        "measured": _make(env_id, obs_mode, garment_resolution, config),
         "baseline": _make(baseline_env_id, obs_mode, garment_resolution),
     }
     try:

@@ -132,6 +132,14 @@ class GarmentPickPlaceConfig:
         Largest vertex speed of a garment "at rest" [m/s].
     reward : RewardConfig
         Weights of the reward terms.
+    noslip_only_in_grasp : bool
+        Run MuJoCo's noslip iterations (``scene.xml``: 3) only on ticks that start with a finger
+        pad touching the garment, where they stop the pinched cloth creeping out of the
+        fingers; elsewhere they cost as much as the rest of the step and change little.
+    sleep_at_rest : bool
+        Let MuJoCo put bodies at rest to sleep (``mjENBL_SLEEP``; ``sleep_tolerance`` from
+        ``scene.xml``): a garment lying still in the drum or the basket then costs almost
+        nothing until something touches it.
     """
 
     physics_timestep: float = 0.0025
@@ -146,6 +154,8 @@ class GarmentPickPlaceConfig:
     success_fraction: float = 0.9
     rest_speed: float = 0.25
     reward: RewardConfig = field(default_factory=RewardConfig)
+    noslip_only_in_grasp: bool = False
+    sleep_at_rest: bool = False
 
     def __post_init__(self) -> None:
         for name in ("physics_timestep", "control_period", "policy_period", "rest_speed"):
@@ -272,6 +282,8 @@ class GarmentPickPlaceEnv(gym.Env):
 
         framebuffer = tuple(map(max, config.image_size, config.render_size))
         self.model = self._build_model(framebuffer)
+        if config.sleep_at_rest:
+            self.model.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
         self.data = mujoco.MjData(self.model)
         self._index_model()
 
@@ -360,6 +372,7 @@ class GarmentPickPlaceEnv(gym.Env):
         pairs[np.ix_(washer, arm)] = True
         self._arm_washer_pairs = pairs
         self._arm_washer_ticks = 0
+        self._noslip_iterations = int(m.opt.noslip_iterations)
         self._basket_centre = np.asarray(scene.BASKET_CENTRE, dtype=np.float64)
 
     def _subtree_geoms(self, body_name: str) -> np.ndarray:
@@ -404,6 +417,8 @@ class GarmentPickPlaceEnv(gym.Env):
         self._setpoint_velocity[:] = 0.0
         self._gripper_target = GRIPPER_OPENING_RANGE[1]
         self._apply_setpoint()
+        if self.config.noslip_only_in_grasp:
+            m.opt.noslip_iterations = 0  # nothing is held while the garment settles
         mujoco.mj_forward(m, d)
         for _ in range(round(self.config.settle_time / self.config.physics_timestep)):
             mujoco.mj_step(m, d)
@@ -535,6 +550,9 @@ class GarmentPickPlaceEnv(gym.Env):
                 max(opening, GRIPPER_OPENING_RANGE[0]), GRIPPER_OPENING_RANGE[1]
             )
         self._apply_setpoint()
+        if self.config.noslip_only_in_grasp:
+            left, right = self.garment_contacts()
+            self.model.opt.noslip_iterations = self._noslip_iterations if left or right else 0
         mujoco.mj_step(self.model, self.data, self.config.substeps)
         ncon = self.data.ncon
         if ncon and self._arm_washer_pairs[tuple(self.data.contact.geom[:ncon].T)].any():

@@ -23,7 +23,7 @@ import mujoco
 import numpy as np
 
 from dpl_aug_env.envs import scene
-from dpl_aug_env.envs.garment_pick_place import GarmentPickPlaceEnv
+from dpl_aug_env.envs.garment_pick_place import GarmentPickPlaceConfig, GarmentPickPlaceEnv
 
 GARMENT_COLOURS = (
     (0.85, 0.30, 0.35),  # red (v0's)
@@ -103,7 +103,9 @@ class TaskVariation:
     ----------
     garment_offset_x : tuple of float
         Offset of the garment's drop point along the drum axis from v0's [m] (negative: towards
-        the door).
+        the door). The span is the floor the hand reaches (pinch points up to x = 0.59 m); a
+        drop that would put cloth into the drum's front or back wall is moved along the axis
+        until the cloth clears both by 1 cm (``info["task"]`` records the offset used).
     garment_offset_y : tuple of float
         Sideways offset of the drop point [m]; on the curved floor the cloth slides part of it
         back.
@@ -132,7 +134,7 @@ class TaskVariation:
         Factor on the diffuse and ambient light.
     """
 
-    garment_offset_x: tuple[float, float] = (-0.06, 0.06)
+    garment_offset_x: tuple[float, float] = (-0.10, 0.02)
     garment_offset_y: tuple[float, float] = (-0.06, 0.06)
     fold_probability: float = 0.5
     crumple: tuple[float, float] = (0.0, 0.03)
@@ -159,6 +161,12 @@ class TaskVariation:
             len(c) != 3 or not all(0 <= v <= 1 for v in c) for c in self.colours
         ):
             raise ValueError(f"colours must be RGB triples in [0, 1], got {self.colours}")
+
+
+V1_CONFIG = GarmentPickPlaceConfig(noslip_only_in_grasp=True, sleep_at_rest=True)
+"""v1's physics: one 5 ms MuJoCo step per control tick (v0: two of 2.5 ms) and the noslip
+iterations only while a finger pad touches the garment; docs/physics_speed.md has the measured
+effect of each setting on speed, grasp and penetration."""
 
 
 class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
@@ -188,6 +196,8 @@ class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
             raise ValueError(f"camera must be a HeadCamera, got {type(camera).__name__}")
         self.variation = variation
         self.camera = camera
+        if kwargs.get("config") is None:
+            kwargs["config"] = V1_CONFIG
         super().__init__(**kwargs)
         m = self.model
         cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "head_camera")
@@ -300,6 +310,12 @@ class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
         local[:, 2] += amplitude[0] * np.sin(waves[0] * local[:, 0] + phases[0])
         local[:, 2] += amplitude[1] * np.sin(waves[1] * local[:, 1] + phases[1])
         world = local @ rotation.T + centre + offset
+        front = scene.DRUM_X_RANGE[0] + 0.01 - world[:, 0].min()
+        back = scene.DRUM_X_RANGE[1] - 0.01 - world[:, 0].max()
+        if front <= back:
+            shift = min(max(0.0, front), back)
+            world[:, 0] += shift
+            offset[0] += shift
         self.data.qpos[self._garment_qpos_index] = (world - rest).reshape(-1)
         self._task.update(
             {
@@ -325,6 +341,7 @@ class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
 
 __all__ = [
     "GARMENT_COLOURS",
+    "V1_CONFIG",
     "GarmentPickPlaceV1Env",
     "HeadCamera",
     "TaskVariation",

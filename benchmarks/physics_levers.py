@@ -1,0 +1,85 @@
+"""Measure each physics setting of ``GarmentPickPlace-v1``: its speed-up over v0, its task.
+
+Usage::
+
+    python benchmarks/physics_levers.py --seeds 40 --workers 2 --json results/physics_levers.json
+
+For every setting: ``run_env_benchmark`` times v1 with that setting against v0 in the same
+process on the same control stream (``speedup_vs_v0``), then the v1 demonstrator runs on seeds
+``0 .. seeds-1`` with it (success with its Wilson interval, episodes without arm-washer
+contact). The JSON is written after every setting; a rerun skips the settings it holds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import asdict, replace
+from pathlib import Path
+
+from dpl_aug_env._registration import V1_ENV_ID
+from dpl_aug_env.envs.benchmark import run_env_benchmark
+from dpl_aug_env.envs.garment_pick_place import GarmentPickPlaceConfig
+from dpl_aug_env.envs.garment_pick_place_v1 import V1_CONFIG
+from dpl_aug_env.evaluation import evaluate
+from dpl_aug_env.stats import format_rate
+
+SETTINGS = {
+    "v0's physics (2.5 ms, noslip every step, no sleep)": GarmentPickPlaceConfig(),
+    "noslip only in grasp": GarmentPickPlaceConfig(noslip_only_in_grasp=True),
+    "noslip only in grasp + sleep at rest (v1)": V1_CONFIG,
+    "v1 with a 5 ms step": replace(V1_CONFIG, physics_timestep=0.005),
+}
+
+
+def main() -> None:
+    """Measure the settings not yet in the JSON, then print the table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=40, help="demonstrator episodes per setting")
+    parser.add_argument("--workers", type=int, default=2, help="processes running episodes")
+    parser.add_argument("--repeats", type=int, default=3, help="timing repeats per env")
+    parser.add_argument("--json", type=Path, default=Path("results/physics_levers.json"))
+    args = parser.parse_args()
+    results = json.loads(args.json.read_text()) if args.json.exists() else {}
+    for name, config in SETTINGS.items():
+        if name in results:
+            continue
+        speed = run_env_benchmark(repeats=args.repeats, env_id=V1_ENV_ID, config=config)
+        evaluation = evaluate(
+            "expert",
+            episodes=args.seeds,
+            env_id=V1_ENV_ID,
+            env_kwargs={"obs_mode": "state", "config": config},
+            workers=args.workers,
+            progress=False,
+        ).to_json()
+        results[name] = {
+            "config": {
+                key: value
+                for key, value in asdict(config).items()
+                if key in ("physics_timestep", "noslip_only_in_grasp", "sleep_at_rest")
+            },
+            "speedup_vs_v0": speed["speedup_vs_v0"],
+            "realtime_factor": speed["realtime_factor"],
+            "v0_realtime_factor": speed["v0_realtime_factor"],
+            "success_rate": evaluation["success_rate"],
+            "success_ci95": evaluation["success_ci95"],
+            "episodes": evaluation["episodes"],
+            "episodes_without_arm_washer_contact": evaluation[
+                "episodes_without_arm_washer_contact"
+            ],
+            "mean_task_time_s": evaluation["mean_task_time_s"],
+        }
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=2) + "\n")
+    print("| setting | speed-up vs v0 | demonstrator success | without arm-washer contact |")
+    print("|---|---|---|---|")
+    for name, row in results.items():
+        low, high = row["success_ci95"]
+        rate = format_rate(row["success_rate"], (low, high))
+        free = f"{row['episodes_without_arm_washer_contact']}/{row['episodes']}"
+        print(f"| {name} | {row['speedup_vs_v0']:.2f}x | {rate} | {free} |")
+
+
+if __name__ == "__main__":
+    main()

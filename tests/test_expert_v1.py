@@ -1,0 +1,168 @@
+"""The v1 demonstrator: collision-free lines, its pace, its checks, and v1's grasp-only noslip."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+import dpl_aug_env  # noqa: F401  (registers the envs)
+from dpl_aug_env._registration import V0_ENV_ID, V1_ENV_ID
+from dpl_aug_env.envs.expert import ScriptedDemonstrator, _pitch
+from dpl_aug_env.envs.expert_v1 import DemonstratorPace, ScriptedDemonstratorV1
+from dpl_aug_env.envs.garment_pick_place import HOME_POSTURE
+from dpl_aug_env.envs.path_ik import CollisionFreeIK, PoseTarget, _turn_axis
+from dpl_aug_env.robot import arm_limits
+from dpl_aug_env.rollout import make_demonstrator
+
+
+@pytest.fixture(scope="module")
+def v1_env():
+    env = gym.make(V1_ENV_ID, obs_mode="state")
+    yield env
+    env.close()
+
+
+def _distance_in_simulation(env, arm_q: np.ndarray, opening: float) -> float:
+    """Smallest arm-to-washer distance, measured on the simulation's own model [m]."""
+    base = env.unwrapped
+    data = mujoco.MjData(base.model)
+    mujoco.mj_copyData(data, base.model, base.data)
+    data.qpos[base._arm_qpos] = arm_q
+    data.qpos[base._finger_qpos] = 0.5 * opening
+    mujoco.mj_kinematics(base.model, data)
+    arm = base._subtree_geoms("r_shoulder_pitch_link")
+    washer = base._subtree_geoms("washing_machine")
+    model = base.model
+    arm = [g for g in arm if model.geom_contype[g] or model.geom_conaffinity[g]]
+    return min(
+        mujoco.mj_geomDistance(model, data, int(a), int(w), 0.3, None) for a in arm for w in washer
+    )
+
+
+def test_a_line_into_the_drum_keeps_its_clearance_and_reaches_its_target(v1_env):
+    v1_env.reset(seed=3)
+    ik = CollisionFreeIK(clearance=0.012)
+    ik.sync(v1_env.unwrapped.model)
+    q = HOME_POSTURE.copy()
+    targets = [
+        PoseTarget((0.33, -0.24, 0.79), rotation=_pitch(-0.8)),
+        PoseTarget((0.47, -0.22, 0.72), rotation=_pitch(-0.7)),
+        PoseTarget((0.55, -0.22, 0.62), rotation=_pitch(-0.5)),
+    ]
+    for target in targets:
+        path, error = ik.line(q, target, q, 0.09)
+        q = path[-1]
+    assert error < 0.002
+    assert np.all(path >= ik.lower - 1e-9) and np.all(path <= ik.upper + 1e-9)
+    # Every point of the last two lines, checked on the simulation's model (drum turned).
+    ik2 = CollisionFreeIK(clearance=0.012)
+    ik2.sync(v1_env.unwrapped.model)
+    q = ik2.line(HOME_POSTURE, targets[0], HOME_POSTURE, 0.09)[0][-1]
+    for target in targets[1:]:
+        path, _ = ik2.line(q, target, q, 0.09)
+        for row in path[1:]:
+            assert _distance_in_simulation(v1_env, row, 0.09) > 0.012 - 0.002
+        q = path[-1]
+
+
+def test_pose_targets_and_axis_turns():
+    with pytest.raises(ValueError, match="exactly one"):
+        PoseTarget((0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="exactly one"):
+        PoseTarget((0.0, 0.0, 0.0), rotation=np.eye(3), axis=(0.0, 0.0, 1.0))
+    start = _pitch(-0.9)
+    turned = _turn_axis(start, np.array([0.0, 0.0, 2.0]))
+    np.testing.assert_allclose(turned[:, 2], [0.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(turned.T @ turned, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(turned), 1.0, atol=1e-12)
+
+
+def test_the_demonstrator_refuses_bad_arguments(v1_env):
+    with pytest.raises(ValueError, match="style"):
+        ScriptedDemonstratorV1(v1_env, style="robotic")
+    with pytest.raises(ValueError, match="speed"):
+        ScriptedDemonstratorV1(v1_env, speed=float("nan"))
+    with pytest.raises(ValueError, match="max_attempts"):
+        ScriptedDemonstratorV1(v1_env, max_attempts=0)
+    with pytest.raises(ValueError, match="GarmentPickPlaceEnv"):
+        ScriptedDemonstratorV1(gym.make("CartPole-v1"))
+    with pytest.raises(ValueError, match="joint_speed_fraction"):
+        DemonstratorPace(joint_speed_fraction=1.5)
+    with pytest.raises(ValueError, match="hand_speed"):
+        DemonstratorPace(hand_speed=0.0)
+    demonstrator = ScriptedDemonstratorV1(v1_env)
+    with pytest.raises(RuntimeError, match="reset"):
+        demonstrator.act()
+
+
+def test_each_env_gets_its_own_demonstrator(v1_env):
+    assert isinstance(make_demonstrator(v1_env, "clean", 0), ScriptedDemonstratorV1)
+    v0 = gym.make(V0_ENV_ID, obs_mode="state")
+    assert type(make_demonstrator(v0, "clean", 0)) is ScriptedDemonstrator
+    v0.close()
+
+
+def test_the_plan_is_reproducible_and_paced_below_a_third_of_the_limits(v1_env):
+    plans = []
+    for _ in range(2):
+        v1_env.reset(seed=5)
+        demonstrator = ScriptedDemonstratorV1(v1_env, style="human", seed=5)
+        demonstrator.reset(seed=5)
+        plans.append(demonstrator.plan)
+    np.testing.assert_array_equal(plans[0], plans[1])
+    v1_env.reset(seed=5)
+    clean = ScriptedDemonstratorV1(v1_env, style="clean", seed=5)
+    clean.reset(seed=5)
+    speed = np.abs(np.diff(clean.plan[:, :8], axis=0)) / v1_env.unwrapped.config.policy_period
+    assert np.all(speed <= clean.pace.joint_speed_fraction * arm_limits().velocity_max + 1e-9)
+    assert clean.pace.joint_speed_fraction < 1 / 3
+    assert max(clean.ik_errors) < 0.07
+
+
+@pytest.mark.slow
+def test_a_clean_episode_succeeds_without_touching_the_washer_and_noslip_runs_only_in_grasp(
+    v1_env,
+):
+    base = v1_env.unwrapped
+    obs, _ = v1_env.reset(seed=2)
+    assert base.model.opt.noslip_iterations == 0
+    demonstrator = ScriptedDemonstratorV1(v1_env, style="clean", seed=2)
+    demonstrator.reset(seed=2)
+    noslip_in_grasp, noslip_free = set(), set()
+    for _ in range(600):
+        obs, _, terminated, truncated, info = v1_env.step(demonstrator.act(obs))
+        touching = any(base.garment_contacts())
+        (noslip_in_grasp if touching else noslip_free).add(base.model.opt.noslip_iterations)
+        if terminated or truncated:
+            break
+    assert info["is_success"]
+    assert info["arm_washer_contacts"] == 0
+    assert demonstrator.attempts == 1 and demonstrator.events == []
+    assert 3 in noslip_in_grasp and 0 in noslip_free
+    v0 = gym.make(V0_ENV_ID, obs_mode="state")
+    v0.reset(seed=0)
+    assert v0.unwrapped.model.opt.noslip_iterations == 3
+    v0.close()
+
+
+def test_a_failed_grasp_is_tried_again_then_given_up(v1_env, monkeypatch):
+    base = v1_env.unwrapped
+    obs, _ = v1_env.reset(seed=1)
+    demonstrator = ScriptedDemonstratorV1(v1_env, style="clean", seed=1, max_attempts=2)
+    demonstrator.reset(seed=1)
+    monkeypatch.setattr(base, "garment_contacts", lambda: (False, False))
+    first_check = min(demonstrator._checks)
+    for _ in range(first_check):
+        last = demonstrator.act(obs)
+    after = demonstrator.act(obs)  # the check runs here and re-plans
+    assert demonstrator.attempts == 2
+    assert [name for _, name in demonstrator.events] == ["grasp failed"]
+    # The retry starts where the first plan stopped: no jump of the arm.
+    np.testing.assert_allclose(after[:8], last[:8], atol=1e-6)
+    for _ in range(min(demonstrator._checks)):
+        demonstrator.act(obs)
+    assert [name for _, name in demonstrator.events] == ["grasp failed", "grasp failed",
+                                                         "give up"]  # fmt: skip
+    np.testing.assert_allclose(demonstrator.plan[-1, :8], HOME_POSTURE)
