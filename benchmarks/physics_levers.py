@@ -7,13 +7,16 @@ Usage::
 For every setting: ``run_env_benchmark`` times v1 with that setting against v0 in the same
 process on the same control stream (``speedup_vs_v0``), then the v1 demonstrator runs on seeds
 ``0 .. seeds-1`` with it (success with its Wilson interval, episodes without arm-washer
-contact). The JSON is written after every setting; a rerun skips the settings it holds.
+contact, and simulated seconds per wall second of those episodes, whose ratio to the first
+setting's is the speed-up on the task itself). The JSON is written after every setting; a rerun
+skips the settings it holds. The first setting, v0's physics, is the reference of the ratios.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import time
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -45,6 +48,7 @@ def main() -> None:
         if name in results:
             continue
         speed = run_env_benchmark(repeats=args.repeats, env_id=V1_ENV_ID, config=config)
+        start = time.perf_counter()
         evaluation = evaluate(
             "expert",
             episodes=args.seeds,
@@ -53,6 +57,8 @@ def main() -> None:
             workers=args.workers,
             progress=False,
         ).to_json()
+        wall = time.perf_counter() - start
+        simulated = sum(e["steps"] for e in evaluation["per_episode"]) * 0.1
         results[name] = {
             "config": {
                 key: value
@@ -69,16 +75,26 @@ def main() -> None:
                 "episodes_without_arm_washer_contact"
             ],
             "mean_task_time_s": evaluation["mean_task_time_s"],
+            # The demonstrator's own episodes on v1 with this setting: simulated seconds per
+            # wall second with all workers (the whole task, not the bench's fixed stream).
+            "demonstrator_simulated_s": simulated,
+            "demonstrator_wall_s": wall,
+            "demonstrator_realtime_factor": simulated / wall,
         }
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(results, indent=2) + "\n")
-    print("| setting | speed-up vs v0 | demonstrator success | without arm-washer contact |")
-    print("|---|---|---|---|")
+    first = next(iter(results.values()))["demonstrator_realtime_factor"]
+    print(
+        "| setting | bench: speed-up vs v0 | demonstrator episodes: speed-up vs v0's physics "
+        "| demonstrator success | without arm-washer contact |"
+    )
+    print("|---|---|---|---|---|")
     for name, row in results.items():
         low, high = row["success_ci95"]
         rate = format_rate(row["success_rate"], (low, high))
         free = f"{row['episodes_without_arm_washer_contact']}/{row['episodes']}"
-        print(f"| {name} | {row['speedup_vs_v0']:.2f}x | {rate} | {free} |")
+        episodes = row["demonstrator_realtime_factor"] / first
+        print(f"| {name} | {row['speedup_vs_v0']:.2f}x | {episodes:.2f}x | {rate} | {free} |")
 
 
 if __name__ == "__main__":

@@ -242,3 +242,26 @@ def test_a_policy_without_plan_end_is_measured_until_success():
     ticks = len(outcome["log"]["time"])
     assert ticks == outcome["window_steps"] * 10
     np.testing.assert_allclose(outcome["log"]["time"][-1], outcome["task_time_s"], atol=1e-9)
+
+
+def test_rows_compare_measured_and_commanded_motion(rows):
+    from dpl_aug_env.robot import arm_limits
+
+    dt = 0.005
+    for result in rows:
+        log = result["trace"]["log"]
+        episode = result["row"]["per_episode"][0]
+        def velocity(x):
+            return np.gradient(x, dt, axis=0, edge_order=2)
+
+        peak = np.abs(velocity(log["position"])).max(axis=0) / arm_limits().velocity_max
+        assert episode["peak_speed_over_limit"] == pytest.approx(peak.max(), rel=1e-9)
+        assert episode["peak_speed_over_limit"] < 1.0  # a small swing
+        measured_acc = np.abs(velocity(velocity(log["position"]))).mean()
+        commanded_acc = np.abs(velocity(velocity(log["setpoint_position"]))).mean()
+        assert episode["measured_over_setpoint_acc"] == pytest.approx(
+            measured_acc / commanded_acc, rel=1e-6
+        )
+        assert result["row"]["peak_speed_over_limit"] == max(
+            e["peak_speed_over_limit"] for e in result["row"]["per_episode"]
+        )

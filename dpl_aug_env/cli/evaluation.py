@@ -200,7 +200,9 @@ def register(sub: Any) -> None:
         "joints 0-4 (the paper's set-up), zoh, minjerk, ruckig} x SPEEDS on the same seeds and "
         "print a Markdown table. --json writes {conditions: [{smoother, speed, mpc_joints, "
         "mean_abs_vel, mean_abs_acc, mean_abs_jerk, success_rate, success_ci95, "
-        "mean_task_time_s, tracking_rmse, fallbacks, ...}], reductions (with bootstrap "
+        "mean_task_time_s, tracking_rmse, fallbacks, measured_over_setpoint_acc (measured "
+        "mean |a| over the setpoints'), peak_speed_over_limit (fastest joint's peak over its "
+        "velocity limit), ...}], reductions (with bootstrap "
         "*_ci95), ...}; the figures go to --plots DIR (default: the JSON's folder).",
     )
     add_policy(p)
