@@ -149,7 +149,7 @@ def test_check_env_is_clean():
 
 
 @pytest.mark.slow
-def test_the_cloth_stays_out_of_the_drum_and_the_fingers_over_an_episode():
+def test_a_demonstrated_episode_keeps_the_cloth_out_of_drum_and_fingers_and_off_the_washer():
     """Penetration depth of the cloth's vertex spheres over a whole demonstrated episode.
 
     Bounds: into a drum panel less than the panel's half thickness (15 mm of 30: a vertex's
@@ -162,9 +162,11 @@ def test_the_cloth_stays_out_of_the_drum_and_the_fingers_over_an_episode():
     base = env.unwrapped
     model, data = base.model, base.data
     deepest: dict[str, float] = {"drum": 0.0, "pad": 0.0}
+    noslip: dict[bool, set[int]] = {True: set(), False: set()}
 
     class Depth(EpisodeObserver):
         def on_step(self, env, transition):
+            noslip[any(base.garment_contacts())].add(int(model.opt.noslip_iterations))
             for i in range(data.ncon):
                 contact = data.contact[i]
                 if base._garment_flex not in (contact.flex[0], contact.flex[1]):
@@ -182,3 +184,6 @@ def test_the_cloth_stays_out_of_the_drum_and_the_fingers_over_an_episode():
     assert outcome.success
     assert deepest["drum"] < 0.015, deepest
     assert deepest["pad"] < base.config.garment.radius, deepest
+    # The v1 demonstrator's path keeps the arm off the washer, and v1 runs noslip only in grasp.
+    assert outcome.final_info["arm_washer_contacts"] == 0
+    assert 3 in noslip[True] and noslip[False] == {0}, noslip

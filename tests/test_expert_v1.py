@@ -121,28 +121,12 @@ def test_the_plan_is_reproducible_and_paced_below_a_third_of_the_limits(v1_env):
     assert max(clean.ik_errors) < 0.07
 
 
-@pytest.mark.slow
-def test_a_clean_episode_succeeds_without_touching_the_washer_and_noslip_runs_only_in_grasp(
-    v1_env,
-):
-    base = v1_env.unwrapped
-    obs, _ = v1_env.reset(seed=2)
-    assert base.model.opt.noslip_iterations == 0
-    demonstrator = ScriptedDemonstratorV1(v1_env, style="clean", seed=2)
-    demonstrator.reset(seed=2)
-    noslip_in_grasp, noslip_free = set(), set()
-    for _ in range(600):
-        obs, _, terminated, truncated, info = v1_env.step(demonstrator.act(obs))
-        touching = any(base.garment_contacts())
-        (noslip_in_grasp if touching else noslip_free).add(base.model.opt.noslip_iterations)
-        if terminated or truncated:
-            break
-    assert info["is_success"]
-    assert info["arm_washer_contacts"] == 0
-    assert demonstrator.attempts == 1 and demonstrator.events == []
-    assert 3 in noslip_in_grasp and 0 in noslip_free
+def test_v0_runs_noslip_on_every_tick_and_v1_not_at_rest(v1_env):
+    v1_env.reset(seed=2)
+    assert v1_env.unwrapped.model.opt.noslip_iterations == 0
     v0 = gym.make(V0_ENV_ID, obs_mode="state")
     v0.reset(seed=0)
+    v0.step(v0.unwrapped.validate_action(np.append(HOME_POSTURE, 0.09)))
     assert v0.unwrapped.model.opt.noslip_iterations == 3
     v0.close()
 
