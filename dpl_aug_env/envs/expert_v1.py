@@ -402,6 +402,7 @@ class ScriptedDemonstratorV1:
 
     # ------------------------------------------------------------------ checks
     def _check(self, name: str) -> None:
+        """Run a due check on the simulator's state; re-plan the rest if it fails."""
         env = self.env
         held = all(env.garment_contacts())
         if name == "grasp":
@@ -409,11 +410,11 @@ class ScriptedDemonstratorV1:
             # garment too. Cloth between them keeps the fingers apart (while they close on it;
             # carried, a pinch squeezes thinner).
             held = held and env.gripper_opening > HELD_OPENING
-        q = self._plan[self._index - 1, :N_ARM_JOINTS].copy() if self._index else (
-            env.measured_state()[0])  # fmt: skip
-        gripper = float(self._plan[self._index - 1, -1]) if self._index else GRIPPER_OPEN
         if held:
             return
+        # Re-plan from the last row sent (checks come after at least one move).
+        q = self._plan[self._index - 1, :N_ARM_JOINTS].copy()
+        gripper = float(self._plan[self._index - 1, -1])
         self.events.append((self._steps, f"{name} failed"))
         self._plan_retry(q, gripper, inside=(name == "grasp"))
 
