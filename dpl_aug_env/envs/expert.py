@@ -41,6 +41,22 @@ PINCH_FLOOR_CLEARANCE = 0.008
 """Smallest height of the pinch point above the drum's floor [m]."""
 
 
+def hand_tremor(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Slow, correlated jitter of an operator's hand: AR(1) noise, shape (n, 8) [rad].
+
+    Draws from ``rng`` in a fixed order (the shocks, then the initial state), so a seeded
+    demonstrator's plan is reproducible.
+    """
+    keep = TREMOR_CORRELATION
+    shocks = rng.normal(0.0, TREMOR_STD * np.sqrt(1 - keep**2), (n, N_ARM_JOINTS))
+    noise = np.empty_like(shocks)
+    state = rng.normal(0.0, TREMOR_STD, N_ARM_JOINTS)
+    for t in range(n):
+        state = keep * state + shocks[t]
+        noise[t] = state
+    return noise
+
+
 def _pitch(angle: float) -> np.ndarray:
     """Rotation about the world y axis; negative angles point the fingers forward [rad]."""
     c, s = np.cos(angle), np.sin(angle)
@@ -242,15 +258,7 @@ class ScriptedDemonstrator:
         self._index = 0
 
     def _tremor(self, n: int) -> np.ndarray:
-        """Slow, correlated jitter of an operator's hand: AR(1) noise, shape (n, 8) [rad]."""
-        keep = TREMOR_CORRELATION
-        shocks = self._rng.normal(0.0, TREMOR_STD * np.sqrt(1 - keep**2), (n, N_ARM_JOINTS))
-        noise = np.empty_like(shocks)
-        state = self._rng.normal(0.0, TREMOR_STD, N_ARM_JOINTS)
-        for t in range(n):
-            state = keep * state + shocks[t]
-            noise[t] = state
-        return noise
+        return hand_tremor(self._rng, n)
 
     # ------------------------------------------------------------------ policy API
     @property

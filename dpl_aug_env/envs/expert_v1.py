@@ -31,9 +31,8 @@ from dpl_aug_env.envs.expert import (
     GRIPPER_OPEN,
     GRIPPER_RELEASE,
     STYLES,
-    TREMOR_CORRELATION,
-    TREMOR_STD,
     _pitch,
+    hand_tremor,
 )
 from dpl_aug_env.envs.garment_pick_place import HOME_POSTURE, GarmentPickPlaceEnv
 from dpl_aug_env.envs.path_ik import CollisionFreeIK, PoseTarget
@@ -317,15 +316,7 @@ class ScriptedDemonstratorV1:
         self._index = 0
 
     def _tremor(self, n: int) -> np.ndarray:
-        """Slow, correlated jitter of a person's hand: AR(1) noise, shape (n, 8) [rad]."""
-        keep = TREMOR_CORRELATION
-        shocks = self._rng.normal(0.0, TREMOR_STD * np.sqrt(1 - keep**2), (n, N_ARM_JOINTS))
-        noise = np.empty_like(shocks)
-        state = self._rng.normal(0.0, TREMOR_STD, N_ARM_JOINTS)
-        for t in range(n):
-            state = keep * state + shocks[t]
-            noise[t] = state
-        return noise
+        return hand_tremor(self._rng, n)
 
     def _plan_grasp(self, q: np.ndarray, gripper: float, from_outside: bool) -> None:
         self.attempts += 1
