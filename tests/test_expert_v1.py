@@ -67,6 +67,17 @@ def test_a_line_into_the_drum_keeps_its_clearance_and_reaches_its_target(v1_env)
         q = path[-1]
 
 
+def test_collision_free_ik_refuses_bad_settings():
+    with pytest.raises(ValueError, match="clearance"):
+        CollisionFreeIK(clearance=float("nan"))
+    with pytest.raises(ValueError, match="detection_distance"):
+        CollisionFreeIK(clearance=0.02, detection_distance=0.01)
+    with pytest.raises(ValueError, match="step_length"):
+        CollisionFreeIK(step_length=0.0)
+    with pytest.raises(ValueError, match="iterations"):
+        CollisionFreeIK(iterations=0)
+
+
 def test_pose_targets_and_axis_turns():
     with pytest.raises(ValueError, match="exactly one"):
         PoseTarget((0.0, 0.0, 0.0))

@@ -377,14 +377,7 @@ class GarmentPickPlaceEnv(gym.Env):
 
     def _subtree_geoms(self, body_name: str) -> np.ndarray:
         """Geom ids of a body and its descendants (empty if the model has no such body)."""
-        m = self.model
-        root = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body_name)
-        if root < 0:
-            return np.zeros(0, dtype=int)
-        inside = np.zeros(m.nbody, dtype=bool)
-        for body in range(m.nbody):  # parents come before their children
-            inside[body] = body == root or (body > 0 and inside[m.body_parentid[body]])
-        return np.flatnonzero(inside[m.geom_bodyid])
+        return scene.subtree_geoms(self.model, body_name)
 
     @property
     def basket_centre(self) -> np.ndarray:

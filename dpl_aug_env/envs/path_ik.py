@@ -51,17 +51,12 @@ CLEARANCE_TOLERANCE = 0.001
 
 def _geoms_of(model: mujoco.MjModel, body_name: str) -> list[str]:
     """Names of the colliding geoms of a body's subtree."""
-    root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body_name)
-    if root < 0:
-        raise ValueError(f"body {body_name!r} not found in the model")
-    names = []
-    for geom in range(model.ngeom):
-        body = model.geom_bodyid[geom]
-        while body not in (0, root):
-            body = model.body_parentid[body]
-        if body == root and (model.geom_contype[geom] or model.geom_conaffinity[geom]):
-            names.append(model.geom(geom).name)
-    return names
+    geoms = scene.subtree_geoms(model, body_name)
+    if len(geoms) == 0:
+        raise ValueError(f"body {body_name!r} not found in the model, or it has no geoms")
+    return [
+        model.geom(int(g)).name for g in geoms if model.geom_contype[g] or model.geom_conaffinity[g]
+    ]
 
 
 def _turn_axis(rotation: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -104,6 +99,17 @@ class CollisionFreeIK:
         iterations: int = 3,
         solver: str = "daqp",
     ) -> None:
+        if not (np.isfinite(clearance) and clearance >= 0):
+            raise ValueError(f"clearance must be a distance >= 0 [m], got {clearance!r}")
+        if not (np.isfinite(detection_distance) and detection_distance > clearance):
+            raise ValueError(
+                f"detection_distance must exceed the clearance ({clearance} m), "
+                f"got {detection_distance!r}"
+            )
+        if not (np.isfinite(step_length) and step_length > 0):
+            raise ValueError(f"step_length must be a positive length [m], got {step_length!r}")
+        if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:
+            raise ValueError(f"iterations must be an int >= 1, got {iterations!r}")
         model = mujoco.MjModel.from_xml_path(str(scene.SCENE_FILE))
         self.model = model
         self.configuration = mink.Configuration(model)
@@ -117,7 +123,7 @@ class CollisionFreeIK:
         self.lower = model.jnt_range[joint, 0].copy()
         self.upper = model.jnt_range[joint, 1].copy()
         arm = _geoms_of(model, "r_shoulder_pitch_link")
-        self._arm_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in arm]
+        self._arm_ids = [model.geom(n).id for n in arm]
         self.obstacles = _geoms_of(model, "washing_machine") + _geoms_of(model, "basket")
         self._obstacle_ids = np.array(
             [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in self.obstacles]

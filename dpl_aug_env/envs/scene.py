@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 ASSETS_DIR = Path(__file__).resolve().parent.parent / "assets"
 SCENE_FILE = ASSETS_DIR / "scene.xml"
@@ -160,6 +161,17 @@ def scene_xml(
         },
     )
     return ET.tostring(root, encoding="unicode")
+
+
+def subtree_geoms(model: mujoco.MjModel, body_name: str) -> np.ndarray:
+    """Geom ids of a body and its descendants (empty if the model has no such body)."""
+    root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body_name)
+    if root < 0:
+        return np.zeros(0, dtype=int)
+    inside = np.zeros(model.nbody, dtype=bool)
+    for body in range(model.nbody):  # parents come before their children
+        inside[body] = body == root or (body > 0 and inside[model.body_parentid[body]])
+    return np.flatnonzero(inside[model.geom_bodyid])
 
 
 def build_model(
