@@ -650,6 +650,33 @@ def run_episodes(
     return ordered
 
 
+def task_fingerprint(
+    env_id: str = DEFAULT_ENV_ID, seed: int = 0, env_kwargs: Mapping[str, Any] | None = None
+) -> str:
+    """Return a short hash of the state an env settles in after ``reset(seed=seed)``.
+
+    Two runs whose envs give the same fingerprint drew the same task and ran the same physics
+    to the end of the reset; a change of the task's code, its assets or MuJoCo shows as another
+    fingerprint. Results that are resumed check it before they reuse earlier episodes.
+
+    Returns
+    -------
+    str
+        16 hex digits.
+    """
+    import hashlib
+    import json
+
+    env = gym.make(env_id, **{**dict(env_kwargs or {}), "obs_mode": "state"})
+    try:
+        _, info = env.reset(seed=seed)
+        digest = hashlib.sha256(np.ascontiguousarray(env.unwrapped.data.qpos).tobytes())
+        digest.update(json.dumps(info.get("task", {}), sort_keys=True).encode())
+    finally:
+        env.close()
+    return digest.hexdigest()[:16]
+
+
 def resolve_checkpoint(path: str | os.PathLike | None) -> str | None:
     """Return ``path`` as a string after checking that the file exists (None stays None).
 
@@ -689,4 +716,5 @@ __all__ = [
     "run_episode",
     "run_episodes",
     "shuffled_seed",
+    "task_fingerprint",
 ]

@@ -51,6 +51,7 @@ from dpl_aug_env.rollout import (
     resolve_checkpoint,
     run_episode,
     run_episodes,
+    task_fingerprint,
 )
 from dpl_aug_env.smoothing.base import ReferenceTrack
 from dpl_aug_env.stats import bootstrap_ratio_interval, format_rate, success_summary
@@ -620,8 +621,9 @@ def run_table1(
         SARNN weights for ``policy="sarnn"`` (default: the packaged checkpoint).
     previous, previous_traces : dict, optional
         An earlier (partial) result and its traces: its finished conditions are reused when
-        they were made with the same settings (policy, checkpoint, seeds, preview, env); other
-        settings raise ``ValueError``.
+        they were made with the same settings (policy, checkpoint, seeds, preview, env, and the
+        env's :func:`~dpl_aug_env.rollout.task_fingerprint` on the first seed: a task whose code
+        changed since is not resumed); other settings raise ``ValueError``.
     on_condition : callable, optional
         Called as ``on_condition(result_so_far, traces)`` after each condition that ran (to
         save partial results).
@@ -661,6 +663,7 @@ def run_table1(
         "seeds": seeds,
         "preview": preview,
         "env_kwargs": dict(env_kwargs or {}),
+        "task_fingerprint": task_fingerprint(env_id, seeds[0], env_kwargs),
     }
     if max_steps is not None:
         settings["max_steps"] = max_steps

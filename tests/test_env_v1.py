@@ -68,6 +68,12 @@ def test_the_variation_is_applied_to_the_simulation(v1):
     basket = m.body(base._basket_body).pos
     np.testing.assert_allclose(basket[:2], base._basket_pos0[:2] + task["basket_offset_m"])
     np.testing.assert_allclose(base.basket_centre[:2] - task["basket_offset_m"], (0.13, -0.62))
+    # The basket's walls enclose the inner size that success is judged on.
+    walls = {n: m.geom(f"basket_wall_{n}") for n in ("front", "back", "left", "right")}
+    inner_x = walls["front"].pos[0] - walls["back"].pos[0] - 2 * walls["front"].size[0]
+    inner_y = walls["left"].pos[1] - walls["right"].pos[1] - 2 * walls["left"].size[1]
+    np.testing.assert_allclose((inner_x, inner_y), TaskVariation().basket_inner_size)
+    np.testing.assert_allclose(2 * base.basket_inner_half_size[:2], (inner_x, inner_y))
     # The garment settled on the drum floor, inside the drum.
     assert vertices[:, 0].min() > 0.3 and vertices[:, 2].max() < 0.75
 
@@ -102,6 +108,17 @@ def test_bad_variations_are_refused():
         HeadCamera(look_at=(0.0, float("nan"), 0.5))
     with pytest.raises(ValueError, match="camera must be a HeadCamera"):
         GarmentPickPlaceV1Env(camera=(0, 0, 0))
+    with pytest.raises(ValueError, match="basket_inner_size"):
+        TaskVariation(basket_inner_size=(0.3, 0.05))
+    with pytest.raises(ValueError, match="basket_reach"):
+        TaskVariation(basket_reach=-0.1)
+    # A basket range inside the washing machine cannot be drawn.
+    env = GarmentPickPlaceV1Env(variation=TaskVariation(basket_offset_x=(0.4, 0.4)))
+    try:
+        with pytest.raises(ValueError, match="no basket offset"):
+            env.reset(seed=0)
+    finally:
+        env.close()
 
 
 def test_look_at_points_the_camera_axis_at_the_target():
@@ -115,26 +132,45 @@ def test_look_at_points_the_camera_axis_at_the_target():
 
 
 @pytest.mark.slow
-def test_the_garment_is_in_the_first_frame_of_100_resets():
-    """Visible: garment pixels in a segmentation render of the policy's 64 x 64 head view."""
+def test_the_garment_and_the_basket_are_in_the_first_frame_of_100_resets():
+    """Visible: garment and basket-floor pixels in a segmentation render of the 64 x 64 view.
+
+    The same resets check the basket's draw: it touches neither the robot nor the washer, it
+    lies within reach of the shoulder, and it lands both beside the body and far from it.
+    """
     env = gym.make(V1, obs_mode="pixels")
     base = env.unwrapped
-    renderer = mujoco.Renderer(base.model, 64, 64)
+    model, data = base.model, base.data
+    renderer = mujoco.Renderer(model, 64, 64)
     renderer.enable_segmentation_rendering()
-    counts = []
+    floor = model.geom("basket_floor").id
+    basket = set(base._basket_geoms.tolist())
+    neighbours = set(base._basket_neighbours.tolist())
+    shoulder = data.xpos[model.body("r_shoulder_pitch_link").id, :2].copy()
+    garment, basket_floor, centres = [], [], []
     try:
         for seed in range(100):
             env.reset(seed=seed)
-            renderer.update_scene(base.data, camera="head_camera",
+            renderer.update_scene(data, camera="head_camera",
                                   scene_option=base._camera_option)  # fmt: skip
             segmentation = renderer.render()
-            counts.append(int((segmentation[..., 1] == mujoco.mjtObj.mjOBJ_FLEX).sum()))
+            garment.append(int((segmentation[..., 1] == mujoco.mjtObj.mjOBJ_FLEX).sum()))
+            on_geom = segmentation[..., 1] == mujoco.mjtObj.mjOBJ_GEOM
+            basket_floor.append(int((on_geom & (segmentation[..., 0] == floor)).sum()))
+            for i in range(data.ncon):
+                pair = {int(data.contact[i].geom[0]), int(data.contact[i].geom[1])}
+                assert not (pair & basket and pair & neighbours), (seed, pair)
+            centres.append(base.basket_centre[:2])
     finally:
         renderer.close()
         env.close()
-    assert min(counts) >= 5, counts
-    # v0's camera, for comparison, loses the garment on some of the same kind of resets.
-    assert HeadCamera().fovy == 62.0
+    assert min(garment) >= 5, garment
+    assert min(basket_floor) >= 50, basket_floor
+    centres = np.array(centres)
+    assert np.linalg.norm(centres - shoulder, axis=1).max() <= TaskVariation().basket_reach
+    beside_body = (centres[:, 0] < 0.05) & (centres[:, 1] > -0.52)
+    far_out = centres[:, 1] < -0.66
+    assert beside_body.sum() >= 5 and far_out.sum() >= 5
 
 
 @pytest.mark.slow

@@ -67,6 +67,25 @@ def test_a_line_into_the_drum_keeps_its_clearance_and_reaches_its_target(v1_env)
         q = path[-1]
 
 
+def test_a_tilting_hand_reaches_a_basket_the_upright_hand_misses(v1_env):
+    """A low orientation weight trades the hand's angle for reach (the far basket corner)."""
+    v1_env.reset(seed=3)
+    ik = CollisionFreeIK()
+    ik.sync(v1_env.unwrapped.model)
+    q = ik.line(HOME_POSTURE, PoseTarget((0.33, -0.24, 0.79), rotation=_pitch(-0.8)),
+                HOME_POSTURE, 0.0)[0][-1]  # fmt: skip
+    far = (-0.15, -0.62, 0.62)
+    _, upright = ik.line(q, PoseTarget(far, axis=(0.0, 0.0, 1.0)), q, 0.0)
+    path, tilted = ik.line(q, PoseTarget(far, axis=(0.0, 0.0, 1.0), orientation_cost=0.02), q, 0.0)
+    assert upright > 0.02 and tilted < 0.01, (upright, tilted)
+    # The weight is the target's own: the next line is back to the default.
+    assert np.min(ik.frame_task.cost[3:]) == pytest.approx(0.02)
+    ik.line(path[-1], PoseTarget(far, axis=(0.0, 0.0, 1.0)), path[-1], 0.0)
+    assert np.min(ik.frame_task.cost[3:]) == pytest.approx(ik.orientation_cost)
+    with pytest.raises(ValueError, match="orientation_cost"):
+        PoseTarget(far, axis=(0.0, 0.0, 1.0), orientation_cost=-1.0)
+
+
 def test_collision_free_ik_refuses_bad_settings():
     with pytest.raises(ValueError, match="clearance"):
         CollisionFreeIK(clearance=float("nan"))

@@ -128,6 +128,7 @@ def test_table1_rejects_bad_arguments(capsys):
 
 
 def test_run_table1_reuses_finished_conditions_and_checks_settings(rows, tmp_path):
+    from dpl_aug_env.rollout import task_fingerprint
     from dpl_aug_env.table1 import load_traces, run_table1, save_traces
 
     linear = rows[0]
@@ -139,32 +140,45 @@ def test_run_table1_reuses_finished_conditions_and_checks_settings(rows, tmp_pat
         "seeds": [0, 1],
         "preview": 3,
         "env_kwargs": {},
+        "task_fingerprint": task_fingerprint("dpl_aug_env/GarmentPickPlace-v0", 0),
     }
     path = save_traces(tmp_path / "t.traces.npz", {"linear 2x": linear["trace"]})
     traces = load_traces(path)
     np.testing.assert_array_equal(traces["linear 2x"]["reference"], linear["trace"]["reference"])
     previous = {"settings": settings, "conditions": [linear["row"]]}
-    result, _ = run_table1(
-        "expert",
-        episodes=2,
-        conditions=[Condition("linear", 2.0)],
-        preview=3,
-        progress=False,
-        previous=previous,
-        previous_traces=traces,
-    )
-    assert result["conditions"] == [linear["row"]]  # reused: no episode was run
-    assert result["settings"] == settings
-    with pytest.raises(ValueError, match="other settings"):
-        run_table1(
+
+    def resume(earlier, preview=3):
+        return run_table1(
             "expert",
             episodes=2,
             conditions=[Condition("linear", 2.0)],
-            preview=5,
+            preview=preview,
             progress=False,
-            previous=previous,
+            previous=earlier,
             previous_traces=traces,
         )
+
+    result, _ = resume(previous)
+    assert result["conditions"] == [linear["row"]]  # reused: no episode was run
+    assert result["settings"] == settings
+    with pytest.raises(ValueError, match="other settings"):
+        resume(previous, preview=5)
+    # Episodes of a task that has changed since (another fingerprint) are not reused.
+    stale = {"settings": {**settings, "task_fingerprint": "0" * 16}, "conditions": [linear["row"]]}
+    with pytest.raises(ValueError, match="other settings"):
+        resume(stale)
+
+
+def test_the_task_fingerprint_follows_the_task():
+    from dpl_aug_env.envs.garment_pick_place_v1 import TaskVariation
+    from dpl_aug_env.rollout import task_fingerprint
+
+    v1 = "dpl_aug_env/GarmentPickPlace-v1"
+    first = task_fingerprint(v1, 0)
+    assert task_fingerprint(v1, 0) == first and len(first) == 16
+    assert task_fingerprint(v1, 1) != first
+    moved = TaskVariation(basket_offset_x=(0.0, 0.0), basket_offset_y=(0.0, 0.0))
+    assert task_fingerprint(v1, 0, {"variation": moved}) != first
 
 
 def test_limit_exceedance_counts_ticks_over_the_limits():
@@ -251,6 +265,7 @@ def test_rows_compare_measured_and_commanded_motion(rows):
     for result in rows:
         log = result["trace"]["log"]
         episode = result["row"]["per_episode"][0]
+
         def velocity(x):
             return np.gradient(x, dt, axis=0, edge_order=2)
 

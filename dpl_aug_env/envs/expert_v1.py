@@ -115,6 +115,10 @@ TRIED_RADIUS = 0.03
 """A retry pinches at least this far from the points tried before [m] (where the cloth allows)."""
 REACHABLE_LATERAL = 0.09
 """Largest sideways distance from the drum's axis of a pinch point [m]."""
+RELEASE_HEIGHT = 0.60
+"""Height of the pinch point when the garment is let go over the basket [m] (floor: 0.39)."""
+RELEASE_ORIENTATION_COST = 0.02
+"""Orientation weight over the basket: the hand tilts to reach a basket far from the shoulder."""
 
 
 class ScriptedDemonstratorV1:
@@ -223,8 +227,11 @@ class ScriptedDemonstratorV1:
         bx, by, _ = self.env.basket_centre
         # The cloth trails behind the hand, towards the washer: let go past the basket's middle.
         over = (bx - 0.03 + jitter[0], by - 0.04 + jitter[1])
-        above_basket = PoseTarget((*over, 0.74), axis=DOWN)
-        in_basket = PoseTarget((*over, 0.48), axis=DOWN)
+        tilt = RELEASE_ORIENTATION_COST
+        clear_of_rim = PoseTarget((0.29, axis_y - 0.06, 0.88), rotation=_pitch(-0.9),
+                                  orientation_cost=0.05)  # fmt: skip
+        above_basket = PoseTarget((*over, 0.74), axis=DOWN, orientation_cost=tilt)
+        in_basket = PoseTarget((*over, RELEASE_HEIGHT), axis=DOWN, orientation_cost=tilt)
         moves = [] if from_outside else [_Move(outside, GRIPPER_OPEN)]
         moves += [
             _Move(inside, GRIPPER_OPEN),
@@ -234,6 +241,9 @@ class ScriptedDemonstratorV1:
             _Move(lifted, GRIPPER_CLOSED, carry=True, clearance=PINCH_CLEARANCE),
             _Move(out_inside, GRIPPER_CLOSED),
             _Move(out, GRIPPER_CLOSED, check="carry"),
+            # Up before across: the cloth still on the drum's floor is pulled up over the door's
+            # lower rim instead of dragged along it.
+            _Move(clear_of_rim, GRIPPER_CLOSED, careful=True),
             _Move(above_basket, GRIPPER_CLOSED, carry=True, hold_time=0.4),
             _Move(in_basket, GRIPPER_CLOSED, careful=True, hold_time=0.3),
             _Move(None, GRIPPER_RELEASE, hold_time=0.3),

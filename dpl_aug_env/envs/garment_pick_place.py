@@ -374,6 +374,7 @@ class GarmentPickPlaceEnv(gym.Env):
         self._arm_washer_ticks = 0
         self._noslip_iterations = int(m.opt.noslip_iterations)
         self._basket_centre = np.asarray(scene.BASKET_CENTRE, dtype=np.float64)
+        self._basket_inner_half = np.asarray(scene.BASKET_INNER_HALF_SIZE, dtype=np.float64)
 
     def _subtree_geoms(self, body_name: str) -> np.ndarray:
         """Geom ids of a body and its descendants (empty if the model has no such body)."""
@@ -383,6 +384,11 @@ class GarmentPickPlaceEnv(gym.Env):
     def basket_centre(self) -> np.ndarray:
         """Centre of the basket's inner floor (3,) [m] (a copy; v1 moves it per reset)."""
         return self._basket_centre.copy()
+
+    @property
+    def basket_inner_half_size(self) -> np.ndarray:
+        """Half extents of the basket's inner volume along x, y, z (3,) [m] (a copy)."""
+        return self._basket_inner_half.copy()
 
     @property
     def arm_washer_contact_ticks(self) -> int:
@@ -684,7 +690,7 @@ class GarmentPickPlaceEnv(gym.Env):
         out_of_drum = float(np.mean(vertices[:, 0] < scene.DRUM_X_RANGE[0] - 0.02))
         centroid = vertices.mean(axis=0)
         basket = self._basket_centre
-        half = np.asarray(scene.BASKET_INNER_HALF_SIZE)
+        half = self._basket_inner_half
         relative = vertices - basket
         inside = (
             (np.abs(relative[:, 0]) < half[0])

@@ -23,7 +23,12 @@ import mujoco
 import numpy as np
 
 from dpl_aug_env.envs import scene
-from dpl_aug_env.envs.garment_pick_place import GarmentPickPlaceConfig, GarmentPickPlaceEnv
+from dpl_aug_env.envs.garment_pick_place import (
+    HOME_POSTURE,
+    GarmentPickPlaceConfig,
+    GarmentPickPlaceEnv,
+)
+from dpl_aug_env.robot import GRIPPER_OPENING_RANGE
 
 GARMENT_COLOURS = (
     (0.85, 0.30, 0.35),  # red (v0's)
@@ -35,6 +40,9 @@ GARMENT_COLOURS = (
     (0.58, 0.36, 0.75),  # purple
 )
 """RGB of the garments v1 draws from."""
+
+BASKET_DRAWS = 200
+"""Draws of the basket's offset tried per reset before the variation is called infeasible."""
 
 
 @dataclass(frozen=True)
@@ -122,12 +130,21 @@ class TaskVariation:
         more stretchable; v0: 0.02).
     colours : tuple of RGB
         Garment colours, one drawn per reset.
+    basket_inner_size : tuple of float
+        Inner length (along x) and width (along y) of the basket [m], fixed (v0: 0.44 x 0.36).
+        Smaller than v0's so that a drop at a memorised place misses it once it has moved.
     basket_offset_x, basket_offset_y : tuple of float
-        Offset of the basket from v0's place [m] (x: towards the washer's front; y: towards the
-        washer's side). The span is what the arm reaches over: measured with the
-        demonstrator's inverse kinematics, the hand misses a pose above the basket by more than
-        2 cm once the basket is more than 4 cm nearer the robot or moved away from the washer
-        (negative y); positive x would put it against the machine.
+        Offset of the basket's centre from v0's place [m] (x: towards the washer's front; y:
+        towards the washer's side). The box spans the place the arm reaches over (measured with
+        the demonstrator's inverse kinematics: the hand reaches 0.60 m above the floor
+        everywhere in it); draws that bring the basket within ``basket_clearance`` of the
+        washer or of the robot in its home posture are drawn again, so the basket's centre
+        covers an L-shaped part of the box.
+    basket_clearance : float
+        Smallest distance between the basket and the washer or the robot at reset [m].
+    basket_reach : float
+        Largest horizontal distance between the basket's centre and the right shoulder [m];
+        draws beyond it are drawn again (the hand, tilted, reaches 0.55 m at the release height).
     drum_angle : tuple of float
         Rotation of the drum about its axis [rad]; its 16 panels repeat every 2π/16.
     light_scale : tuple of float
@@ -142,8 +159,11 @@ class TaskVariation:
     garment_mass: tuple[float, float] = (0.06, 0.14)
     garment_stiffness: tuple[float, float] = (0.01, 0.03)
     colours: tuple[tuple[float, float, float], ...] = field(default=GARMENT_COLOURS)
-    basket_offset_x: tuple[float, float] = (-0.04, 0.0)
-    basket_offset_y: tuple[float, float] = (0.0, 0.10)
+    basket_inner_size: tuple[float, float] = (0.30, 0.26)
+    basket_offset_x: tuple[float, float] = (-0.28, 0.07)
+    basket_offset_y: tuple[float, float] = (-0.10, 0.17)
+    basket_clearance: float = 0.02
+    basket_reach: float = 0.52
     drum_angle: tuple[float, float] = (0.0, 2 * math.pi / 16)
     light_scale: tuple[float, float] = (0.75, 1.25)
 
@@ -154,6 +174,17 @@ class TaskVariation:
         for name in ("crumple", "garment_stiffness", "light_scale"):
             _check_range(name, getattr(self, name), 0.0)
         _check_range("garment_size", self.garment_size, 0.1)
+        if len(self.basket_inner_size) != 2 or not all(
+            isinstance(v, int | float) and 0.1 <= v < math.inf for v in self.basket_inner_size
+        ):
+            raise ValueError(
+                "basket_inner_size must be (length, width), each >= 0.1 m, "
+                f"got {self.basket_inner_size}"
+            )
+        for name in ("basket_clearance", "basket_reach"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and 0 <= value < math.inf):
+                raise ValueError(f"{name} must be a distance >= 0 [m], got {value!r}")
         _check_range("garment_mass", self.garment_mass, 1e-3)
         if not 0 <= self.fold_probability <= 1:
             raise ValueError(f"fold_probability must be in [0, 1], got {self.fold_probability}")
@@ -217,6 +248,14 @@ class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
         self._flex_edge_eq = np.flatnonzero(m.eq_type == mujoco.mjtEq.mjEQ_FLEX)
         self._basket_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "basket")
         self._basket_pos0 = m.body_pos[self._basket_body].copy()
+        self._resize_basket(*variation.basket_inner_size)
+        self._basket_geoms = scene.subtree_geoms(m, "basket")
+        self._basket_neighbours = np.concatenate(
+            [scene.subtree_geoms(m, "torso"), scene.subtree_geoms(m, "washing_machine")]
+        )
+        self._home_data = mujoco.MjData(m)  # the robot in its home posture, for the basket draw
+        shoulder = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "r_shoulder_pitch_link")
+        self._shoulder_xy = self.data.xpos[shoulder, :2].copy()
         self._drum_geoms = np.array(
             [i for i in range(m.ngeom) if (m.geom(i).name or "").startswith("drum_panel")]
         )
@@ -227,6 +266,65 @@ class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
         self._headlight0 = (m.vis.headlight.diffuse.copy(), m.vis.headlight.ambient.copy())
         self._task: dict[str, Any] = {}
         self._crumple = 0.0
+
+    def _resize_basket(self, length: float, width: float) -> None:
+        """Give the basket an inner ``length`` x ``width`` [m], keeping v0's walls and height."""
+        m = self.model
+        wall = 0.005  # half thickness of the walls and the floor [m]
+        outer = (0.5 * length + 2 * wall, 0.5 * width + 2 * wall)
+        height = scene.BASKET_INNER_HALF_SIZE[2]
+        layout = {
+            "basket_stand": (None, (outer[0], outer[1], None)),
+            "basket_floor": (None, (outer[0], outer[1], None)),
+            "basket_wall_front": ((0.5 * length + wall, 0.0), (wall, outer[1], height)),
+            "basket_wall_back": ((-0.5 * length - wall, 0.0), (wall, outer[1], height)),
+            "basket_wall_left": ((0.0, 0.5 * width + wall), (outer[0], wall, height)),
+            "basket_wall_right": ((0.0, -0.5 * width - wall), (outer[0], wall, height)),
+        }
+        for name, (position, size) in layout.items():
+            geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+            if position is not None:
+                m.geom_pos[geom, :2] = position
+            for axis, half in enumerate(size):
+                if half is not None:
+                    m.geom_size[geom, axis] = half
+            m.geom_rbound[geom] = float(np.linalg.norm(m.geom_size[geom]))
+            m.geom_aabb[geom] = [0.0, 0.0, 0.0, *m.geom_size[geom]]
+        self._basket_inner_half = np.array([0.5 * length, 0.5 * width, height])
+
+    def _basket_clear(self, offset: tuple[float, float]) -> bool:
+        """Whether the basket at ``offset`` [m] is in reach and clear of the washer and robot."""
+        m, d = self.model, self._home_data
+        centre = self._basket_pos0[:2] + np.asarray(offset)
+        if np.linalg.norm(centre - self._shoulder_xy) > self.variation.basket_reach:
+            return False
+        m.body_pos[self._basket_body] = self._basket_pos0 + np.array([offset[0], offset[1], 0.0])
+        # A reset, because mj_kinematics places bodies fixed to the world only once per reset.
+        mujoco.mj_resetData(m, d)
+        d.qpos[self._arm_qpos] = HOME_POSTURE
+        d.qpos[self._finger_qpos] = GRIPPER_OPENING_RANGE[1] / 2
+        mujoco.mj_kinematics(m, d)
+        clearance = self.variation.basket_clearance
+        limit = clearance + 0.01
+        for a in self._basket_geoms:
+            for b in self._basket_neighbours:
+                if mujoco.mj_geomDistance(m, d, int(a), int(b), limit, None) < clearance:
+                    return False
+        return True
+
+    def _draw_basket(self, draw) -> tuple[float, float]:
+        """Draw the basket's offset [m] until it clears the washer and the robot."""
+        v = self.variation
+        for _ in range(BASKET_DRAWS):
+            offset = (draw(v.basket_offset_x), draw(v.basket_offset_y))
+            if self._basket_clear(offset):
+                return offset
+        raise ValueError(
+            f"no basket offset in x {v.basket_offset_x}, y {v.basket_offset_y} within "
+            f"{v.basket_reach} m of the shoulder kept {v.basket_clearance} m from the washer "
+            f"and the robot in {BASKET_DRAWS} draws; move the ranges, raise basket_reach or "
+            "lower basket_clearance"
+        )
 
     def _vary_task(self) -> None:
         rng = self.np_random
@@ -240,7 +338,7 @@ class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
         mass = draw(v.garment_mass)
         stiffness = draw(v.garment_stiffness)
         colour = v.colours[int(rng.integers(len(v.colours)))]
-        basket = (draw(v.basket_offset_x), draw(v.basket_offset_y))
+        basket = self._draw_basket(draw)
         angle = draw(v.drum_angle)
         light = draw(v.light_scale)
         self._crumple = draw(v.crumple)

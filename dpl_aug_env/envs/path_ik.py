@@ -34,16 +34,26 @@ class PoseTarget:
         World direction the site's z axis (from the fingertips to the wrist) points along at
         the end; the orientation is the line's start orientation turned the least to do so.
         Used when ``rotation`` is None.
+    orientation_cost : float or None
+        Weight of the orientation against the position in the IK (position's weight: 1);
+        None keeps :class:`CollisionFreeIK`'s. A small one lets the hand tilt to reach further.
     """
 
     position: tuple[float, float, float]
     rotation: np.ndarray | None = None
     axis: tuple[float, float, float] | None = None
+    orientation_cost: float | None = None
 
     def __post_init__(self) -> None:
         if (self.rotation is None) == (self.axis is None):
             raise ValueError("a PoseTarget needs exactly one of rotation and axis")
+        cost = self.orientation_cost
+        if cost is not None and not (isinstance(cost, int | float) and 0 <= cost < np.inf):
+            raise ValueError(f"orientation_cost must be a weight >= 0, got {cost!r}")
 
+
+ORIENTATION_COST = 0.3
+"""Default weight of the pinch site's orientation against its position (1) in the IK."""
 
 CLEARANCE_TOLERANCE = 0.001
 """How far a planned point may come inside the clearance [m]."""
@@ -138,8 +148,9 @@ class CollisionFreeIK:
                 collision_detection_distance=detection_distance,
             ),
         ]
+        self.orientation_cost = ORIENTATION_COST
         self.frame_task = mink.FrameTask(
-            "pinch", "site", position_cost=1.0, orientation_cost=0.3, lm_damping=1e-3
+            "pinch", "site", position_cost=1.0, orientation_cost=ORIENTATION_COST, lm_damping=1e-3
         )
         self.posture_task = mink.PostureTask(model, cost=1e-2)
         self.step_length = step_length
@@ -150,13 +161,16 @@ class CollisionFreeIK:
     def sync(self, sim_model: mujoco.MjModel) -> None:
         """Copy the obstacles' placement from a simulation's model.
 
-        The drum's rotation and the basket's position are read from the geoms and the body of
-        the same names.
+        The drum's rotation and the basket's position and size are read from the geoms and the
+        body of the same names.
         """
         for geom, name in zip(self._obstacle_ids, self.obstacles, strict=True):
             other = mujoco.mj_name2id(sim_model, mujoco.mjtObj.mjOBJ_GEOM, name)
             self.model.geom_pos[geom] = sim_model.geom_pos[other]
             self.model.geom_quat[geom] = sim_model.geom_quat[other]
+            self.model.geom_size[geom] = sim_model.geom_size[other]
+            self.model.geom_rbound[geom] = sim_model.geom_rbound[other]
+            self.model.geom_aabb[geom] = sim_model.geom_aabb[other]
         other = mujoco.mj_name2id(sim_model, mujoco.mjtObj.mjOBJ_BODY, "basket")
         self.model.body_pos[self._basket_body] = sim_model.body_pos[other]
 
@@ -228,6 +242,8 @@ class CollisionFreeIK:
         full_posture[self._arm_qpos] = posture
         full_posture[self._finger_qpos] = 0.5 * opening
         self.posture_task.set_target(full_posture)
+        cost = self.orientation_cost if target.orientation_cost is None else target.orientation_cost
+        self.frame_task.set_orientation_cost(cost)
         self.limits[1].minimum_distance_from_collisions = (
             self.clearance if clearance is None else clearance
         )
