@@ -124,11 +124,37 @@ def _cmd_video(args: argparse.Namespace) -> int:
 
 
 def _cmd_attention(args: argparse.Namespace) -> int:
+    if args.episodes is not None:
+        return _measure_attention(args)
     from dpl_aug_env.video import record_attention
 
     result = record_attention(args.out, checkpoint=args.checkpoint, seed=args.seed, env_id=args.env)
     status = "success" if result["success"] else "failure"
     print(f"SARNN rollout, seed {args.seed}: {status}, {result['steps']} steps; wrote {args.out}")
+    write_json(args.json, result)
+    return 0
+
+
+def _measure_attention(args: argparse.Namespace) -> int:
+    from dpl_aug_env.policies.attention import measure_attention
+
+    seeds = range(args.seed, args.seed + args.episodes)
+    result = measure_attention(
+        args.checkpoint, seeds, env_id=args.env, pixels=args.pixels, max_steps=args.max_steps
+    )
+    radius = result["radius_px"]
+    print(f"SARNN attention on {args.env}, seeds {seeds.start}-{seeds.stop - 1} ({args.pixels}):")
+    for name, when in (("garment", "before the first grasp"), ("gripper", "on every frame")):
+        entry = result[name]
+        if not entry["frames"]:
+            print(f"  {name}: no frames {when}")
+            continue
+        medians = ", ".join(f"{m:.1f}" for m in entry["per_point_median_px"])
+        print(
+            f"  {name} ({when}, {entry['frames']} frames): some point within {radius:g} px on "
+            f"{100 * entry['fraction_with_a_point_within']:.0f} %; median distance per point "
+            f"[px]: {medians}"
+        )
     write_json(args.json, result)
     return 0
 
@@ -257,16 +283,28 @@ def register(sub: Any) -> None:
     p = sub.add_parser(
         "attention",
         formatter_class=HelpFormatter,
-        help="a SARNN rollout with its attention points drawn on the head-camera frames",
-        description="Run the SARNN policy for one episode and write the head-camera frames "
-        "with the extracted (crosses) and predicted (rings) attention points, as an mp4 or a "
-        "PNG contact sheet. --json writes {success, steps, seed, out, checkpoint}.",
+        help="SARNN's attention points: drawn on one rollout, or measured over episodes",
+        description="Without --episodes: run the SARNN policy for one episode and write the "
+        "head-camera frames with the extracted (crosses) and predicted (rings) attention "
+        "points, as an mp4 or a PNG contact sheet (--json writes {success, steps, seed, out, "
+        "checkpoint}). With --episodes N: run N episodes from --seed and measure, in the "
+        "policy's image, the distance of every point to the garment's projected centroid "
+        "(frames before the first grasp) and to the gripper's pinch point (every frame), from "
+        "the simulator's state and the camera's pose; prints the fraction of frames with some "
+        "point within 4 px of each (--json writes the figures, per point and per episode).",
     )
     add_checkpoint(p)
-    add_seed(p, what="seed of the episode")
+    add_seed(p, what="seed of the (first) episode")
     p.add_argument("--out", default="out/attention.mp4", help="output .mp4 or .png")
+    p.add_argument(
+        "--episodes", type=positive_int, help="measure over this many episodes (no video)"
+    )
+    p.add_argument(
+        "--pixels", choices=PIXEL_MODES, default="live", help="what the policy sees (measuring)"
+    )
+    p.add_argument("--max-steps", type=positive_int, help="policy steps per episode at most")
     add_env(p)
-    add_json(p, "the rollout's summary")
+    add_json(p, "the summary")
     p.set_defaults(func=_cmd_attention)
 
     p = sub.add_parser(

@@ -195,9 +195,10 @@ class TaskVariation:
 
 
 V1_CONFIG = GarmentPickPlaceConfig(noslip_only_in_grasp=True, sleep_at_rest=True)
-"""v1's physics: one 5 ms MuJoCo step per control tick (v0: two of 2.5 ms) and the noslip
-iterations only while a finger pad touches the garment; docs/physics_speed.md has the measured
-effect of each setting on speed, grasp and penetration."""
+"""v1's physics: v0's step (2.5 ms, two per control tick), the noslip iterations only while a
+finger pad touches the garment, and sleep for bodies at rest; docs/physics_speed.md has the
+measured effect of each setting on speed, grasp and penetration (and of the 5 ms step, not
+adopted)."""
 
 
 class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
