@@ -238,6 +238,44 @@ def test_training_with_a_subsampled_image_loss_reduces_the_loss():
         TrainConfig(image_loss_fraction=0.0)
 
 
+def test_bfloat16_convolutions_track_the_float32_pass_and_its_gradient():
+    torch.manual_seed(0)
+    model = SARNN(TINY)
+    eps = synthetic_episodes(1, length=10)
+    images = torch.from_numpy(eps[0].images).permute(0, 3, 1, 2)[None].float() / 255
+    joints = torch.from_numpy(eps[0].joints)[None]
+    results = {}
+    for precision in ("float32", "bfloat16"):
+        model.set_conv_precision(precision)
+        model.zero_grad()
+        y_image, y_joint, enc_pts, dec_pts, _ = model.forward_sequence(images, joints)
+        assert {t.dtype for t in (y_image, y_joint, enc_pts, dec_pts)} == {torch.float32}
+        (y_image.square().mean() + y_joint.square().mean() + dec_pts.sum()).backward()
+        grad = torch.cat([p.grad.flatten() for p in model.parameters()])
+        results[precision] = (y_image, enc_pts, grad)
+    (img32, pts32, g32), (img16, pts16, g16) = results["float32"], results["bfloat16"]
+    assert not torch.equal(img32, img16)
+    assert (img32 - img16).abs().max() < 0.05 * img32.abs().max()
+    assert (pts32 - pts16).abs().max() < 0.1
+    assert F.cosine_similarity(g32, g16, dim=0) > 0.98
+    assert all(p.dtype == torch.float32 for p in model.parameters())
+    with pytest.raises(ValueError, match="float32"):
+        model.set_conv_precision("float16")
+
+
+def test_training_with_bfloat16_convolutions_reduces_the_loss_and_returns_float32():
+    eps = synthetic_episodes(4)
+    config = TrainConfig(
+        epochs=20, batch_size=2, lr=1e-2, lr_final=3e-3, threads=1, joint_noise=0.0,
+        image_augmentation=None, val_fraction=0.0, conv_precision="bfloat16",
+    )  # fmt: skip
+    result = train_sarnn(eps, config, model_config=TINY, progress=False, plot=False)
+    assert result.history["train_loss"][-1] < 0.5 * result.history["train_loss"][0]
+    assert result.model.conv_precision == "float32"
+    with pytest.raises(ValueError, match="conv_precision"):
+        TrainConfig(conv_precision="fp16")
+
+
 def test_training_is_bit_identical_under_a_seed():
     eps = synthetic_episodes(4)
     config = TrainConfig(epochs=2, batch_size=2, threads=1, val_fraction=0.25, seed=7)

@@ -53,10 +53,11 @@ def test_train_command_writes_checkpoint_plot_and_json(tmp_path, capsys):
     # Fine-tuning from it (continual learning) keeps its config and normalisation.
     code = main(
         ["train", "--data", str(data), "--out", str(tmp_path / "tuned.pt"), "--init", str(out),
-         "--epochs", "1", "--threads", "1", "--quiet"]
+         "--epochs", "1", "--threads", "1", "--quiet", "--conv-precision", "bfloat16"]
     )  # fmt: skip
     assert code == 0
     tuned = load_checkpoint(tmp_path / "tuned.pt")
+    assert tuned.metadata["train_config"]["conv_precision"] == "bfloat16"
     np.testing.assert_array_equal(tuned.normalizer.low, ckpt.normalizer.low)
     assert tuned.metadata["init"] == str(out)
     assert "trained on 2 episodes" in capsys.readouterr().out
@@ -148,3 +149,17 @@ def test_the_packaged_40_demonstration_checkpoint_loads_and_names_its_data():
     policy = SARNNPolicy(ckpt)
     obs = {"pixels": np.zeros((64, 64, 3), np.uint8), "agent_pos": np.zeros(9, np.float32)}
     assert policy.act(obs).shape == (9,)
+
+
+def test_train_command_offers_every_conv_precision():
+    from dpl_aug_env.cli import build_parser
+    from dpl_aug_env.policies.sarnn import CONV_PRECISIONS
+
+    parser = build_parser()
+    for precision in CONV_PRECISIONS:
+        args = parser.parse_args(
+            ["train", "--data", "x.npz", "--out", "m.pt", "--conv-precision", precision]
+        )
+        assert args.conv_precision == precision
+    with pytest.raises(SystemExit):
+        parser.parse_args(["train", "--data", "x.npz", "--out", "m.pt", "--conv-precision", "x"])

@@ -60,6 +60,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         threads=args.threads,
         targets=args.targets,
         time_limit_s=args.time_limit * 60 if args.time_limit else None,
+        conv_precision=args.conv_precision,
     )
     meta = {"data": summary, "command": _command_line("train", args)}
     result = train_sarnn(
@@ -177,6 +178,13 @@ def register(subparsers: Any, bench_sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the split and the training")
     p.add_argument("--threads", type=positive_int, help="torch threads (default: up to 4)")
     p.add_argument("--time-limit", type=positive_float, metavar="MIN", help="stop after MIN")
+    p.add_argument(
+        "--conv-precision",
+        choices=("float32", "bfloat16"),
+        default="float32",
+        help="the convolutions' arithmetic while training (bfloat16: faster on CPUs with bf16 "
+        "units; weights stay float32)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_json(p)
     p.set_defaults(func=_cmd_train)

@@ -33,6 +33,13 @@ import torch
 from torch import nn
 
 LSTMState = tuple[torch.Tensor, torch.Tensor]
+
+CONV_PRECISIONS = ("float32", "bfloat16")
+"""Arithmetic of the convolutions: ``float32`` (the default), or ``bfloat16`` under CPU
+autocast (oneDNN's bf16 kernels, about 1.8x faster training where the CPU has AVX-512 BF16 or
+AMX). The attention points' last convolution, the spatial softmax, the LSTM and the heads
+always run in float32: a near-argmax softmax (temperature 1e-4) over bf16-rounded features
+would collapse onto ties."""
 """The LSTM cell's ``(h, c)``, each (B, hidden)."""
 
 
@@ -264,6 +271,7 @@ class SARNN(nn.Module):
             act,
             nn.Conv2d(c1, 3, ks, padding=pad),
         )
+        self.conv_precision = "float32"
         self.reset_parameters()
         # oneDNN runs these small convolutions 1.5-2x faster on channels-last tensors.
         self.to(memory_format=torch.channels_last)
@@ -284,14 +292,38 @@ class SARNN(nn.Module):
                 if module.bias is not None:
                     nn.init.zeros_(module.bias)
 
+    def set_conv_precision(self, precision: str) -> SARNN:
+        """Choose the convolutions' arithmetic, one of :data:`CONV_PRECISIONS`; returns self.
+
+        Not part of the checkpoint: weights stay float32 either way.
+        """
+        if precision not in CONV_PRECISIONS:
+            raise ValueError(
+                f"unknown conv precision {precision!r}; choose one of {CONV_PRECISIONS}"
+            )
+        self.conv_precision = precision
+        return self
+
+    def _conv_autocast(self) -> torch.autocast:
+        return torch.autocast(
+            "cpu", dtype=torch.bfloat16, enabled=self.conv_precision == "bfloat16"
+        )
+
     # ------------------------------------------------------------------ building blocks
     def encode_points(self, image: torch.Tensor) -> torch.Tensor:
         """Attention points (B, k, 2) in [0, 1] of images (B, 3, H, W)."""
-        return self.spatial_softmax(self.pos_encoder(_channels_last(image)))
+        if self.conv_precision == "float32":
+            return self.spatial_softmax(self.pos_encoder(_channels_last(image)))
+        with self._conv_autocast():
+            hidden = self.pos_encoder[:4](_channels_last(image))
+        return self.spatial_softmax(self.pos_encoder[4:](hidden.float()))
 
     def encode_features(self, image: torch.Tensor) -> torch.Tensor:
         """Image features (B, k, H', W') of images (B, 3, H, W)."""
-        return self.im_encoder(_channels_last(image))
+        if self.conv_precision == "float32":
+            return self.im_encoder(_channels_last(image))
+        with self._conv_autocast():
+            return self.im_encoder(_channels_last(image)).float()
 
     def recurrent_step(
         self, points: torch.Tensor, joints: torch.Tensor, state: LSTMState | None
@@ -315,7 +347,11 @@ class SARNN(nn.Module):
 
     def decode_image(self, features: torch.Tensor, dec_pts: torch.Tensor) -> torch.Tensor:
         """Next image (B, 3, H, W) from image features (B, k, H', W') gated around ``dec_pts``."""
-        return self.im_decoder(_channels_last(features * self.heatmap(dec_pts)))
+        gated = _channels_last(features * self.heatmap(dec_pts))
+        if self.conv_precision == "float32":
+            return self.im_decoder(gated)
+        with self._conv_autocast():
+            return self.im_decoder(gated).float()
 
     # ------------------------------------------------------------------ passes
     def forward(

@@ -35,7 +35,7 @@ import torch
 from dpl_aug_env.policies.augment import ImageAugmentation, augment_images
 from dpl_aug_env.policies.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from dpl_aug_env.policies.normalization import JointNormalizer
-from dpl_aug_env.policies.sarnn import SARNN, SARNNConfig
+from dpl_aug_env.policies.sarnn import CONV_PRECISIONS, SARNN, SARNNConfig
 
 TARGET_MODES = ("auto", "targets", "next_joints")
 """Where the joint targets come from: ``targets`` (the episodes' commanded targets),
@@ -144,6 +144,10 @@ class TrainConfig:
         the larger learning rate stable.
     time_limit_s : float or None
         Stop after the epoch during which this wall time [s] is exceeded.
+    conv_precision : str
+        One of :data:`~dpl_aug_env.policies.sarnn.CONV_PRECISIONS`: the convolutions'
+        arithmetic during training and validation (``bfloat16``: about 1.8x faster epochs on
+        CPUs with bf16 units; the saved weights and the returned model stay float32).
     """
 
     epochs: int = 300
@@ -166,8 +170,13 @@ class TrainConfig:
     targets: str = "auto"
     grad_clip: float | None = 1.0
     time_limit_s: float | None = None
+    conv_precision: str = "float32"
 
     def __post_init__(self) -> None:
+        if self.conv_precision not in CONV_PRECISIONS:
+            raise ValueError(
+                f"conv_precision must be one of {CONV_PRECISIONS}, got {self.conv_precision!r}"
+            )
         for name in ("epochs", "batch_size", "val_every"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -489,6 +498,7 @@ def train_sarnn(
         model = SARNN(model_config)
         if init_ckpt is not None:
             model.load_state_dict(init_ckpt.state_dict)
+        model.set_conv_precision(config.conv_precision)
         generator = torch.Generator().manual_seed(config.seed + 1)
         rng = np.random.default_rng(config.seed + 2)
         optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, eps=config.adam_eps)
@@ -571,6 +581,7 @@ def train_sarnn(
     if best_state is None:
         raise RuntimeError("training diverged: no finite loss in any epoch")
     model.load_state_dict(best_state)
+    model.set_conv_precision("float32")
     model.eval()
     wall = time.perf_counter() - start
     meta = _metadata(base_meta, history, best_epoch, best_loss, start)
