@@ -83,7 +83,8 @@ def make_policy(
     seed : int, optional
         Seed of the demonstrator's randomness (its pace and pauses).
     checkpoint : path, optional
-        SARNN weights for ``name="sarnn"`` (default: the packaged checkpoint).
+        SARNN weights for ``name="sarnn"`` (default: the packaged checkpoint); a checkpoint
+        trained on another env id than ``env``'s warns (``UserWarning``).
     replay_seed : int
         Source seed of the ``replay`` policy.
 
@@ -98,7 +99,9 @@ def make_policy(
     if name == "sarnn":
         from dpl_aug_env.policies import SARNNPolicy
 
-        return SARNNPolicy(checkpoint)
+        policy = SARNNPolicy(checkpoint)
+        policy.checkpoint.check_env_id(env.spec.id if env.spec is not None else None)
+        return policy
     if checkpoint is not None:
         raise ValueError(f"policy {name!r} takes no checkpoint (only 'sarnn' does)")
     if name == "replay":

@@ -287,6 +287,7 @@ def record_attention(
     from dpl_aug_env.policies.visualize import write_frames
 
     policy = SARNNPolicy(resolve_checkpoint(checkpoint))
+    policy.checkpoint.check_env_id(env_id)
     frames = _AttentionFrames(policy)
     env = gym.make(env_id, **{"obs_mode": "pixels", **(env_kwargs or {})})
     try:

@@ -9,6 +9,7 @@ import minari
 import numpy as np
 import pytest
 
+from dpl_aug_env._registration import DEFAULT_ENV_ID
 from dpl_aug_env.cli import main
 from dpl_aug_env.data import (
     DatasetError,
@@ -329,6 +330,7 @@ def test_loader_splits_by_episode_with_train_statistics(demos, tmp_path):
     assert images.shape == (2, 9, 32, 32, 3) and joints.shape == (2, 9, 9)
     np.testing.assert_array_equal(lengths, [9, 9])
     assert data.period == 0.1 and data.summary()["train_frames"] == 18
+    assert data.summary()["env_ids"] == [DEFAULT_ENV_ID, DEFAULT_ENV_ID]
     same = load_sequences(
         ["dpl_aug_env/demos-v0", "dpl_aug_env/more-v0"], tmp_path, validation_fraction=0.5
     )

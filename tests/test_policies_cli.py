@@ -163,3 +163,35 @@ def test_train_command_offers_every_conv_precision():
         assert args.conv_precision == precision
     with pytest.raises(SystemExit):
         parser.parse_args(["train", "--data", "x.npz", "--out", "m.pt", "--conv-precision", "x"])
+
+
+def test_a_checkpoint_records_its_env_id_and_warns_on_another(tmp_path):
+    import warnings
+
+    import gymnasium as gym
+
+    from dpl_aug_env.policies import SARNN, JointNormalizer, save_checkpoint
+    from dpl_aug_env.rollout import make_policy
+
+    normalizer = JointNormalizer(np.zeros(9, np.float32), np.ones(9, np.float32))
+    env = gym.make("dpl_aug_env/GarmentPickPlace-v0", obs_mode="pixels", garment_resolution=5)
+    try:
+        for env_id, warns in (
+            ("dpl_aug_env/GarmentPickPlace-v1", True),
+            ("dpl_aug_env/GarmentPickPlace-v0", False),
+            (None, False),
+        ):
+            path = save_checkpoint(
+                tmp_path / "m.pt", SARNN(), normalizer, {"data": {"env_ids": [env_id]}}
+            )
+            assert load_checkpoint(path).env_id == env_id
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                make_policy("sarnn", env, checkpoint=path)
+            messages = [str(w.message) for w in caught if w.category is UserWarning]
+            assert bool(messages) == warns, messages
+            if warns:
+                assert "trained on dpl_aug_env/GarmentPickPlace-v1" in messages[0]
+                assert "used on dpl_aug_env/GarmentPickPlace-v0" in messages[0]
+    finally:
+        env.close()

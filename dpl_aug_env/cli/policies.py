@@ -62,7 +62,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
         time_limit_s=args.time_limit * 60 if args.time_limit else None,
         conv_precision=args.conv_precision,
     )
-    meta = {"data": summary, "command": _command_line("train", args)}
+    env_ids = set(summary.get("env_ids") or ())
+    meta = {
+        "data": summary,
+        "env_id": env_ids.pop() if len(env_ids) == 1 else None,
+        "command": _command_line("train", args),
+    }
     result = train_sarnn(
         train,
         config,

@@ -86,6 +86,8 @@ class TrainingData:
     period : float
         Dataset period [s] shared by every dataset.
     dataset_ids : list of str
+    env_ids : list of str
+        The env id each dataset was recorded on (same order as ``dataset_ids``).
     """
 
     train: list[EpisodeSequence]
@@ -94,6 +96,7 @@ class TrainingData:
     joint_max: np.ndarray
     period: float
     dataset_ids: list[str]
+    env_ids: list[str] = field(default_factory=list)
 
     def split(self, name: str) -> list[EpisodeSequence]:
         """Return the episodes of ``"train"`` or ``"validation"``."""
@@ -160,6 +163,7 @@ class TrainingData:
         """JSON-ready counts and statistics."""
         return {
             "dataset_ids": self.dataset_ids,
+            "env_ids": self.env_ids,
             "period_s": self.period,
             "train_episodes": len(self.train),
             "validation_episodes": len(self.validation),
@@ -266,9 +270,11 @@ def load_sequences(
     validation: list[EpisodeSequence] = []
     period: float | None = None
     shapes: tuple[tuple[int, ...], tuple[int, ...]] | None = None
+    env_ids: list[str] = []
     for dataset_id in ids:
         dataset = open_dataset(dataset_id, base)
         ours = package_metadata(dataset)
+        env_ids.append(str(ours["env_id"]))
         if env is not None:
             check_dataset_matches_env(dataset, env)
         _check_layout(dataset, dataset_id, image_key, joint_key)
@@ -323,6 +329,7 @@ def load_sequences(
         joint_max=stacked.max(axis=0),
         period=float(period),
         dataset_ids=ids,
+        env_ids=env_ids,
     )
 
 

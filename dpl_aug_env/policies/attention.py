@@ -240,6 +240,7 @@ def measure_attention(
     env_id = env_id or DEFAULT_ENV_ID
     path = resolve_checkpoint(checkpoint)
     policy = SARNNPolicy(path)
+    policy.checkpoint.check_env_id(env_id)
     env = gym.make(env_id, **{**(env_kwargs or {}), "obs_mode": "pixels"})
     image_size = tuple(env.observation_space["pixels"].shape[:2])
     meter = AttentionMeter(policy, image_size)

@@ -13,6 +13,7 @@ it loads with ``torch.load(weights_only=True)``: no pickled code runs on load. L
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -57,6 +58,34 @@ class Checkpoint:
     normalizer: JointNormalizer
     metadata: dict[str, Any] = field(default_factory=dict)
     path: Path | None = None
+
+    @property
+    def env_id(self) -> str | None:
+        """The env id the training data were recorded on, or None when unrecorded or mixed.
+
+        ``metadata["env_id"]``, else the single entry of ``metadata["data"]["env_ids"]``.
+        """
+        recorded = self.metadata.get("env_id")
+        if recorded:
+            return str(recorded)
+        data = self.metadata.get("data")
+        env_ids = set(data.get("env_ids") or ()) if isinstance(data, dict) else set()
+        return env_ids.pop() if len(env_ids) == 1 else None
+
+    def check_env_id(self, env_id: str | None) -> None:
+        """Warn (``UserWarning``) when this checkpoint was trained on another env than ``env_id``.
+
+        Silent when either id is unknown.
+        """
+        trained = self.env_id
+        if trained is not None and env_id is not None and trained != env_id:
+            where = f" {self.path}" if self.path else ""
+            warnings.warn(
+                f"the SARNN checkpoint{where} was trained on {trained} and is used on {env_id}: "
+                f"its figures there measure transfer, not the policy it was trained to be",
+                UserWarning,
+                stacklevel=2,
+            )
 
     def build_model(self) -> SARNN:
         """Return a :class:`SARNN` with these weights, in eval mode."""
