@@ -331,6 +331,16 @@ def test_loader_splits_by_episode_with_train_statistics(demos, tmp_path):
     np.testing.assert_array_equal(lengths, [9, 9])
     assert data.period == 0.1 and data.summary()["train_frames"] == 18
     assert data.summary()["env_ids"] == [DEFAULT_ENV_ID, DEFAULT_ENV_ID]
+    first = load_sequences("dpl_aug_env/demos-v0", tmp_path, validation_fraction=0.0,
+                           max_episodes=1)  # fmt: skip
+    assert [e.episode_id for e in first.train] == [0] and not first.validation
+    full = load_sequences("dpl_aug_env/demos-v0", tmp_path, validation_fraction=0.0)
+    assert [e.episode_id for e in full.train] == [0, 1]
+    np.testing.assert_array_equal(first.train[0].joints, full.train[0].joints)
+    with pytest.raises(DatasetError, match="holds 2 episodes, fewer than max_episodes=3"):
+        load_sequences("dpl_aug_env/demos-v0", tmp_path, max_episodes=3)
+    with pytest.raises(ValueError, match="max_episodes"):
+        load_sequences("dpl_aug_env/demos-v0", tmp_path, max_episodes=0)
     same = load_sequences(
         ["dpl_aug_env/demos-v0", "dpl_aug_env/more-v0"], tmp_path, validation_fraction=0.5
     )

@@ -46,7 +46,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     for spec in specs:
         if spec.endswith(".npz") and not Path(spec).is_file():
             raise ValueError(f"--data: no such file: {spec}")
-    train, val, summary = load_training_episodes(specs, args.root, args.val_fraction, args.seed)
+    train, val, summary = load_training_episodes(
+        specs, args.root, args.val_fraction, args.seed, max_episodes=args.max_episodes
+    )
     config = TrainConfig(
         epochs=args.epochs,
         batch_size=args.batch_size,
@@ -174,6 +176,13 @@ def register(subparsers: Any, bench_sub: Any) -> None:
         "--grad-clip", type=float, default=1.0, help="gradient-norm clip (0: none; default 1)"
     )
     p.add_argument("--val-fraction", type=fraction, default=0.2, help="episodes held out")
+    p.add_argument(
+        "--max-episodes",
+        type=positive_int,
+        metavar="N",
+        help="use only each dataset's first N episodes (before the split; nested subsets for "
+        "a curve over the number of demonstrations)",
+    )
     p.add_argument(
         "--targets",
         choices=("auto", "targets", "next_joints"),

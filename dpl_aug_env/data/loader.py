@@ -221,6 +221,7 @@ def load_sequences(
     image_key: str = "pixels",
     joint_key: str = "agent_pos",
     env: Any = None,
+    max_episodes: int | None = None,
 ) -> TrainingData:
     """Load datasets as (image, joints) sequences split by episode.
 
@@ -240,6 +241,9 @@ def load_sequences(
         Observation keys of the images and joints.
     env : gymnasium.Env, optional
         If given, every dataset's spaces must match this env's.
+    max_episodes : int, optional
+        Use only each dataset's first ``max_episodes`` episodes (in recorded order, before the
+        split): nested subsets for a learning curve over the number of demonstrations.
 
     Returns
     -------
@@ -264,6 +268,10 @@ def load_sequences(
         and 0 <= validation_fraction < 1
     ):
         raise ValueError(f"validation_fraction must be in [0, 1), got {validation_fraction!r}")
+    if max_episodes is not None and (
+        isinstance(max_episodes, bool) or not isinstance(max_episodes, int) or max_episodes < 1
+    ):
+        raise ValueError(f"max_episodes must be an int >= 1 or None, got {max_episodes!r}")
     base = resolve_root(root)
     rng = np.random.default_rng(seed)
     train: list[EpisodeSequence] = []
@@ -297,11 +305,18 @@ def load_sequences(
             )
         if dataset.total_episodes == 0:
             raise DatasetError(f"dataset {dataset_id!r} holds no episodes")
+        if max_episodes is not None and max_episodes > dataset.total_episodes:
+            raise DatasetError(
+                f"dataset {dataset_id!r} holds {dataset.total_episodes} episodes, fewer than "
+                f"max_episodes={max_episodes}"
+            )
         metas = episode_metadata(dataset)
         episodes = []
         for index, (episode, meta) in enumerate(
             zip(dataset.iterate_episodes(), metas, strict=True)
         ):
+            if max_episodes is not None and index >= max_episodes:
+                break
             episodes.append(
                 EpisodeSequence(
                     dataset_id=dataset_id,
@@ -334,7 +349,11 @@ def load_sequences(
 
 
 def load_training_episodes(
-    specs: list[str], root: str | None, val_fraction: float, seed: int
+    specs: list[str],
+    root: str | None,
+    val_fraction: float,
+    seed: int,
+    max_episodes: int | None = None,
 ) -> tuple[list[Any], list[Any] | None, dict[str, Any]]:
     """Read training data: Minari dataset ids (via :mod:`dpl_aug_env.data`) or ``.npz`` files.
 
@@ -348,6 +367,8 @@ def load_training_episodes(
         Share of episodes held out, per dataset, by episode.
     seed : int
         Seed of the split.
+    max_episodes : int, optional
+        Only each dataset's first episodes (see :func:`load_sequences`); not for ``.npz``.
 
     Returns
     -------
@@ -362,9 +383,13 @@ def load_training_episodes(
     if npz and len(npz) != len(specs):
         raise ValueError("give either Minari dataset ids or .npz files, not both")
     if npz:
+        if max_episodes is not None:
+            raise ValueError("max_episodes applies to Minari datasets, not .npz files")
         episodes = [ep for path in npz for ep in load_npz_episodes(path)]
         return episodes, None, {"files": npz, "episodes": len(episodes)}
-    data = load_sequences(specs, root, validation_fraction=val_fraction, seed=seed)
+    data = load_sequences(
+        specs, root, validation_fraction=val_fraction, seed=seed, max_episodes=max_episodes
+    )
 
     def convert(seq: Any) -> Episode:
         targets = getattr(seq, "actions", None)
@@ -375,7 +400,7 @@ def load_training_episodes(
     return (
         [convert(s) for s in data.train],
         [convert(s) for s in data.validation],
-        {**data.summary(), "root": root},
+        {**data.summary(), "root": root, "max_episodes": max_episodes},
     )
 
 
