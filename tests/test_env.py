@@ -371,3 +371,9 @@ def test_env_benchmark_runs_v1_and_v0_on_one_stream():
     assert result["speedup_vs_v0"] == result["realtime_factor"] / result["v0_realtime_factor"]
     # The bare mj_step replay follows the env's own trajectory (the same physics).
     assert result["baseline_state_drift"] < 1e-6 and result["v0_baseline_state_drift"] < 1e-6
+    assert result["stream_env_id"] == result["env_id"]
+    other = run_env_benchmark(steps=2, obs_mode="state", repeats=1, garment_resolution=5,
+                              stream_env_id=result["baseline_env_id"])  # fmt: skip
+    assert other["stream_env_id"] == result["baseline_env_id"]
+    with pytest.raises(ValueError, match="stream_env_id must be"):
+        run_env_benchmark(steps=2, stream_env_id="dpl_aug_env/Nope-v0")

@@ -25,6 +25,7 @@ def _cmd_bench_env(args: argparse.Namespace) -> int:
         repeats=args.repeats,
         env_id=args.env,
         baseline_env_id=args.baseline_env,
+        stream_env_id=args.stream_env,
     )
     for prefix, name in (("", result["env_id"]), ("v0_", result["baseline_env_id"])):
         print(
@@ -34,7 +35,8 @@ def _cmd_bench_env(args: argparse.Namespace) -> int:
             f"{result[prefix + 'env_step_ms']:.1f} ms per step"
         )
     print(f"speedup of {result['env_id']} over {result['baseline_env_id']}: "
-          f"{result['speedup_vs_v0']:.2f}x (same control stream, same process)")  # fmt: skip
+          f"{result['speedup_vs_v0']:.2f}x (one control stream, the demonstrator's on "
+          f"{result['stream_env_id']}; same process)")  # fmt: skip
     write_json(args.json, result)
     return 0
 
@@ -87,6 +89,12 @@ def register(bench_sub: Any) -> None:
     )
     p.add_argument("--env", default=V1, metavar="ID", help="the env measured")
     p.add_argument("--baseline-env", default=V0, metavar="ID", help="the env compared with")
+    p.add_argument(
+        "--stream-env",
+        metavar="ID",
+        help="the env whose demonstrator records the control stream, closed loop (default: "
+        "--env; the figure depends on it, so measure both)",
+    )
     p.add_argument("--steps", type=positive_int, default=150, help="env steps per repeat")
     p.add_argument(
         "--garment-resolution", type=positive_int, default=9, help="cloth vertices per side"

@@ -1,7 +1,8 @@
 """Speed of the environment: v1 against v0 on one control stream, and each against bare ``mj_step``.
 
-:func:`run_env_benchmark` records the scripted demonstrator's actions on v0 (a fixed stream, so
-the arm moves and touches the cloth), then, in one process, plays that stream through
+:func:`run_env_benchmark` records a scripted demonstrator's actions, closed loop, in one env
+(by default the measured one, so the stream grasps and carries its cloth), then, in one
+process, plays that fixed stream through
 ``env.step`` of each env and replays each env's recorded servo controls with bare
 ``mujoco.mj_step`` on a copy of its state after reset (no rendering, no servo bookkeeping). The
 repeats alternate between the envs, so a change of machine load falls on both; the fastest
@@ -31,13 +32,22 @@ def _make(env_id: str, obs_mode: str, garment_resolution: int, config: Any = Non
 
 
 def _stream(env: Any, steps: int, seed: int) -> list[np.ndarray]:
-    """Return the demonstrator's first ``steps`` actions on ``seed`` (it plans at reset)."""
-    from dpl_aug_env.envs.expert import ScriptedDemonstrator
+    """Return the env's demonstrator's first ``steps`` actions on ``seed``, closed loop.
+
+    An episode that ends sooner is padded with its last action (the arm holds still).
+    """
+    from dpl_aug_env.rollout import make_demonstrator, reset_policy
 
     obs, _ = env.reset(seed=seed)
-    expert = ScriptedDemonstrator(env, style="clean", seed=seed)
-    expert.reset()
-    return [expert.act(obs) for _ in range(steps)]
+    expert = make_demonstrator(env, "clean", seed)
+    reset_policy(expert, seed)
+    actions: list[np.ndarray] = []
+    while len(actions) < steps:
+        actions.append(np.array(expert.act(obs), dtype=np.float32))
+        obs, _, terminated, truncated, _ = env.step(actions[-1])
+        if terminated or truncated:
+            break
+    return actions + [actions[-1]] * (steps - len(actions))
 
 
 def _time_once(env: Any, actions: list[np.ndarray], seed: int) -> tuple[float, float, float]:
@@ -83,6 +93,7 @@ def run_env_benchmark(
     env_id: str = V1,
     baseline_env_id: str = V0,
     config: Any = None,
+    stream_env_id: str | None = None,
 ) -> dict[str, Any]:
     """Time ``env.step`` of ``env_id`` and ``baseline_env_id`` on one stream, in one process.
 
@@ -102,6 +113,11 @@ def run_env_benchmark(
         The env measured and the one it is compared with.
     config : GarmentPickPlaceConfig, optional
         Configuration of the measured env (default: its own), e.g. one physics setting changed.
+    stream_env_id : str, optional
+        The env whose demonstrator records the stream (``env_id`` or ``baseline_env_id``;
+        default ``env_id``). A stream fits its own env's garment and basket: in the other env
+        the hand meets the cloth elsewhere, or not at all, so the figure depends on it;
+        measure both streams to bound the speed-up.
 
     Returns
     -------
@@ -113,12 +129,19 @@ def run_env_benchmark(
     """
     if steps < 1 or repeats < 1:
         raise ValueError(f"steps and repeats must be >= 1, got steps={steps}, repeats={repeats}")
+    stream_env_id = stream_env_id or env_id
+    if stream_env_id not in (env_id, baseline_env_id):
+        raise ValueError(
+            f"stream_env_id must be the measured env {env_id!r} or the baseline "
+            f"{baseline_env_id!r}, got {stream_env_id!r}"
+        )
     envs = {
         "measured": _make(env_id, obs_mode, garment_resolution, config),
         "baseline": _make(baseline_env_id, obs_mode, garment_resolution),
     }
     try:
-        actions = _stream(envs["baseline"], steps, seed)
+        source = "measured" if stream_env_id == env_id else "baseline"
+        actions = _stream(envs[source], steps, seed)
         times: dict[str, list[tuple[float, float, float]]] = {key: [] for key in envs}
         for _ in range(repeats):
             for key, env in envs.items():
@@ -147,6 +170,7 @@ def run_env_benchmark(
         "speedup_vs_v0": measured["realtime_factor"] / baseline["realtime_factor"],
         "env_id": env_id,
         "baseline_env_id": baseline_env_id,
+        "stream_env_id": stream_env_id,
         "steps": steps,
         "simulated_s": simulated,
         "garment_resolution": garment_resolution,
