@@ -84,6 +84,23 @@ def test_bench_policy_reports_the_fast_path_against_plain_eager(tmp_path):
     assert result["threads"] == 1 and result["horizon"] == 5
 
 
+def test_bench_train_times_each_conv_precision(tmp_path):
+    from dpl_aug_env.policies.train_benchmark import run_training_benchmark
+
+    report = tmp_path / "bench.json"
+    code = main(["bench", "train", "--frames", "4", "--repeats", "1", "--threads", "1",
+                 "--json", str(report)])  # fmt: skip
+    assert code == 0
+    result = json.loads(report.read_text())
+    assert set(result["ms_per_frame"]) == {"float32", "bfloat16"}
+    assert all(v > 0 for v in result["ms_per_frame"].values())
+    assert result["speedup_vs_float32"]["float32"] == 1.0
+    with pytest.raises(ValueError, match="precisions must be among"):
+        run_training_benchmark(frames=4, repeats=1, precisions=("float16",))
+    with pytest.raises(ValueError, match="frames must be >= 2"):
+        run_training_benchmark(frames=1)
+
+
 def test_make_policy_knows_sarnn(tmp_path):
     from dpl_aug_env.evaluation import POLICIES, make_policy
 

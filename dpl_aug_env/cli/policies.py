@@ -130,6 +130,18 @@ def _cmd_bench_policy(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench_train(args: argparse.Namespace) -> int:
+    from dpl_aug_env.policies.train_benchmark import (
+        format_training_benchmark,
+        run_training_benchmark,
+    )
+
+    result = run_training_benchmark(frames=args.frames, repeats=args.repeats, threads=args.threads)
+    print(format_training_benchmark(result))
+    write_json(args.json, result)
+    return 0
+
+
 def register(subparsers: Any, bench_sub: Any) -> None:
     """Add ``train`` to ``dpl-aug`` and ``policy`` to ``dpl-aug bench``."""
     p = subparsers.add_parser(
@@ -226,3 +238,16 @@ def register(subparsers: Any, bench_sub: Any) -> None:
     p.add_argument("--root", help="Minari datasets directory")
     add_json(p)
     p.set_defaults(func=_cmd_bench_policy)
+
+    p = bench_sub.add_parser(
+        "train",
+        formatter_class=HelpFormatter,
+        help="SARNN training-step time per convolution precision (float32, bfloat16)",
+        description="--json writes {ms_per_frame: {precision: ms}, speedup_vs_float32, frames, "
+        "repeats, threads, loadavg, torch}; see docs/policies.md.",
+    )
+    p.add_argument("--frames", type=positive_int, default=300, help="frames of the episode")
+    p.add_argument("--repeats", type=positive_int, default=5, help="timed steps per precision")
+    p.add_argument("--threads", type=positive_int, default=2, help="torch threads")
+    add_json(p)
+    p.set_defaults(func=_cmd_bench_train)
