@@ -667,16 +667,27 @@ def task_fingerprint(
     str
         16 hex digits.
     """
+    env = gym.make(env_id, **{**dict(env_kwargs or {}), "obs_mode": "state"})
+    try:
+        return env_task_fingerprint(env, seed)
+    finally:
+        env.close()
+
+
+def env_task_fingerprint(env: gym.Env, seed: int = 0) -> str:
+    """Return :func:`task_fingerprint` of an env that exists already (it is reset with ``seed``).
+
+    Returns
+    -------
+    str
+        16 hex digits.
+    """
     import hashlib
     import json
 
-    env = gym.make(env_id, **{**dict(env_kwargs or {}), "obs_mode": "state"})
-    try:
-        _, info = env.reset(seed=seed)
-        digest = hashlib.sha256(np.ascontiguousarray(env.unwrapped.data.qpos).tobytes())
-        digest.update(json.dumps(info.get("task", {}), sort_keys=True).encode())
-    finally:
-        env.close()
+    _, info = env.reset(seed=seed)
+    digest = hashlib.sha256(np.ascontiguousarray(env.unwrapped.data.qpos).tobytes())
+    digest.update(json.dumps(info.get("task", {}), sort_keys=True).encode())
     return digest.hexdigest()[:16]
 
 

@@ -390,6 +390,21 @@ def test_a_dataset_whose_spaces_do_not_match_the_env(demos, tmp_path):
     assert open_dataset("dpl_aug_env/demos-v0", tmp_path).total_episodes == 2
 
 
+def test_a_collection_of_a_task_that_changed_is_not_resumed(demos, tmp_path, monkeypatch):
+    import dpl_aug_env.rollout
+
+    root, _ = demos
+    shutil.copytree(root, tmp_path, dirs_exist_ok=True)
+    stored = package_metadata(open_dataset("dpl_aug_env/demos-v0", tmp_path))["collection"]
+    assert len(stored["task_fingerprint"]) == 16
+    # The env's reset state differs from the one the dataset was collected on.
+    monkeypatch.setattr(dpl_aug_env.rollout, "env_task_fingerprint", lambda env, seed: "0" * 16)
+    with pytest.raises(DatasetError, match=r"other settings \(task_fingerprint: '[0-9a-f]{16}' "
+                       r"there, '0{16}' now"):  # fmt: skip
+        collect("expert", "dpl_aug_env/demos-v0", root=tmp_path, episodes=3, **SHORT)
+    assert open_dataset("dpl_aug_env/demos-v0", tmp_path).total_episodes == 2
+
+
 def test_an_output_path_holding_another_dataset_is_never_overwritten(demos, tmp_path):
     root, _ = demos
     shutil.copytree(root, tmp_path, dirs_exist_ok=True)

@@ -273,13 +273,18 @@ def collect(
             "control_period": base.config.control_period,
             "requirements": _requirements(),
         }
+        from dpl_aug_env.rollout import env_task_fingerprint
+
         # Build the policy once before anything is written: a bad checkpoint or factory fails
         # here, not after the dataset was created.
         build_policy(config.policy, env, config.first_seed)
         writer = DatasetWriter(
             root_path,
             dataset_id,
-            fingerprint=config.fingerprint(),
+            fingerprint={
+                **config.fingerprint(),
+                "task_fingerprint": env_task_fingerprint(env, config.first_seed),
+            },
             metadata=metadata,
             env=env,
             observation_space=env.observation_space,
