@@ -292,6 +292,46 @@ def test_training_is_bit_identical_under_a_seed():
     assert other.history["train_loss"] != runs[0].history["train_loss"]
 
 
+def test_a_stopped_run_resumes_bit_identical_to_an_uninterrupted_one(tmp_path, monkeypatch):
+    import dpl_aug_env.policies.train as train_module
+    from dpl_aug_env.policies.train import resume_state_path
+
+    eps = synthetic_episodes(4)
+    config = TrainConfig(epochs=4, batch_size=1, threads=1, val_fraction=0.25, seed=3)
+    whole = train_sarnn(eps, config, model_config=TINY, out=tmp_path / "whole.pt",
+                        progress=False, plot=False)  # fmt: skip
+    assert not resume_state_path(tmp_path / "whole.pt").exists()  # removed when done
+    calls = []
+    monkeypatch.setattr(train_module, "_out_of_time", lambda *a: calls.append(1) or len(calls) == 2)
+    out = tmp_path / "parts.pt"
+    first = train_sarnn(eps, config, model_config=TINY, out=out, progress=False, plot=False)
+    assert len(first.history["epoch"]) == 2 and resume_state_path(out).is_file()
+    monkeypatch.setattr(train_module, "_out_of_time", lambda *a: False)
+    with pytest.raises(ValueError, match=r"another run \(seed: 3 there, 4 now"):
+        train_sarnn(eps, TrainConfig(**{**config.to_dict(), "seed": 4}), model_config=TINY,
+                    out=out, progress=False, plot=False, resume=True)  # fmt: skip
+    with pytest.raises(ValueError, match="other train episodes"):
+        train_sarnn(eps[:3] + synthetic_episodes(1, seed=9), config, model_config=TINY, out=out,
+                    val_episodes=[], progress=False, plot=False, resume=True)  # fmt: skip
+    rest = train_sarnn(eps, config, model_config=TINY, out=out, progress=False, plot=False,
+                       resume=True)  # fmt: skip
+    assert rest.metadata["resumed_at_epoch"] == 2 and not resume_state_path(out).exists()
+    with pytest.raises(ValueError, match="nothing to resume"):
+        train_sarnn(eps, config, model_config=TINY, out=out, progress=False, plot=False,
+                    resume=True)  # fmt: skip
+    for key, value in whole.model.state_dict().items():
+        assert torch.equal(value, rest.model.state_dict()[key]), key
+    for key in ("train_loss", "val_loss", "lr", "point_weight"):
+        assert rest.history[key] == whole.history[key], key
+    assert (rest.best_epoch, rest.best_loss) == (whole.best_epoch, whole.best_loss)
+    resume_state_path(out).write_bytes(b"not a state")
+    with pytest.raises(ValueError, match="not a readable training state"):
+        train_sarnn(eps, config, model_config=TINY, out=out, progress=False, plot=False,
+                    resume=True)  # fmt: skip
+    with pytest.raises(ValueError, match="needs out"):
+        train_sarnn(eps, config, model_config=TINY, progress=False, plot=False, resume=True)
+
+
 def test_fine_tuning_starts_from_the_init_checkpoint(tmp_path, tiny_checkpoint):
     eps = synthetic_episodes(3, seed=1)
     config = TrainConfig(epochs=1, batch_size=3, threads=1, val_fraction=0.0, lr=1e-12)

@@ -76,6 +76,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         val_episodes=val,
         init=args.init,
         out=args.out,
+        resume=args.resume,
         progress=not args.quiet,
         metadata=meta,
     )
@@ -210,6 +211,13 @@ def register(subparsers: Any, bench_sub: Any) -> None:
         default="float32",
         help="the convolutions' arithmetic while training (bfloat16: faster on CPUs with bf16 "
         "units; weights stay float32)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue a stopped run of the same command from its last finished epoch (the "
+        "state in <CKPT stem>.resume.pt, written after every epoch); bit-identical to an "
+        "uninterrupted run",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_json(p)

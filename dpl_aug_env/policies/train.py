@@ -143,7 +143,8 @@ class TrainConfig:
         Clip the gradient's global norm to this (None: no clipping, as the reference); keeps
         the larger learning rate stable.
     time_limit_s : float or None
-        Stop after the epoch during which this wall time [s] is exceeded.
+        Stop after the epoch during which this wall time [s] of the call is exceeded (a
+        resumed run gets it afresh).
     conv_precision : str
         One of :data:`~dpl_aug_env.policies.sarnn.CONV_PRECISIONS`: the convolutions'
         arithmetic during training and validation (``bfloat16``: about 1.8x faster epochs on
@@ -407,6 +408,7 @@ def train_sarnn(
     plot: bool = True,
     progress: bool = True,
     metadata: dict[str, Any] | None = None,
+    resume: bool = False,
 ) -> TrainResult:
     """Train a SARNN (or fine-tune one: continual learning) and keep the best weights.
 
@@ -436,6 +438,12 @@ def train_sarnn(
         Show a progress bar (tqdm).
     metadata : dict, optional
         Extra entries for the checkpoint's metadata (e.g. the data sets' names, the command).
+    resume : bool
+        Continue the run whose state :func:`resume_state_path` of ``out`` holds (written after
+        every epoch; removed when the last epoch is done): same data and configuration
+        (``time_limit_s`` aside), and the result is bit-identical to an uninterrupted run.
+        Without a state file the run starts from scratch, unless ``out`` exists (a finished
+        run: an error).
 
     Returns
     -------
@@ -516,10 +524,34 @@ def train_sarnn(
             "threads": threads,
             "torch_version": torch.__version__,
         }
+        state_path = resume_state_path(out) if out is not None else None
+        if resume and state_path is None:
+            raise ValueError("resume=True needs out (the run's state lives beside it)")
+        first_epoch, earlier_s = 0, 0.0
+        identity = _run_identity(config, train_eps, val_eps)
+        if resume and state_path is not None and not state_path.is_file() and Path(out).exists():
+            raise ValueError(
+                f"nothing to resume: {out} exists and {state_path} does not (the run finished); "
+                "train without resume to start afresh"
+            )
+        if resume and state_path is not None and state_path.is_file():
+            restored = _load_train_state(state_path, identity)
+            model.load_state_dict(restored["model"])
+            optimizer.load_state_dict(restored["optimizer"])
+            rng.bit_generator.state = restored["rng"]
+            generator.set_state(restored["generator"])
+            history = {k: list(restored["history"][k]) for k in _HISTORY_KEYS}
+            best_loss, best_epoch = restored["best_loss"], restored["best_epoch"]
+            best_state = restored["best_state"]
+            first_epoch, earlier_s = restored["epoch"], restored["wall_time_s"]
+            base_meta["resumed_at_epoch"] = first_epoch
+        session_start, start = start, start - earlier_s
         bar = _progress(config.epochs, progress)
-        epoch = 0
+        bar.update(first_epoch)
+        epoch = first_epoch
+        finished = first_epoch >= config.epochs
         try:
-            for epoch in range(config.epochs):
+            for epoch in range(first_epoch, config.epochs):
                 tic = time.perf_counter()
                 lr = cosine_lr(epoch, config.epochs, config.lr, config.lr_final)
                 for group in optimizer.param_groups:
@@ -533,7 +565,7 @@ def train_sarnn(
                 train_terms = _train_epoch(
                     model, optimizer, train_data, rng, generator, config, weights
                 )
-                last = epoch == config.epochs - 1 or _out_of_time(start, config)
+                last = epoch == config.epochs - 1 or _out_of_time(session_start, config)
                 val = {"image": math.nan, "joint": math.nan, "point": math.nan}
                 if val_data and ((epoch + 1) % config.val_every == 0 or last):
                     val = _evaluate_losses(model, val_data)
@@ -568,18 +600,38 @@ def train_sarnn(
                             normalizer,
                             _metadata(base_meta, history, best_epoch, best_loss, start),
                         )
+                if state_path is not None:
+                    _save_train_state(
+                        state_path,
+                        {
+                            **identity,
+                            "epoch": epoch + 1,
+                            "model": model.state_dict(),
+                            "optimizer": optimizer.state_dict(),
+                            "rng": rng.bit_generator.state,
+                            "generator": generator.get_state(),
+                            "history": history,
+                            "best_loss": best_loss,
+                            "best_epoch": best_epoch,
+                            "best_state": best_state,
+                            "wall_time_s": time.perf_counter() - start,
+                        },
+                    )
                 bar.update(1)
                 bar.set_postfix(
                     train=f"{row['train_loss']:.4f}",
                     val=f"{row['val_loss']:.4f}",
                     best=best_epoch,
                 )
+                finished = epoch == config.epochs - 1
                 if last:
                     break
         finally:
             bar.close()
     if best_state is None:
         raise RuntimeError("training diverged: no finite loss in any epoch")
+    if finished and state_path is not None:
+        state_path.unlink(missing_ok=True)
     model.load_state_dict(best_state)
     model.set_conv_precision("float32")
     model.eval()
@@ -615,6 +667,64 @@ def loss_plot_path(checkpoint: str | Path) -> Path:
     """Where :func:`train_sarnn` writes the loss curves of ``checkpoint``: ``<stem>.losses.png``."""
     checkpoint = Path(checkpoint)
     return checkpoint.with_name(checkpoint.stem + ".losses.png")
+
+
+TRAIN_STATE_FORMAT = "dpl_aug_env.sarnn.train_state"
+
+
+def resume_state_path(checkpoint: str | Path) -> Path:
+    """Return where :func:`train_sarnn` keeps a run's state: ``<checkpoint stem>.resume.pt``."""
+    checkpoint = Path(checkpoint)
+    return checkpoint.with_name(checkpoint.stem + ".resume.pt")
+
+
+def _run_identity(
+    config: TrainConfig, train_eps: Sequence[Episode], val_eps: Sequence[Episode]
+) -> dict[str, Any]:
+    """Return what a resumed run must share with the saved one (the time limit may differ)."""
+    settings = {k: v for k, v in config.to_dict().items() if k != "time_limit_s"}
+    return {
+        "format": TRAIN_STATE_FORMAT,
+        "settings": settings,
+        "train_episodes": [f"{ep.name}:{len(ep)}" for ep in train_eps],
+        "val_episodes": [f"{ep.name}:{len(ep)}" for ep in val_eps],
+    }
+
+
+def _save_train_state(path: Path, state: dict[str, Any]) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        torch.save(state, tmp)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _load_train_state(path: Path, identity: dict[str, Any]) -> dict[str, Any]:
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise ValueError(
+            f"{path} is not a readable training state ({exc}); delete it to start afresh"
+        ) from exc
+    if not isinstance(state, dict) or state.get("format") != TRAIN_STATE_FORMAT:
+        raise ValueError(f"{path} is not a SARNN training state; delete it to start afresh")
+    for key in ("settings", "train_episodes", "val_episodes"):
+        if state.get(key) != identity[key]:
+            if key == "settings":
+                theirs = state.get(key) or {}
+                what = ", ".join(
+                    f"{k}: {theirs.get(k)!r} there, {v!r} now"
+                    for k, v in identity[key].items()
+                    if theirs.get(k) != v
+                )
+            else:
+                what = f"other {key.replace('_', ' ')}"
+            raise ValueError(
+                f"{path} belongs to another run ({what}); resume with the same data and "
+                "settings, or delete it to start afresh"
+            )
+    return state
 
 
 def _out_of_time(start: float, config: TrainConfig) -> bool:
