@@ -116,11 +116,14 @@ class EvaluationTask:
         The policy.
     pixels : str
         One of :data:`dpl_aug_env.rollout.PIXEL_MODES`.
+    max_steps : int or None
+        Policy steps per episode at most (None: the env's own limit).
     """
 
     env: EnvSpec
     policy: NamedPolicy
     pixels: str = "live"
+    max_steps: int | None = None
 
     def make_env(self) -> gym.Env:
         """Build the env."""
@@ -133,7 +136,7 @@ class EvaluationTask:
     def run(self, env: gym.Env, seed: int) -> EpisodeResult:
         """Run the episode of ``seed``."""
         agent = self.policy(env, seed)
-        outcome = run_episode(env, agent, seed, pixels=self.pixels)
+        outcome = run_episode(env, agent, seed, pixels=self.pixels, max_steps=self.max_steps)
         contacts = outcome.final_info.get("arm_washer_contacts")
         return EpisodeResult(
             seed=seed,
@@ -156,6 +159,7 @@ def evaluate(
     env_id: str = DEFAULT_ENV_ID,
     pixels: str = "live",
     replay_seed: int = REPLAY_SEED,
+    max_steps: int | None = None,
 ) -> EvaluationResult:
     """Evaluate a policy over ``episodes`` seeds ``first_seed, first_seed + 1, ...``.
 
@@ -181,6 +185,9 @@ def evaluate(
         What a pixel policy sees (:data:`dpl_aug_env.rollout.PIXEL_MODES`).
     replay_seed : int
         Source seed of ``policy="replay"`` (the demonstration replayed on every seed).
+    max_steps : int, optional
+        Policy steps per episode at most (default: the env's limit); an episode cut short
+        counts as a failure unless it succeeded by then.
 
     Raises
     ------
@@ -189,6 +196,8 @@ def evaluate(
         for a policy that has none.
     """
     check_positive_int(episodes, "episodes")
+    if max_steps is not None:
+        check_positive_int(max_steps, "max_steps")
     check_workers(workers)
     if pixels not in PIXEL_MODES:
         raise ValueError(f"pixels must be one of {', '.join(PIXEL_MODES)}, got {pixels!r}")
@@ -198,7 +207,7 @@ def evaluate(
     kwargs = {"obs_mode": "state", **(env_kwargs or {})}
     if policy in PIXEL_POLICIES and kwargs["obs_mode"] == "state":
         kwargs["obs_mode"] = "pixels"  # the policy sees the head camera
-    task = EvaluationTask(EnvSpec(env_id, kwargs), spec, pixels)
+    task = EvaluationTask(EnvSpec(env_id, kwargs), spec, pixels, max_steps)
     seeds = list(range(first_seed, first_seed + episodes))
     successes: list[bool] = []
     bar = tqdm(total=episodes, desc=f"evaluate {policy}", unit="ep", disable=not progress)
@@ -227,6 +236,7 @@ def evaluate(
             "checkpoint": spec.checkpoint,
             "first_seed": first_seed,
             **({"replay_seed": replay_seed} if policy == "replay" else {}),
+            **({"max_steps": max_steps} if max_steps is not None else {}),
         },
     )
 

@@ -54,6 +54,16 @@ def test_evaluate_writes_the_documented_json(tmp_path):
     assert "mean_task_time_s" in payload
 
 
+def test_evaluate_max_steps_cuts_episodes_short(tmp_path):
+    path = tmp_path / "eval.json"
+    code = main(["evaluate", "--policy", "expert", "--episodes", "1", "--max-steps", "3",
+                 "--garment-resolution", "5", "--json", str(path)])  # fmt: skip
+    assert code == 0
+    payload = json.loads(path.read_text())
+    assert payload["max_steps"] == 3
+    assert payload["per_episode"][0]["steps"] == 3 and payload["success_rate"] == 0.0
+
+
 @pytest.mark.slow
 def test_demo_fast_runs_table1_figures_and_video(tmp_path, capsys):
     import imageio.v2 as imageio

@@ -38,6 +38,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         env_id=args.env,
         pixels=args.pixels,
         replay_seed=args.replay_seed,
+        max_steps=args.max_steps,
     )
     print(result.summary())
     write_json(args.json, result.to_json())
@@ -212,6 +213,11 @@ def register(sub: Any) -> None:
         type=int,
         default=REPLAY_SEED,
         help="--policy replay: the seed whose demonstration is replayed open loop on every seed",
+    )
+    p.add_argument(
+        "--max-steps",
+        type=positive_int,
+        help="policy steps per episode at most (default: the env's limit; cut short: failure)",
     )
     add_workers(p)
     add_env(p)
