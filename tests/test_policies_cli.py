@@ -125,7 +125,9 @@ def test_fast_path_is_at_least_twice_plain_eager():
     assert result["reference_speedup"] >= 2.0
 
 
-@pytest.mark.parametrize("argv", [["train"], ["attention"], ["bench", "policy"]])
+@pytest.mark.parametrize(
+    "argv", [["train"], ["attention"], ["demos-curve"], ["bench", "policy"], ["bench", "train"]]
+)
 def test_policy_subcommands_have_help(argv, capsys):
     from dpl_aug_env.cli import build_parser
 

@@ -15,7 +15,9 @@ from typing import Any
 from dpl_aug_env.cli.args import (
     HelpFormatter,
     add_checkpoint,
+    add_episodes,
     add_json,
+    add_workers,
     existing_file,
     fraction,
     positive_float,
@@ -36,20 +38,11 @@ def _command_line(name: str, args: argparse.Namespace) -> str:
     return shlex.join(words)
 
 
-def _cmd_train(args: argparse.Namespace) -> int:
-    from dpl_aug_env.data import load_training_episodes
-    from dpl_aug_env.policies.train import TrainConfig, loss_plot_path, train_sarnn
+def _train_config(args: argparse.Namespace) -> Any:
+    """Return the :class:`TrainConfig` of the recipe options (:func:`_add_recipe_options`)."""
+    from dpl_aug_env.policies.train import TrainConfig
 
-    specs = [s for s in args.data.split(",") if s]
-    if not specs:
-        raise ValueError("--data needs at least one dataset")
-    for spec in specs:
-        if spec.endswith(".npz") and not Path(spec).is_file():
-            raise ValueError(f"--data: no such file: {spec}")
-    train, val, summary = load_training_episodes(
-        specs, args.root, args.val_fraction, args.seed, max_episodes=args.max_episodes
-    )
-    config = TrainConfig(
+    return TrainConfig(
         epochs=args.epochs,
         batch_size=args.batch_size,
         lr=args.lr,
@@ -64,6 +57,61 @@ def _cmd_train(args: argparse.Namespace) -> int:
         time_limit_s=args.time_limit * 60 if args.time_limit else None,
         conv_precision=args.conv_precision,
     )
+
+
+def _cmd_demos_curve(args: argparse.Namespace) -> int:
+    from dpl_aug_env.policies.demos_curve import plot_demos_curve, run_demos_curve
+    from dpl_aug_env.stats import format_rate
+
+    counts = [int(v) for v in args.counts.split(",") if v]
+    pixels = [v for v in args.pixels.split(",") if v]
+    curve = run_demos_curve(
+        [s for s in args.data.split(",") if s],
+        counts,
+        args.out_dir,
+        _train_config(args),
+        root=args.root,
+        env_id=args.env,
+        episodes=args.episodes,
+        first_seed=args.eval_seed,
+        workers=args.workers,
+        pixels=pixels,
+        replay=not args.no_replay,
+        max_steps=args.max_steps,
+        progress=not args.quiet,
+        command=_command_line("demos-curve", args),
+    )
+    for point in curve["points"]:
+        rates = ", ".join(
+            f"{mode} {format_rate(point[mode]['success_rate'], point[mode]['success_ci95'])}"
+            for mode in curve["pixels"]
+        )
+        print(f"{point['demos']} demonstrations: {rates}")
+    if not curve["complete"]:
+        print("a training stopped at its time limit: rerun the same command to continue")
+    if curve["replay"]:
+        r = curve["replay"]
+        print(f"open-loop replay: {format_rate(r['success_rate'], r['success_ci95'])}")
+    if args.plot:
+        print(f"wrote {plot_demos_curve(curve, args.plot)}")
+    write_json(args.json, curve)
+    return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from dpl_aug_env.data import load_training_episodes
+    from dpl_aug_env.policies.train import loss_plot_path, train_sarnn
+
+    specs = [s for s in args.data.split(",") if s]
+    if not specs:
+        raise ValueError("--data needs at least one dataset")
+    for spec in specs:
+        if spec.endswith(".npz") and not Path(spec).is_file():
+            raise ValueError(f"--data: no such file: {spec}")
+    train, val, summary = load_training_episodes(
+        specs, args.root, args.val_fraction, args.seed, max_episodes=args.max_episodes
+    )
+    config = _train_config(args)
     env_ids = set(summary.get("env_ids") or ())
     meta = {
         "data": summary,
@@ -143,6 +191,47 @@ def _cmd_bench_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_recipe_options(p: argparse.ArgumentParser) -> None:
+    """Add the training recipe's options (read back by :func:`_train_config`)."""
+    p.add_argument("--epochs", type=positive_int, default=300, help="epochs at most")
+    p.add_argument("--batch-size", type=positive_int, default=1, help="episodes per step")
+    p.add_argument("--lr", type=positive_float, default=3e-3, help="initial learning rate")
+    p.add_argument("--lr-final", type=positive_float, help="final learning rate (cosine)")
+    p.add_argument(
+        "--point-ramp",
+        type=int,
+        metavar="EPOCHS",
+        help="epochs of the point-loss ramp (default: a quarter of --epochs; 0 with --init)",
+    )
+    p.add_argument(
+        "--image-loss-fraction",
+        type=unit_fraction,
+        default=0.5,
+        metavar="F",
+        help="share of steps (random per episode and epoch) with the image loss (default 0.5)",
+    )
+    p.add_argument(
+        "--grad-clip", type=float, default=1.0, help="gradient-norm clip (0: none; default 1)"
+    )
+    p.add_argument("--val-fraction", type=fraction, default=0.2, help="episodes held out")
+    p.add_argument(
+        "--targets",
+        choices=("auto", "targets", "next_joints"),
+        default="auto",
+        help="joint targets: the commanded ones if the data have them (auto) or the next joints",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the split and the training")
+    p.add_argument("--threads", type=positive_int, help="torch threads (default: up to 4)")
+    p.add_argument("--time-limit", type=positive_float, metavar="MIN", help="stop after MIN")
+    p.add_argument(
+        "--conv-precision",
+        choices=("float32", "bfloat16"),
+        default="float32",
+        help="the convolutions' arithmetic while training (bfloat16: faster on CPUs with bf16 "
+        "units; weights stay float32)",
+    )
+
+
 def register(subparsers: Any, bench_sub: Any) -> None:
     """Add ``train`` to ``dpl-aug`` and ``policy`` to ``dpl-aug bench``."""
     p = subparsers.add_parser(
@@ -168,49 +257,13 @@ def register(subparsers: Any, bench_sub: Any) -> None:
         type=existing_file,
         help="start from this checkpoint (fine-tuning); default: from scratch",
     )
-    p.add_argument("--epochs", type=positive_int, default=300, help="epochs at most")
-    p.add_argument("--batch-size", type=positive_int, default=1, help="episodes per step")
-    p.add_argument("--lr", type=positive_float, default=3e-3, help="initial learning rate")
-    p.add_argument("--lr-final", type=positive_float, help="final learning rate (cosine)")
-    p.add_argument(
-        "--point-ramp",
-        type=int,
-        metavar="EPOCHS",
-        help="epochs of the point-loss ramp (default: a quarter of --epochs; 0 with --init)",
-    )
-    p.add_argument(
-        "--image-loss-fraction",
-        type=unit_fraction,
-        default=0.5,
-        metavar="F",
-        help="share of steps (random per episode and epoch) with the image loss (default 0.5)",
-    )
-    p.add_argument(
-        "--grad-clip", type=float, default=1.0, help="gradient-norm clip (0: none; default 1)"
-    )
-    p.add_argument("--val-fraction", type=fraction, default=0.2, help="episodes held out")
+    _add_recipe_options(p)
     p.add_argument(
         "--max-episodes",
         type=positive_int,
         metavar="N",
         help="use only each dataset's first N episodes (before the split; nested subsets for "
         "a curve over the number of demonstrations)",
-    )
-    p.add_argument(
-        "--targets",
-        choices=("auto", "targets", "next_joints"),
-        default="auto",
-        help="joint targets: the commanded ones if the data have them (auto) or the next joints",
-    )
-    p.add_argument("--seed", type=int, default=0, help="seed of the split and the training")
-    p.add_argument("--threads", type=positive_int, help="torch threads (default: up to 4)")
-    p.add_argument("--time-limit", type=positive_float, metavar="MIN", help="stop after MIN")
-    p.add_argument(
-        "--conv-precision",
-        choices=("float32", "bfloat16"),
-        default="float32",
-        help="the convolutions' arithmetic while training (bfloat16: faster on CPUs with bf16 "
-        "units; weights stay float32)",
     )
     p.add_argument(
         "--resume",
@@ -222,6 +275,46 @@ def register(subparsers: Any, bench_sub: Any) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_json(p)
     p.set_defaults(func=_cmd_train)
+
+    p = subparsers.add_parser(
+        "demos-curve",
+        formatter_class=HelpFormatter,
+        help="success against the number of demonstrations: one SARNN per count, evaluated",
+        description="For each count N, train a SARNN on each dataset's first N episodes (one "
+        "recipe, the options below) and evaluate it on seeds --eval-seed.. under each --pixels "
+        "mode; the open-loop replay runs once on the same seeds. Resumable: training continues "
+        "from its per-epoch state, evaluations of the same checkpoint are reused. --json writes "
+        "{env_id, counts, seeds, pixels, points: [{demos, checkpoint, train_frames, best_epoch, "
+        "train_wall_s, live: {success_rate, success_ci95, successes, episodes}, ...}], replay, "
+        "train_config, command}.",
+    )
+    p.add_argument(
+        "--data",
+        required=True,
+        metavar="DATASET[,DATASET...]",
+        help="Minari dataset ids of demonstrations (under --root)",
+    )
+    p.add_argument("--root", help="Minari datasets directory (default $MINARI_DATASETS_PATH)")
+    p.add_argument("--counts", default="20,40,80", metavar="N[,N...]", help="demonstrations")
+    p.add_argument("--out-dir", required=True, help="checkpoints and evaluations go here")
+    p.add_argument(
+        "--env", metavar="ID", help="env of the evaluations (default: the datasets' env)"
+    )
+    add_episodes(p, 100, "evaluation episodes per checkpoint and pixel mode")
+    p.add_argument("--eval-seed", type=int, default=0, help="seed of the first evaluation")
+    p.add_argument(
+        "--pixels", default="live", metavar="MODE[,MODE...]", help="live, frozen, shuffled"
+    )
+    p.add_argument("--no-replay", action="store_true", help="skip the replay baseline")
+    p.add_argument(
+        "--max-steps", type=positive_int, help="policy steps per evaluation episode at most"
+    )
+    add_workers(p)
+    _add_recipe_options(p)
+    p.add_argument("--plot", metavar="PNG", help="write the curve as a figure")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_json(p)
+    p.set_defaults(func=_cmd_demos_curve)
 
     p = bench_sub.add_parser(
         "policy",

@@ -88,6 +88,8 @@ class TrainingData:
     dataset_ids : list of str
     env_ids : list of str
         The env id each dataset was recorded on (same order as ``dataset_ids``).
+    env_kwargs : list of dict
+        The ``gym.make`` keyword arguments each dataset was recorded with.
     """
 
     train: list[EpisodeSequence]
@@ -97,6 +99,7 @@ class TrainingData:
     period: float
     dataset_ids: list[str]
     env_ids: list[str] = field(default_factory=list)
+    env_kwargs: list[dict[str, Any]] = field(default_factory=list)
 
     def split(self, name: str) -> list[EpisodeSequence]:
         """Return the episodes of ``"train"`` or ``"validation"``."""
@@ -164,6 +167,7 @@ class TrainingData:
         return {
             "dataset_ids": self.dataset_ids,
             "env_ids": self.env_ids,
+            "env_kwargs": self.env_kwargs,
             "period_s": self.period,
             "train_episodes": len(self.train),
             "validation_episodes": len(self.validation),
@@ -279,10 +283,12 @@ def load_sequences(
     period: float | None = None
     shapes: tuple[tuple[int, ...], tuple[int, ...]] | None = None
     env_ids: list[str] = []
+    env_kwargs: list[dict[str, Any]] = []
     for dataset_id in ids:
         dataset = open_dataset(dataset_id, base)
         ours = package_metadata(dataset)
         env_ids.append(str(ours["env_id"]))
+        env_kwargs.append(dict(ours.get("env_kwargs") or {}))
         if env is not None:
             check_dataset_matches_env(dataset, env)
         _check_layout(dataset, dataset_id, image_key, joint_key)
@@ -345,6 +351,7 @@ def load_sequences(
         period=float(period),
         dataset_ids=ids,
         env_ids=env_ids,
+        env_kwargs=env_kwargs,
     )
 
 
