@@ -161,6 +161,12 @@ def save_checkpoint(
         "normalization": normalizer.to_dict(),
         "metadata": _plain(metadata or {}),
     }
+    return atomic_torch_save(payload, path)
+
+
+def atomic_torch_save(payload: Any, path: str | Path) -> Path:
+    """``torch.save`` to a temporary file beside ``path``, then rename it: never half written."""
+    path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         torch.save(payload, tmp)

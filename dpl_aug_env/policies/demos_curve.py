@@ -151,6 +151,17 @@ def run_demos_curve(
     recorded_env: str | None = env_id
     recorded_kwargs: dict[str, Any] = {}
     complete = True
+
+    def _settings() -> dict[str, Any]:
+        """Return what an evaluation's stored JSON must match to be reused."""
+        return {"env_id": recorded_env, "env_kwargs": recorded_kwargs, **seeds,
+                "max_steps": max_steps}  # fmt: skip
+
+    def _options() -> dict[str, Any]:
+        """Return the :func:`~dpl_aug_env.evaluation.evaluate` options all evaluations share."""
+        return {"episodes": episodes, "first_seed": first_seed, "workers": workers,
+                "env_id": recorded_env, "env_kwargs": recorded_kwargs, "max_steps": max_steps,
+                "progress": progress}  # fmt: skip
     for n in sorted(counts):
         train, val, summary = load_training_episodes(
             list(data), root, train_config.val_fraction, train_config.seed, max_episodes=n
@@ -200,56 +211,17 @@ def run_demos_curve(
             "train_wall_s": meta["wall_time_s"],
         }
         for mode in pixels:
-            settings = {
-                "env_id": recorded_env,
-                "env_kwargs": recorded_kwargs,
-                **seeds,
-                "max_steps": max_steps,
-                "pixels": mode,
-                "checkpoint": digest,
-            }
+            settings = {**_settings(), "pixels": mode, "checkpoint": digest}
             run_sarnn = partial(
-                evaluate,
-                "sarnn",
-                episodes=episodes,
-                first_seed=first_seed,
-                checkpoint=str(checkpoint),
-                workers=workers,
-                env_id=recorded_env,
-                env_kwargs=recorded_kwargs,
-                pixels=mode,
-                max_steps=max_steps,
-                progress=progress,
+                evaluate, "sarnn", checkpoint=str(checkpoint), pixels=mode, **_options()
             )
             point[mode] = _point(_evaluation(out, f"sarnn_{n}demos.{mode}", settings, run_sarnn))
         points.append(point)
     replay_point = None
     if replay and complete:
-        settings = {
-            "env_id": recorded_env,
-            "env_kwargs": recorded_kwargs,
-            **seeds,
-            "max_steps": max_steps,
-            "policy": "replay",
-        }
-        replay_point = _point(
-            _evaluation(
-                out,
-                "replay",
-                settings,
-                partial(
-                    evaluate,
-                    "replay",
-                    episodes=episodes,
-                    first_seed=first_seed,
-                    workers=workers,
-                    env_id=recorded_env,
-                    env_kwargs=recorded_kwargs,
-                    max_steps=max_steps,
-                    progress=progress,
-                ),
-            )
-        )
+        run_replay = partial(evaluate, "replay", **_options())
+        settings = {**_settings(), "policy": "replay"}
+        replay_point = _point(_evaluation(out, "replay", settings, run_replay))
     return {
         "format": CURVE_FORMAT,
         "env_id": recorded_env,

@@ -33,7 +33,12 @@ import numpy as np
 import torch
 
 from dpl_aug_env.policies.augment import ImageAugmentation, augment_images
-from dpl_aug_env.policies.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from dpl_aug_env.policies.checkpoint import (
+    Checkpoint,
+    atomic_torch_save,
+    load_checkpoint,
+    save_checkpoint,
+)
 from dpl_aug_env.policies.normalization import JointNormalizer
 from dpl_aug_env.policies.sarnn import CONV_PRECISIONS, SARNN, SARNNConfig
 
@@ -601,8 +606,7 @@ def train_sarnn(
                             _metadata(base_meta, history, best_epoch, best_loss, start),
                         )
                 if state_path is not None:
-                    _save_train_state(
-                        state_path,
+                    atomic_torch_save(
                         {
                             **identity,
                             "epoch": epoch + 1,
@@ -616,6 +620,7 @@ def train_sarnn(
                             "best_state": best_state,
                             "wall_time_s": time.perf_counter() - start,
                         },
+                        state_path,
                     )
                 bar.update(1)
                 bar.set_postfix(
@@ -689,15 +694,6 @@ def _run_identity(
         "train_episodes": [f"{ep.name}:{len(ep)}" for ep in train_eps],
         "val_episodes": [f"{ep.name}:{len(ep)}" for ep in val_eps],
     }
-
-
-def _save_train_state(path: Path, state: dict[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        torch.save(state, tmp)
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def _load_train_state(path: Path, identity: dict[str, Any]) -> dict[str, Any]:
