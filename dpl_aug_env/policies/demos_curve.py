@@ -162,6 +162,7 @@ def run_demos_curve(
         return {"episodes": episodes, "first_seed": first_seed, "workers": workers,
                 "env_id": recorded_env, "env_kwargs": recorded_kwargs, "max_steps": max_steps,
                 "progress": progress}  # fmt: skip
+
     for n in sorted(counts):
         train, val, summary = load_training_episodes(
             list(data), root, train_config.val_fraction, train_config.seed, max_episodes=n
