@@ -5,11 +5,12 @@ Usage::
     python benchmarks/physics_levers.py --seeds 40 --workers 2 --json results/physics_levers.json
 
 For every setting: ``run_env_benchmark`` times v1 with that setting against v0 in the same
-process on the same control stream (``speedup_vs_v0``), then the v1 demonstrator runs on seeds
-``0 .. seeds-1`` with it (success with its Wilson interval, episodes without arm-washer
-contact, and simulated seconds per wall second of those episodes, whose ratio to the first
-setting's is the speed-up on the task itself). The JSON is written after every setting; a rerun
-skips the settings it holds. The first setting, v0's physics, is the reference of the ratios.
+process on one control stream, v0's demonstrator's (``speedup_vs_v0``; every setting gets the
+same stream), then the v1 demonstrator runs on seeds ``0 .. seeds-1`` with it (success with
+its Wilson interval, episodes without arm-washer contact, and simulated seconds per wall second
+of those episodes, whose ratio to the first setting's is the speed-up on the task itself). The
+JSON is written after every setting; a rerun skips the settings it holds. The first setting,
+v0's physics, is the reference of the ratios.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import time
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from dpl_aug_env._registration import V1_ENV_ID
+from dpl_aug_env._registration import V0_ENV_ID, V1_ENV_ID
 from dpl_aug_env.envs.benchmark import run_env_benchmark
 from dpl_aug_env.envs.garment_pick_place import GarmentPickPlaceConfig
 from dpl_aug_env.envs.garment_pick_place_v1 import V1_CONFIG
@@ -47,7 +48,9 @@ def main() -> None:
     for name, config in SETTINGS.items():
         if name in results:
             continue
-        speed = run_env_benchmark(repeats=args.repeats, env_id=V1_ENV_ID, config=config)
+        speed = run_env_benchmark(
+            repeats=args.repeats, env_id=V1_ENV_ID, config=config, stream_env_id=V0_ENV_ID
+        )
         start = time.perf_counter()
         evaluation = evaluate(
             "expert",

@@ -486,7 +486,7 @@ def run_continual(
             init=current,
             out=ckpt_path,
             progress=progress,
-            metadata={"data": summary, "continual_round": index},
+            metadata={"data": summary, "continual_round": index, "env_id": env_id},
         )
         log(
             f"round {index}: fine-tuned {result.metadata['epochs_run']} epochs in "

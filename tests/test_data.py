@@ -337,6 +337,21 @@ def test_loader_splits_by_episode_with_train_statistics(demos, tmp_path):
     full = load_sequences("dpl_aug_env/demos-v0", tmp_path, validation_fraction=0.0)
     assert [e.episode_id for e in full.train] == [0, 1]
     np.testing.assert_array_equal(first.train[0].joints, full.train[0].joints)
+    # With a validation split, the first episodes' sets are the whole split's, cut to them.
+    for seed in range(8):
+        whole = load_sequences("dpl_aug_env/demos-v0", tmp_path, validation_fraction=0.5,
+                               seed=seed)  # fmt: skip
+        ids = {
+            name: {e.episode_id for e in getattr(whole, name)} for name in ("train", "validation")
+        }
+        if 0 in ids["validation"]:
+            with pytest.raises(DatasetError, match="are all held out"):
+                load_sequences("dpl_aug_env/demos-v0", tmp_path, validation_fraction=0.5,
+                               seed=seed, max_episodes=1)  # fmt: skip
+        else:
+            cut = load_sequences("dpl_aug_env/demos-v0", tmp_path, validation_fraction=0.5,
+                                 seed=seed, max_episodes=1)  # fmt: skip
+            assert [e.episode_id for e in cut.train] == [0] and not cut.validation
     with pytest.raises(DatasetError, match="holds 2 episodes, fewer than max_episodes=3"):
         load_sequences("dpl_aug_env/demos-v0", tmp_path, max_episodes=3)
     with pytest.raises(ValueError, match="max_episodes"):
@@ -564,6 +579,10 @@ def test_demos_curve_trains_and_evaluates_each_count_then_reuses_them(demos, tmp
     assert again["points"] == curve["points"]
     assert [p.stat().st_mtime_ns for p in evaluations] == stamps  # reused, not rerun
     assert plot_demos_curve(curve, tmp_path / "curve.png").stat().st_size > 0
+    with pytest.raises(ValueError, match="trained with another recipe or data"):
+        run_demos_curve(*args[:3], TrainConfig(**{**config.to_dict(), "epochs": 2}), **options)
+    with pytest.raises(ValueError, match="holds 2 episodes, fewer than the count 3"):
+        run_demos_curve(args[0], [3], *args[2:], **options)
     with pytest.raises(ValueError, match="counts must be distinct"):
         run_demos_curve(args[0], [1, 1], *args[2:], **options)
     with pytest.raises(ValueError, match="pixels must be among"):

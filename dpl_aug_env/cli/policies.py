@@ -262,8 +262,8 @@ def register(subparsers: Any, bench_sub: Any) -> None:
         "--max-episodes",
         type=positive_int,
         metavar="N",
-        help="use only each dataset's first N episodes (before the split; nested subsets for "
-        "a curve over the number of demonstrations)",
+        help="use only each dataset's first N episodes (the split is the whole dataset's, cut "
+        "to them: both sets nest across N, for a curve over the number of demonstrations)",
     )
     p.add_argument(
         "--resume",
@@ -284,8 +284,9 @@ def register(subparsers: Any, bench_sub: Any) -> None:
         "recipe, the options below) and evaluate it on seeds --eval-seed.. under each --pixels "
         "mode; the open-loop replay runs once on the same seeds. Resumable: training continues "
         "from its per-epoch state, evaluations of the same checkpoint are reused. --json writes "
-        "{env_id, counts, seeds, pixels, points: [{demos, checkpoint, train_frames, best_epoch, "
-        "train_wall_s, live: {success_rate, success_ci95, successes, episodes}, ...}], replay, "
+        "{format, env_id, data, counts, seeds, pixels, points: [{demos, checkpoint, "
+        "train_episodes, val_episodes, train_frames, best_epoch, epochs_run, train_wall_s, live: "
+        "{success_rate, success_ci95, successes, episodes}, ...}], replay, complete, "
         "train_config, command}.",
     )
     p.add_argument(

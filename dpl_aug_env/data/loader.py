@@ -19,6 +19,7 @@ Example::
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 from collections.abc import Sequence
@@ -246,8 +247,11 @@ def load_sequences(
     env : gymnasium.Env, optional
         If given, every dataset's spaces must match this env's.
     max_episodes : int, optional
-        Use only each dataset's first ``max_episodes`` episodes (in recorded order, before the
-        split): nested subsets for a learning curve over the number of demonstrations.
+        Use only each dataset's first ``max_episodes`` episodes (in recorded order). The split
+        is drawn over the whole dataset, then both sides are cut to those episodes: the
+        training and the validation sets of a smaller count are subsets of a larger count's
+        (a learning curve over the number of demonstrations); a small count may hold no
+        validation episode.
 
     Returns
     -------
@@ -317,31 +321,32 @@ def load_sequences(
                 f"max_episodes={max_episodes}"
             )
         metas = episode_metadata(dataset)
-        episodes = []
-        for index, (episode, meta) in enumerate(
-            zip(dataset.iterate_episodes(), metas, strict=True)
-        ):
-            if max_episodes is not None and index >= max_episodes:
-                break
-            episodes.append(
-                EpisodeSequence(
-                    dataset_id=dataset_id,
-                    episode_id=index,
-                    seed=meta.get("seed"),
-                    images=np.asarray(episode.observations[image_key], dtype=np.uint8),
-                    joints=np.asarray(episode.observations[joint_key], dtype=np.float32),
-                    actions=np.asarray(episode.actions, dtype=np.float32),
-                    metadata=meta,
-                )
-            )
-        n = len(episodes)
+        n = dataset.total_episodes
         n_validation = round(validation_fraction * n)
         if validation_fraction > 0 and n >= 2:
             n_validation = max(1, n_validation)
         n_validation = min(n_validation, n - 1)
         held_out = set(rng.permutation(n)[:n_validation].tolist())
-        for index, episode in enumerate(episodes):
-            (validation if index in held_out else train).append(episode)
+        limit = n if max_episodes is None else max_episodes
+        pairs = itertools.islice(zip(dataset.iterate_episodes(), metas, strict=True), limit)
+        trained_here = 0
+        for index, (episode, meta) in enumerate(pairs):
+            sequence = EpisodeSequence(
+                dataset_id=dataset_id,
+                episode_id=index,
+                seed=meta.get("seed"),
+                images=np.asarray(episode.observations[image_key], dtype=np.uint8),
+                joints=np.asarray(episode.observations[joint_key], dtype=np.float32),
+                actions=np.asarray(episode.actions, dtype=np.float32),
+                metadata=meta,
+            )
+            (validation if index in held_out else train).append(sequence)
+            trained_here += index not in held_out
+        if trained_here == 0:
+            raise DatasetError(
+                f"the first {limit} episodes of dataset {dataset_id!r} are all held out for "
+                "validation: use more episodes or a smaller validation fraction"
+            )
     stacked = np.concatenate([e.joints for e in train])
     return TrainingData(
         train=train,

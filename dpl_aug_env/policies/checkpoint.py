@@ -167,6 +167,7 @@ def save_checkpoint(
 def atomic_torch_save(payload: Any, path: str | Path) -> Path:
     """``torch.save`` to a temporary file beside ``path``, then rename it: never half written."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         torch.save(payload, tmp)

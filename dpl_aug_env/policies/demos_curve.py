@@ -1,8 +1,9 @@
 """Success against the number of demonstrations: one SARNN per count, each evaluated on fresh seeds.
 
 For every count n (ascending), :func:`run_demos_curve` trains a SARNN on each dataset's first n
-episodes (nested subsets, :func:`~dpl_aug_env.data.load_sequences`'s ``max_episodes``) with one
-training recipe, then evaluates it on the same unseen seeds under each requested pixel mode
+episodes (:func:`~dpl_aug_env.data.load_sequences`'s ``max_episodes``: the whole dataset's split
+cut to them, so the training and the validation sets nest across counts) with one training
+recipe, then evaluates it on the same unseen seeds under each requested pixel mode
 (``live``, and ``frozen`` / ``shuffled`` to show how much of the success needs the camera). The
 open-loop replay of one demonstration is evaluated once on the same seeds, as the floor a
 visuomotor policy has to clear.
@@ -50,6 +51,25 @@ def _evaluation(
     result["curve_settings"] = settings
     write_json(path, result)
     return result
+
+
+def _check_trained_as_asked(
+    checkpoint: Path, meta: dict[str, Any], config: Any, train: list[Any], val: list[Any]
+) -> None:
+    """Refuse a finished checkpoint of another recipe or other episodes than the ones asked for."""
+    ignore = {"time_limit_s"}
+    theirs = {k: v for k, v in (meta.get("train_config") or {}).items() if k not in ignore}
+    ours = json.loads(json.dumps({k: v for k, v in config.to_dict().items() if k not in ignore}))
+    theirs = json.loads(json.dumps(theirs))
+    episodes_now = ([ep.name for ep in train], [ep.name for ep in val])
+    episodes_then = (meta.get("train_episodes"), meta.get("val_episodes"))
+    if theirs != ours or [list(e or []) for e in episodes_then] != [list(e) for e in episodes_now]:
+        differ = sorted(k for k in set(theirs) | set(ours) if theirs.get(k) != ours.get(k))
+        what = f"settings {differ}" if differ else "other episodes"
+        raise ValueError(
+            f"{checkpoint} was trained with another recipe or data ({what}); delete it (and "
+            "its .eval.json files) or choose another out_dir"
+        )
 
 
 def _point(result: dict[str, Any]) -> dict[str, Any]:
@@ -144,6 +164,15 @@ def run_demos_curve(
     unknown = [p for p in pixels if p not in PIXEL_MODES]
     if unknown or not pixels:
         raise ValueError(f"pixels must be among {PIXEL_MODES}, got {list(pixels)!r}")
+    from dpl_aug_env.data.store import open_dataset
+
+    for dataset_id in data:
+        total = open_dataset(dataset_id, root).total_episodes
+        if max(counts) > total:
+            raise ValueError(
+                f"dataset {dataset_id!r} holds {total} episodes, fewer than the count "
+                f"{max(counts)}"
+            )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     seeds = {"first_seed": first_seed, "episodes": episodes}
@@ -200,6 +229,7 @@ def run_demos_curve(
             complete = False  # stopped at its time limit
             break
         meta = load_checkpoint(checkpoint).metadata
+        _check_trained_as_asked(checkpoint, meta, train_config, train, val)
         digest = checkpoint_digest(checkpoint)
         point: dict[str, Any] = {
             "demos": n,

@@ -34,13 +34,14 @@ from torch import nn
 
 LSTMState = tuple[torch.Tensor, torch.Tensor]
 
+"""The LSTM cell's ``(h, c)``, each (B, hidden)."""
+
 CONV_PRECISIONS = ("float32", "bfloat16")
 """Arithmetic of the convolutions: ``float32`` (the default), or ``bfloat16`` under CPU
 autocast (oneDNN's bf16 kernels, about 1.8x faster training where the CPU has AVX-512 BF16 or
 AMX). The attention points' last convolution, the spatial softmax, the LSTM and the heads
 always run in float32: a near-argmax softmax (temperature 1e-4) over bf16-rounded features
 would collapse onto ties."""
-"""The LSTM cell's ``(h, c)``, each (B, hidden)."""
 
 
 @dataclass(frozen=True)

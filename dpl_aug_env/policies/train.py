@@ -436,7 +436,9 @@ def train_sarnn(
         and targets (held-out ones are not looked at).
     out : path, optional
         Checkpoint file, rewritten whenever the selection loss improves; the loss curves go
-        beside it as ``<stem>.losses.png`` when ``plot``.
+        beside it as ``<stem>.losses.png`` when ``plot``, and the run's state after every epoch
+        as ``<stem>.resume.pt`` (see ``resume``; removed when the last epoch is done, kept when
+        the time limit stops the run).
     plot : bool
         Write the loss-curve PNG (needs matplotlib).
     progress : bool
@@ -533,7 +535,18 @@ def train_sarnn(
         if resume and state_path is None:
             raise ValueError("resume=True needs out (the run's state lives beside it)")
         first_epoch, earlier_s = 0, 0.0
-        identity = _run_identity(config, train_eps, val_eps)
+        identity = _run_identity(
+            config,
+            train_eps,
+            val_eps,
+            model=model_config.to_dict(),
+            normalization=normalizer.to_dict(),
+            point_ramp_epochs=ramp,
+            targets=use_targets,
+            init=None if init_ckpt is None else str(init_ckpt.path),
+            threads=threads,
+            torch=str(torch.__version__),
+        )
         if resume and state_path is not None and not state_path.is_file() and Path(out).exists():
             raise ValueError(
                 f"nothing to resume: {out} exists and {state_path} does not (the run finished); "
@@ -570,9 +583,12 @@ def train_sarnn(
                 train_terms = _train_epoch(
                     model, optimizer, train_data, rng, generator, config, weights
                 )
-                last = epoch == config.epochs - 1 or _out_of_time(session_start, config)
+                final = epoch == config.epochs - 1
+                last = final or _out_of_time(session_start, config)
                 val = {"image": math.nan, "joint": math.nan, "point": math.nan}
-                if val_data and ((epoch + 1) % config.val_every == 0 or last):
+                # Validation on its schedule only (and at the final epoch), so that a run stopped
+                # at its time limit and resumed sees the epochs an uninterrupted run sees.
+                if val_data and ((epoch + 1) % config.val_every == 0 or final):
                     val = _evaluate_losses(model, val_data)
                 full = {**weights, "point": config.point_weight}
                 if val_data:
@@ -595,16 +611,11 @@ def train_sarnn(
                 }
                 for key in _HISTORY_KEYS:
                     history[key].append(float(row[key]))
-                if math.isfinite(selection) and selection <= best_loss:
+                improved = math.isfinite(selection) and selection <= best_loss
+                if improved:
                     best_loss, best_epoch = selection, epoch + 1
                     best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-                    if out is not None:
-                        save_checkpoint(
-                            out,
-                            model,
-                            normalizer,
-                            _metadata(base_meta, history, best_epoch, best_loss, start),
-                        )
+                # The state first: a checkpoint without a state file is a finished run.
                 if state_path is not None:
                     atomic_torch_save(
                         {
@@ -621,6 +632,13 @@ def train_sarnn(
                             "wall_time_s": time.perf_counter() - start,
                         },
                         state_path,
+                    )
+                if improved and out is not None:
+                    save_checkpoint(
+                        out,
+                        model,
+                        normalizer,
+                        _metadata(base_meta, history, best_epoch, best_loss, start),
                     )
                 bar.update(1)
                 bar.set_postfix(
@@ -684,16 +702,35 @@ def resume_state_path(checkpoint: str | Path) -> Path:
 
 
 def _run_identity(
-    config: TrainConfig, train_eps: Sequence[Episode], val_eps: Sequence[Episode]
+    config: TrainConfig,
+    train_eps: Sequence[Episode],
+    val_eps: Sequence[Episode],
+    **resolved: Any,
 ) -> dict[str, Any]:
-    """Return what a resumed run must share with the saved one (the time limit may differ)."""
+    """Return what a resumed run must share with the saved one (the time limit may differ).
+
+    ``resolved``: what the configuration leaves to the call (model, normalisation, point ramp,
+    targets, init checkpoint, threads, torch build).
+    """
     settings = {k: v for k, v in config.to_dict().items() if k != "time_limit_s"}
+    settings.update(_plain_values(resolved))
     return {
         "format": TRAIN_STATE_FORMAT,
         "settings": settings,
         "train_episodes": [f"{ep.name}:{len(ep)}" for ep in train_eps],
         "val_episodes": [f"{ep.name}:{len(ep)}" for ep in val_eps],
     }
+
+
+def _plain_values(value: Any) -> Any:
+    """Return ``value`` with lists for its tuples and arrays, recursively."""
+    if isinstance(value, dict):
+        return {k: _plain_values(v) for k, v in value.items()}
+    if isinstance(value, tuple | list):
+        return [_plain_values(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return value
 
 
 def _load_train_state(path: Path, identity: dict[str, Any]) -> dict[str, Any]:
@@ -705,17 +742,19 @@ def _load_train_state(path: Path, identity: dict[str, Any]) -> dict[str, Any]:
         ) from exc
     if not isinstance(state, dict) or state.get("format") != TRAIN_STATE_FORMAT:
         raise ValueError(f"{path} is not a SARNN training state; delete it to start afresh")
-    for key in ("settings", "train_episodes", "val_episodes"):
+    for key in ("train_episodes", "val_episodes", "settings"):
         if state.get(key) != identity[key]:
             if key == "settings":
-                theirs = state.get(key) or {}
+                theirs, ours = state.get(key) or {}, identity[key]
                 what = ", ".join(
-                    f"{k}: {theirs.get(k)!r} there, {v!r} now"
-                    for k, v in identity[key].items()
-                    if theirs.get(k) != v
+                    f"{k}: {theirs.get(k)!r} there, {ours.get(k)!r} now"
+                    for k in sorted(set(theirs) | set(ours))
+                    if theirs.get(k) != ours.get(k)
                 )
             else:
-                what = f"other {key.replace('_', ' ')}"
+                theirs, ours = state.get(key) or [], identity[key]
+                differ = sorted(set(theirs) ^ set(ours))[:3]
+                what = f"other {key.replace('_', ' ')}: {', '.join(differ) or 'another order'}"
             raise ValueError(
                 f"{path} belongs to another run ({what}); resume with the same data and "
                 "settings, or delete it to start afresh"
