@@ -100,7 +100,8 @@ def make_policy(
         from dpl_aug_env.policies import SARNNPolicy
 
         policy = SARNNPolicy(checkpoint)
-        policy.checkpoint.check_env_id(env.spec.id if env.spec is not None else None)
+        spec = getattr(env, "spec", None)
+        policy.checkpoint.check_env_id(spec.id if spec is not None else None)
         return policy
     if checkpoint is not None:
         raise ValueError(f"policy {name!r} takes no checkpoint (only 'sarnn' does)")
