@@ -32,11 +32,12 @@ BACKEND_TOL = {
 BACKEND_OPTIONS = {"osqp": {"max_iter": 20000}}
 
 
-def sparse_reference_plan(x0, u_prev, ref_pos, ref_vel, weights, bounds, dt):
+def sparse_reference_plan(x0, u_prev, ref_pos, ref_vel, weights, bounds, dt, braking=0.0):
     """Solve one joint's MPC as a sparse QP with the states as variables.
 
     Variables ``w = (x_0, ..., x_N, u_0, ..., u_{N-1})`` with ``x_k = (θ_k, θ̇_k)``; the dynamics
     are equality constraints. Written independently of the condensed implementation.
+    ``braking > 0`` adds ``θ_min ≤ θ_N + braking θ̇_N ≤ θ_max``.
     """
     n = ref_pos.shape[0]
     nx = 2 * (n + 1)
@@ -74,6 +75,11 @@ def sparse_reference_plan(x0, u_prev, ref_pos, ref_vel, weights, bounds, dt):
     lb[2:nx:2], ub[2:nx:2] = pmin, pmax
     lb[3:nx:2], ub[3:nx:2] = -vmax, vmax
     lb[nx:], ub[nx:] = -amax, amax
+    g_mat = h_vec = None
+    if braking > 0:
+        row = np.zeros(nw)
+        row[nx - 2], row[nx - 1] = 1.0, braking
+        g_mat, h_vec = spa.csc_matrix(np.vstack([row, -row])), np.array([pmax, -pmin])
     solver = "clarabel" if "clarabel" in qpsolvers.available_solvers else "piqp"
     opts = (
         {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12}
@@ -83,6 +89,8 @@ def sparse_reference_plan(x0, u_prev, ref_pos, ref_vel, weights, bounds, dt):
     w = qpsolvers.solve_qp(
         spa.csc_matrix(p_mat),
         q_vec,
+        G=g_mat,
+        h=h_vec,
         A=spa.csc_matrix(eq),
         b=rhs,
         lb=lb,
@@ -182,6 +190,73 @@ def test_condensed_qp_matches_sparse_qp(solver, active):
         assert n_active_seen >= 2, "the 'active' problems should have binding bounds"
     else:
         assert n_active_seen == 0
+
+
+def braking_problem(horizon=30):
+    """One joint at 2.8 rad/s, 0.6 rad below its 0 rad limit, its reference far beyond it.
+
+    The elbow's case at 2x: it can stop (0.26 rad at 15 rad/s²), but a plan that only sees
+    0.15 s ahead keeps speeding up until braking no longer fits. (0.6 rad: the start satisfies
+    the braking row, θ + 0.2 s · θ̇ ≤ 0.)
+    """
+    bounds = JointBounds(np.array([-2.0]), np.array([0.0]), np.array([3.0]), np.array([15.0]))
+    weights = MPCWeights.from_options(S=(1e4, 1.0), Q=(1e4, 1.0), R1=1e-3, R2=1e-5)
+    return bounds, weights, np.array([-0.6]), np.array([2.8])
+
+
+@pytest.mark.parametrize(
+    "solver", [s for s in ("daqp", "clarabel", "piqp") if s in qpsolvers.available_solvers]
+)
+def test_terminal_braking_matches_sparse_qp_with_the_same_rows(solver):
+    bounds, weights, pos0, v0 = braking_problem()
+    n = 30
+    ref_pos = np.full((n, 1), 0.5)
+    ref_vel = np.full((n, 1), 3.0)
+    mpc = CondensedMPC(bounds, n, DT, weights, solver=solver, terminal_braking=True)
+    plan = mpc.solve(pos0, v0, ref_pos, ref_vel, np.zeros(1)).copy()
+    assert mpc.qp_joints == [0] and mpc.fallback_joints == [], mpc.status
+    c = 3.0 / 15.0
+    expected, theta, vel = sparse_reference_plan(
+        np.array([pos0[0], v0[0]]), 0.0, ref_pos[:, 0], ref_vel[:, 0], weights,
+        (-2.0, 0.0, 3.0, 15.0), DT, braking=c,
+    )  # fmt: skip
+    np.testing.assert_allclose(plan[:, 0], expected, rtol=0, atol=BACKEND_TOL[solver] * 15)
+    assert theta[-1] + c * vel[-1] == pytest.approx(0.0, abs=1e-6)  # the row binds
+    plain, _, _ = sparse_reference_plan(
+        np.array([pos0[0], v0[0]]), 0.0, ref_pos[:, 0], ref_vel[:, 0], weights,
+        (-2.0, 0.0, 3.0, 15.0), DT,
+    )  # fmt: skip
+    assert np.abs(plain - expected).max() > 1.0  # and changes the plan
+    # Far from the bounds it changes nothing: the unconstrained optimum, to the bit.
+    far = CondensedMPC(bounds, n, DT, weights, solver=solver, terminal_braking=True)
+    free = CondensedMPC(bounds, n, DT, weights, solver=solver)
+    glide = -1.0 + 0.2 * DT * np.arange(1, n + 1)[:, None]
+    args = (np.array([-1.0]), np.array([0.2]), glide, np.full((n, 1), 0.2))
+    np.testing.assert_array_equal(far.solve(*args, np.zeros(1)), free.solve(*args, np.zeros(1)))
+    assert far.status == "unconstrained"
+
+
+@pytest.mark.parametrize("braking", [False, True])
+def test_terminal_braking_keeps_a_run_at_a_position_limit_feasible(braking):
+    bounds, _, pos0, v0 = braking_problem()
+    smoother = make_smoother(
+        "mpc", n_joints=1, control_period=DT, bounds=bounds, horizon=30,
+        weights={"S": (1e4, 1.0), "Q": (1e4, 1.0), "R1": 1e-3, "R2": 1e-5},
+        terminal_braking=braking,
+    )  # fmt: skip
+    smoother.reset(pos0, velocity=v0)
+    positions, fallbacks = [], 0
+    for _ in range(8):  # waypoints beyond the limit, 50 ms apart, as a 2x policy sends them
+        smoother.set_reference(np.array([[0.5]]), 0.05)
+        for _ in range(10):
+            setpoint = smoother.tick()
+            positions.append(float(setpoint.position[0]))
+            fallbacks += bool(smoother.last_tick_stats.fallback)
+    if braking:
+        assert fallbacks == 0 and max(positions) <= 1e-6
+        assert positions[-1] == pytest.approx(0.0, abs=1e-3)  # it still reaches the limit
+    else:
+        assert fallbacks > 0  # the stream that made the hard QP infeasible
 
 
 def test_shortcut_is_the_qp_optimum_when_no_bound_binds():

@@ -170,8 +170,7 @@ def run_demos_curve(
         total = open_dataset(dataset_id, root).total_episodes
         if max(counts) > total:
             raise ValueError(
-                f"dataset {dataset_id!r} holds {total} episodes, fewer than the count "
-                f"{max(counts)}"
+                f"dataset {dataset_id!r} holds {total} episodes, fewer than the count {max(counts)}"
             )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

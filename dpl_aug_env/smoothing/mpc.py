@@ -380,6 +380,14 @@ class CondensedMPC:
     force_qp : bool
         Send every joint's QP to the backend even when the unconstrained optimum is feasible
         (for testing and benchmarking the backends; the result is the same up to tolerance).
+    terminal_braking : bool
+        Also bound the last planned state by ``θ_min ≤ θ_N + c θ̇_N ≤ θ_max`` with
+        ``c = θ̇_max / θ̈_max`` [s] (joints with finite velocity and acceleration bounds). It
+        makes the bounds recursively feasible: from the last plan's next state, that plan
+        shifted by a tick plus one braking step (``u = -sign(θ̇) min(θ̈_max, |θ̇|/h)``) satisfies
+        every bound again, so a run that starts feasible never needs the fallback. The
+        braking distance it reserves, ``c |θ̇|``, is at least twice the true one
+        ``θ̇² / (2 θ̈_max)``; it only binds near a position bound.
 
     Attributes
     ----------
@@ -399,6 +407,7 @@ class CondensedMPC:
         soft_penalty: float = 1e6,
         feasibility_tol: float = 1e-5,
         force_qp: bool = False,
+        terminal_braking: bool = False,
     ) -> None:
         if isinstance(horizon, bool) or not isinstance(horizon, int | np.integer):
             raise ValueError(f"horizon must be an int, got {horizon!r}")
@@ -480,6 +489,16 @@ class CondensedMPC:
         lo[2 * n :], hi[2 * n :] = -bounds.velocity_max, bounds.velocity_max
         self._lo, self._hi = lo, hi
         self._any_bound = not bounds.is_unbounded
+        self.terminal_braking = bool(terminal_braking)
+        braking = np.isfinite(bounds.velocity_max) & np.isfinite(bounds.acceleration_max)
+        braking &= self.terminal_braking
+        self._brake_c = np.where(
+            braking, bounds.velocity_max / np.where(braking, bounds.acceleration_max, 1.0), 0.0
+        )
+        self._brakes = bool(braking.any())
+        self._term = np.zeros(j)
+        self._term_bad = np.zeros(j, dtype=bool)
+        self._term_tmp = np.zeros(j, dtype=bool)
 
         # One QP per joint, constant matrices, vectors updated in place.
         sparse = self.solver not in qpsolvers.dense_solvers
@@ -487,16 +506,23 @@ class CondensedMPC:
         self._qps: list[_JointQP] = []
         for jj in range(j):
             g_rows, e_rows, c_rows = [], [], []
+            c = self._brake_c[jj]
+            g_term = (gam_p[-1] + c * gam_v[-1])[None]
+            e_term = (phi_p[-1] + c * phi_v[-1])[None]
             for finite, g_blk, e_blk, c_val in (
                 (bounds.position_max[jj] < np.inf, gam_p, phi_p, bounds.position_max[jj]),
                 (bounds.position_min[jj] > -np.inf, -gam_p, -phi_p, -bounds.position_min[jj]),
                 (bounds.velocity_max[jj] < np.inf, gam_v, phi_v, bounds.velocity_max[jj]),
                 (bounds.velocity_max[jj] < np.inf, -gam_v, -phi_v, bounds.velocity_max[jj]),
-            ):
+                (c > 0 and bounds.position_max[jj] < np.inf, g_term, e_term,
+                 bounds.position_max[jj]),
+                (c > 0 and bounds.position_min[jj] > -np.inf, -g_term, -e_term,
+                 -bounds.position_min[jj]),
+            ):  # fmt: skip
                 if finite:
                     g_rows.append(g_blk)
                     e_rows.append(e_blk)
-                    c_rows.append(np.full(n, c_val))
+                    c_rows.append(np.full(g_blk.shape[0], c_val))
             self._qps.append(
                 _JointQP(
                     hess,
@@ -618,7 +644,17 @@ class CondensedMPC:
             np.less(y, self._lo, out=self._bad_lo)
             np.greater(y, self._hi, out=self._bad_hi)
             np.logical_or(self._bad_lo, self._bad_hi, out=self._bad_lo)
-            joints = np.flatnonzero(self._bad_lo.any(axis=0)).tolist()
+            bad = self._bad_lo.any(axis=0)
+            if self._brakes:
+                n = self.horizon
+                term, term_bad, tmp = self._term, self._term_bad, self._term_tmp
+                np.multiply(self._brake_c, y[3 * n - 1], out=term)
+                term += y[2 * n - 1]
+                np.greater(term, self.bounds.position_max, out=term_bad)
+                np.less(term, self.bounds.position_min, out=tmp)
+                term_bad |= tmp
+                bad |= term_bad
+            joints = np.flatnonzero(bad).tolist()
         else:
             joints = []
         self.qp_joints = joints
@@ -758,8 +794,9 @@ class MPCSmoother(Smoother):
         Joints handled by the MPC (default: all); e.g. ``range(5)`` for the paper's set-up.
     warm_start : bool, default True
         Warm-start backends that accept it with the shifted previous plan.
-    soft_penalty, feasibility_tol, force_qp
-        See :class:`CondensedMPC`.
+    soft_penalty, feasibility_tol, force_qp, terminal_braking
+        See :class:`CondensedMPC`; ``terminal_braking=True`` keeps a run that starts inside the
+        bounds free of fallbacks.
     """
 
     name = "mpc"
@@ -786,6 +823,7 @@ class MPCSmoother(Smoother):
         soft_penalty: float = 1e6,
         feasibility_tol: float = 1e-5,
         force_qp: bool = False,
+        terminal_braking: bool = False,
     ) -> None:
         super().__init__(n_joints, control_period, bounds)
         if reference_interpolation not in ("linear", "zoh"):
@@ -829,6 +867,7 @@ class MPCSmoother(Smoother):
             soft_penalty=soft_penalty,
             feasibility_tol=feasibility_tol,
             force_qp=force_qp,
+            terminal_braking=terminal_braking,
         )
         self.horizon = self.mpc.horizon
         self.solver = self.mpc.solver
