@@ -170,6 +170,17 @@ def test_the_packaged_40_demonstration_checkpoint_loads_and_names_its_data():
     assert policy.act(obs).shape == (9,)
 
 
+def test_the_packaged_v1_checkpoint_names_v1_and_its_80_demonstrations():
+    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
+
+    ckpt = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1.pt")
+    assert ckpt.env_id == "dpl_aug_env/GarmentPickPlace-v1"
+    assert len(ckpt.metadata["train_episodes"]) == 64 and len(ckpt.metadata["val_episodes"]) == 16
+    assert ckpt.metadata["train_config"]["conv_precision"] == "bfloat16"
+    obs = {"pixels": np.zeros((64, 64, 3), np.uint8), "agent_pos": np.zeros(9, np.float32)}
+    assert SARNNPolicy(ckpt).act(obs).shape == (9,)
+
+
 def test_train_command_offers_every_conv_precision():
     from dpl_aug_env.cli import build_parser
     from dpl_aug_env.policies.sarnn import CONV_PRECISIONS
