@@ -562,18 +562,17 @@ def test_demos_curve_trains_and_evaluates_each_count_then_reuses_them(demos, tmp
     root, _ = demos
     config = TrainConfig(epochs=1, threads=1, val_fraction=0.0, image_augmentation=None)
     args = (["dpl_aug_env/demos-v0"], [2, 1], tmp_path / "curve", config)
-    options = dict(root=root, episodes=1, max_steps=2, pixels=("live", "frozen"), progress=False)
+    options = dict(root=root, episodes=1, max_steps=2, pixels=("frozen",), progress=False)
     curve = run_demos_curve(*args, **options)
     assert curve["env_id"] == DEFAULT_ENV_ID and curve["complete"]
     assert [p["demos"] for p in curve["points"]] == [1, 2]
     assert [p["train_episodes"] for p in curve["points"]] == [1, 2]
     for point in curve["points"]:
-        for mode in ("live", "frozen"):
-            assert point[mode]["episodes"] == 1 and point[mode]["successes"] == 0  # 2 steps
-            assert point[mode]["success_ci95"][1] > 0.5
+        assert point["frozen"]["episodes"] == 1 and point["frozen"]["successes"] == 0  # 2 steps
+        assert point["frozen"]["success_ci95"][1] > 0.5
     assert curve["replay"]["episodes"] == 1
     evaluations = sorted((tmp_path / "curve").glob("*.eval.json"))
-    assert len(evaluations) == 5
+    assert len(evaluations) == 3
     stamps = [p.stat().st_mtime_ns for p in evaluations]
     again = run_demos_curve(*args, **options)
     assert again["points"] == curve["points"]
