@@ -99,12 +99,12 @@ def default_checkpoint_path() -> Path:
     return CHECKPOINT_DIR / DEFAULT_CHECKPOINT_NAME
 
 
-def _plain(value: Any) -> Any:
-    """Convert metadata to types ``torch.load(weights_only=True)`` accepts."""
+def plain_values(value: Any) -> Any:
+    """Convert metadata to types ``torch.load(weights_only=True)`` accepts (lists for tuples)."""
     if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
+        return {str(k): plain_values(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
+        return [plain_values(v) for v in value]
     if isinstance(value, np.ndarray):
         return value.tolist()
     if isinstance(value, np.generic):
@@ -159,7 +159,7 @@ def save_checkpoint(
             k: v.detach().cpu().contiguous().clone() for k, v in model.state_dict().items()
         },
         "normalization": normalizer.to_dict(),
-        "metadata": _plain(metadata or {}),
+        "metadata": plain_values(metadata or {}),
     }
     return atomic_torch_save(payload, path)
 

@@ -37,6 +37,7 @@ from dpl_aug_env.policies.checkpoint import (
     Checkpoint,
     atomic_torch_save,
     load_checkpoint,
+    plain_values,
     save_checkpoint,
 )
 from dpl_aug_env.policies.normalization import JointNormalizer
@@ -545,7 +546,7 @@ def train_sarnn(
             targets=use_targets,
             init=None if init_ckpt is None else str(init_ckpt.path),
             threads=threads,
-            torch=str(torch.__version__),
+            torch=torch.__version__,
         )
         if resume and state_path is not None and not state_path.is_file() and Path(out).exists():
             raise ValueError(
@@ -713,24 +714,13 @@ def _run_identity(
     targets, init checkpoint, threads, torch build).
     """
     settings = {k: v for k, v in config.to_dict().items() if k != "time_limit_s"}
-    settings.update(_plain_values(resolved))
+    settings.update(plain_values(resolved))
     return {
         "format": TRAIN_STATE_FORMAT,
         "settings": settings,
         "train_episodes": [f"{ep.name}:{len(ep)}" for ep in train_eps],
         "val_episodes": [f"{ep.name}:{len(ep)}" for ep in val_eps],
     }
-
-
-def _plain_values(value: Any) -> Any:
-    """Return ``value`` with lists for its tuples and arrays, recursively."""
-    if isinstance(value, dict):
-        return {k: _plain_values(v) for k, v in value.items()}
-    if isinstance(value, tuple | list):
-        return [_plain_values(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return value
 
 
 def _load_train_state(path: Path, identity: dict[str, Any]) -> dict[str, Any]:
