@@ -71,6 +71,10 @@ def test_train_command_reports_bad_input(tmp_path, capsys):
                  "--init", str(bad), "--quiet"])  # fmt: skip
     assert code == 2
     assert "not a readable SARNN checkpoint" in capsys.readouterr().err
+    code = main(["demos-curve", "--data", "x", "--out-dir", str(tmp_path / "c"),
+                 "--counts", "20,forty"])  # fmt: skip
+    assert code == 2 and "--counts must be comma-separated integers" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
 
 
 def test_bench_policy_reports_the_fast_path_against_plain_eager(tmp_path):

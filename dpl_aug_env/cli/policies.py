@@ -63,7 +63,12 @@ def _cmd_demos_curve(args: argparse.Namespace) -> int:
     from dpl_aug_env.policies.demos_curve import plot_demos_curve, run_demos_curve
     from dpl_aug_env.stats import format_rate
 
-    counts = [int(v) for v in args.counts.split(",") if v]
+    try:
+        counts = [int(v) for v in args.counts.split(",") if v]
+    except ValueError:
+        raise ValueError(
+            f"--counts must be comma-separated integers, e.g. 20,40,80; got {args.counts!r}"
+        ) from None
     pixels = [v for v in args.pixels.split(",") if v]
     curve = run_demos_curve(
         [s for s in args.data.split(",") if s],

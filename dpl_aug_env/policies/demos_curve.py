@@ -152,7 +152,7 @@ def run_demos_curve(
         Bad counts or pixel modes, datasets of several envs without ``env_id``, or datasets too
         small for a count.
     """
-    from dpl_aug_env.data import load_training_episodes
+    from dpl_aug_env.data import load_training_episodes, open_dataset
     from dpl_aug_env.evaluation import evaluate
     from dpl_aug_env.policies.checkpoint import load_checkpoint
     from dpl_aug_env.policies.train import resume_state_path, train_sarnn
@@ -164,8 +164,6 @@ def run_demos_curve(
     unknown = [p for p in pixels if p not in PIXEL_MODES]
     if unknown or not pixels:
         raise ValueError(f"pixels must be among {PIXEL_MODES}, got {list(pixels)!r}")
-    from dpl_aug_env.data.store import open_dataset
-
     for dataset_id in data:
         total = open_dataset(dataset_id, root).total_episodes
         if max(counts) > total:
