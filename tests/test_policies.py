@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import pickle
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -25,7 +26,16 @@ from dpl_aug_env.policies import (
 )
 from dpl_aug_env.policies.augment import augment_images
 from dpl_aug_env.policies.sarnn import PointHeatmap, SpatialSoftmax
-from dpl_aug_env.policies.train import loss_plot_path, point_loss_weight, split_episodes
+from dpl_aug_env.policies.train import (
+    FOREGROUND_SCALE,
+    _episode_losses,
+    _prepare,
+    foreground_weights,
+    loss_plot_path,
+    median_frame,
+    point_loss_weight,
+    split_episodes,
+)
 from dpl_aug_env.policies.visualize import attention_frame, draw_points
 
 TINY = SARNNConfig(joint_dim=3, k_dim=3, rec_dim=8, image_size=(16, 16), channels=(4, 6))
@@ -274,6 +284,70 @@ def test_training_with_bfloat16_convolutions_reduces_the_loss_and_returns_float3
     assert result.model.conv_precision == "float32"
     with pytest.raises(ValueError, match="conv_precision"):
         TrainConfig(conv_precision="fp16")
+
+
+def test_median_frame_is_the_static_scene_under_a_moving_object():
+    scene = np.random.default_rng(0).integers(0, 200, (16, 16, 3), dtype=np.uint8)
+    eps = []
+    for i in range(3):
+        images = np.repeat(scene[None], 5, axis=0)
+        for t in range(5):  # a square never twice in the same place
+            images[t, 3 * t : 3 * t + 3, 4 * i : 4 * i + 3] = 255
+        eps.append(Episode(images, np.zeros((5, 2), np.float32), name=f"scene-{i}"))
+    background = median_frame(eps)
+    assert background.dtype == np.uint8 and background.shape == scene.shape
+    assert np.array_equal(background, scene)
+    assert np.array_equal(median_frame(eps, max_frames=5), background)
+    with pytest.raises(ValueError, match="no frames"):
+        median_frame([])
+
+
+def test_foreground_weights_rise_with_the_distance_from_the_background():
+    background = torch.full((3, 2, 2), 0.5)
+    frames = background.repeat(1, 1, 1, 1).clone()
+    frames[0, 0, 0, 0] = 0.5 + FOREGROUND_SCALE / 2  # one channel halfway
+    frames[0, :, 1, 1] = 0.5 - 3 * FOREGROUND_SCALE  # all channels far
+    weights = foreground_weights(frames, background, 8.0)
+    assert weights.shape == (1, 1, 2, 2)
+    expected = torch.tensor([[[[5.0, 1.0], [1.0, 9.0]]]])
+    torch.testing.assert_close(weights, expected)
+
+
+def test_the_foreground_weight_changes_the_objective_not_the_reported_mse():
+    eps = synthetic_episodes(1, length=10)
+    data = _prepare(eps, JointNormalizer.fit([eps[0].joints]), True)[0]
+    background = torch.from_numpy(median_frame(eps)).permute(2, 0, 1) / 255.0
+    torch.manual_seed(0)
+    model = SARNN(TINY)
+    with torch.no_grad():
+        plain = _episode_losses(model, data, 0.0, None, None)
+        weighted = _episode_losses(model, data, 0.0, None, None, 1.0, background, 4.0)
+    assert torch.equal(plain["image"], weighted["image"])
+    assert torch.equal(plain["image_objective"], plain["image"])
+    target = data.images[1:].float() / 255.0
+    mask = (target - background).abs().amax(dim=1) >= FOREGROUND_SCALE
+    assert 0 < mask.float().mean() < 0.5
+    assert weighted["image_objective"] > plain["image"]
+    assert weighted["image_objective"] < 5.0 * plain["image"]
+
+
+def test_training_with_a_foreground_weight_reduces_the_loss():
+    eps = synthetic_episodes(4)
+    config = TrainConfig(
+        epochs=20, batch_size=2, lr=1e-2, lr_final=3e-3, threads=1, joint_noise=0.0,
+        image_augmentation=None, val_fraction=0.0, foreground_weight=10.0,
+    )  # fmt: skip
+    result = train_sarnn(eps, config, model_config=TINY, progress=False, plot=False)
+    assert result.history["train_loss"][-1] < 0.5 * result.history["train_loss"][0]
+    plain = train_sarnn(
+        eps, replace(config, foreground_weight=0.0), model_config=TINY, progress=False,
+        plot=False,
+    )  # fmt: skip
+    weights, plain_weights = result.model.state_dict(), plain.model.state_dict()
+    assert not all(torch.equal(weights[k], plain_weights[k]) for k in weights)
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="foreground_weight"):
+            TrainConfig(foreground_weight=bad)
 
 
 def test_training_is_bit_identical_under_a_seed():

@@ -53,11 +53,13 @@ def test_train_command_writes_checkpoint_plot_and_json(tmp_path, capsys):
     # Fine-tuning from it (continual learning) keeps its config and normalisation.
     code = main(
         ["train", "--data", str(data), "--out", str(tmp_path / "tuned.pt"), "--init", str(out),
-         "--epochs", "1", "--threads", "1", "--quiet", "--conv-precision", "bfloat16"]
+         "--epochs", "1", "--threads", "1", "--quiet", "--conv-precision", "bfloat16",
+         "--foreground-weight", "4"]
     )  # fmt: skip
     assert code == 0
     tuned = load_checkpoint(tmp_path / "tuned.pt")
     assert tuned.metadata["train_config"]["conv_precision"] == "bfloat16"
+    assert tuned.metadata["train_config"]["foreground_weight"] == 4.0
     np.testing.assert_array_equal(tuned.normalizer.low, ckpt.normalizer.low)
     assert tuned.metadata["init"] == str(out)
     assert "trained on 2 episodes" in capsys.readouterr().out
@@ -197,6 +199,11 @@ def test_train_command_offers_every_conv_precision():
         assert args.conv_precision == precision
     with pytest.raises(SystemExit):
         parser.parse_args(["train", "--data", "x.npz", "--out", "m.pt", "--conv-precision", "x"])
+    for bad in ("-1", "nan", "heavy"):
+        with pytest.raises(SystemExit):
+            parser.parse_args(
+                ["train", "--data", "x.npz", "--out", "m.pt", "--foreground-weight", bad]
+            )
 
 
 def test_a_checkpoint_records_its_env_id_and_warns_on_another(tmp_path):

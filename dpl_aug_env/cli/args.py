@@ -58,6 +58,14 @@ def positive_float(text: str) -> float:
     return value
 
 
+def non_negative_float(text: str) -> float:
+    """Parse a finite number >= 0."""
+    value = _number(text)
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
+
+
 def speed(text: str) -> float:
     """Parse a speed multiplier in :data:`dpl_aug_env.validation.SPEED_RANGE`."""
     value = _number(text)

@@ -20,6 +20,7 @@ from dpl_aug_env.cli.args import (
     add_workers,
     existing_file,
     fraction,
+    non_negative_float,
     positive_float,
     positive_int,
     unit_fraction,
@@ -49,6 +50,7 @@ def _train_config(args: argparse.Namespace) -> Any:
         lr_final=args.lr_final if args.lr_final is not None else min(args.lr, 1e-4),
         point_ramp_epochs=args.point_ramp,
         image_loss_fraction=args.image_loss_fraction,
+        foreground_weight=args.foreground_weight,
         grad_clip=args.grad_clip if args.grad_clip > 0 else None,
         val_fraction=args.val_fraction,
         seed=args.seed,
@@ -214,6 +216,14 @@ def _add_recipe_options(p: argparse.ArgumentParser) -> None:
         default=0.5,
         metavar="F",
         help="share of steps (random per episode and epoch) with the image loss (default 0.5)",
+    )
+    p.add_argument(
+        "--foreground-weight",
+        type=non_negative_float,
+        default=0.0,
+        metavar="W",
+        help="extra image-loss weight of pixels away from the median frame (the garment, the "
+        "arm); 0: plain MSE (default)",
     )
     p.add_argument(
         "--grad-clip", type=float, default=1.0, help="gradient-norm clip (0: none; default 1)"

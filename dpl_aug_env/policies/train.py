@@ -44,6 +44,13 @@ from dpl_aug_env.policies.normalization import JointNormalizer
 from dpl_aug_env.policies.sarnn import CONV_PRECISIONS, SARNN, SARNNConfig
 
 TARGET_MODES = ("auto", "targets", "next_joints")
+
+FOREGROUND_SCALE = 0.1
+"""Channel difference from the median frame (images in [0, 1]) at which a pixel is wholly
+foreground for :attr:`TrainConfig.foreground_weight`."""
+
+BACKGROUND_FRAMES = 2000
+"""At most this many frames, evenly spaced over the training episodes, give the median frame."""
 """Where the joint targets come from: ``targets`` (the episodes' commanded targets),
 ``next_joints`` (the observed joints one step later), ``auto`` (targets when every episode has
 them)."""
@@ -131,6 +138,14 @@ class TrainConfig:
         loss at a fraction of its cost; 1: every step, as the reference; 0.5 trains 1.3x faster
         per epoch at the same losses). The LSTM, the joint and the point losses always cover
         every step.
+    foreground_weight : float
+        Extra weight of the image loss on foreground pixels (>= 0; 0: the reference's plain
+        MSE). A pixel of a target frame is foreground in proportion to how far it is from the
+        training episodes' per-pixel median frame (the static scene): full at a channel
+        difference of :data:`FOREGROUND_SCALE` or more. Its squared error then counts
+        ``1 + foreground_weight`` times, so a small object (the garment: about 1 % of the
+        frame) weighs in the reconstruction, and so in where the attention points go, as much
+        as the washer's front does. The reported image MSEs stay unweighted.
     image_augmentation : ImageAugmentation or None
         Colour jitter, erasing and noise on the input images; None: none.
     val_fraction : float
@@ -168,6 +183,7 @@ class TrainConfig:
     point_ramp_epochs: int | None = None
     joint_noise: float = 0.1
     image_loss_fraction: float = 0.5
+    foreground_weight: float = 0.0
     image_augmentation: ImageAugmentation | None = field(default_factory=ImageAugmentation)
     val_fraction: float = 0.2
     val_every: int = 1
@@ -193,6 +209,10 @@ class TrainConfig:
         if not 0.0 < self.image_loss_fraction <= 1.0:
             raise ValueError(
                 f"image_loss_fraction must be in (0, 1], got {self.image_loss_fraction}"
+            )
+        if not (math.isfinite(self.foreground_weight) and self.foreground_weight >= 0):
+            raise ValueError(
+                f"foreground_weight must be a finite number >= 0, got {self.foreground_weight}"
             )
         if not 0.0 <= self.val_fraction < 1.0:
             raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
@@ -327,6 +347,36 @@ def _prepare(
     return out
 
 
+def median_frame(episodes: Sequence[Episode], max_frames: int = BACKGROUND_FRAMES) -> np.ndarray:
+    """Per-pixel median of the episodes' frames: the static scene, (H, W, 3) uint8.
+
+    Takes at most ``max_frames`` frames, evenly spaced over the concatenated episodes
+    (deterministic).
+    """
+    lengths = np.array([len(ep.images) for ep in episodes])
+    if len(lengths) == 0 or lengths.sum() == 0:
+        raise ValueError("no frames to take a median over")
+    picks = np.unique(np.linspace(0, lengths.sum() - 1, min(max_frames, lengths.sum())).astype(int))
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    owner = np.searchsorted(starts, picks, side="right") - 1
+    frames = np.stack(
+        [episodes[e].images[i - starts[e]] for e, i in zip(owner, picks, strict=True)]
+    )
+    return np.median(frames, axis=0).round().astype(np.uint8)
+
+
+def foreground_weights(
+    frames: torch.Tensor, background: torch.Tensor, weight: float
+) -> torch.Tensor:
+    """Per-pixel loss weights (S, 1, H, W) of frames (S, 3, H, W) against a background (3, H, W).
+
+    ``1 + weight * min(1, d / FOREGROUND_SCALE)`` with d the largest channel difference; both
+    inputs in [0, 1].
+    """
+    distance = (frames - background).abs().amax(dim=1, keepdim=True)
+    return 1.0 + weight * (distance * (1.0 / FOREGROUND_SCALE)).clamp_(max=1.0)
+
+
 def _n_image_steps(steps: int, fraction: float) -> int:
     return steps if fraction >= 1.0 else max(1, math.ceil(fraction * steps))
 
@@ -346,10 +396,14 @@ def _episode_losses(
     augmentation: ImageAugmentation | None,
     generator: torch.Generator | None,
     image_fraction: float = 1.0,
+    background: torch.Tensor | None = None,
+    foreground_weight: float = 0.0,
 ) -> dict[str, torch.Tensor]:
     """Return the summed squared errors of one episode: ``image``, ``joint``, ``point``.
 
-    ``image`` sums over the steps :func:`_image_steps` chose (all without a generator).
+    ``image`` sums over the steps :func:`_image_steps` chose (all without a generator);
+    ``image_objective`` is the same sum under :func:`foreground_weights` (``image`` itself
+    without a background).
     """
     clean = ep.images.to(torch.float32).mul_(1.0 / 255.0)
     images, joints = clean, ep.joints
@@ -364,8 +418,16 @@ def _episode_losses(
         images[None], joints[None], decode_images=steps
     )
     assert y_image is not None
+    target = clean[steps + 1]
+    squared = (y_image[0] - target).pow(2)
+    image = squared.sum()
+    if background is not None and foreground_weight > 0:
+        objective = (squared * foreground_weights(target, background, foreground_weight)).sum()
+    else:
+        objective = image
     return {
-        "image": (y_image[0] - clean[steps + 1]).pow(2).sum(),
+        "image": image,
+        "image_objective": objective,
         "joint": (y_joint[0, :-1] - ep.targets).pow(2).sum(),
         "point": (dec_pts[0, :-1] - enc_pts[0, 1:]).pow(2).sum(),
     }
@@ -508,6 +570,9 @@ def train_sarnn(
     use_targets = _resolve_targets(train_eps + val_eps, config.targets)
     train_data = _prepare(train_eps, normalizer, use_targets)
     val_data = _prepare(val_eps, normalizer, use_targets)
+    background = None
+    if config.foreground_weight > 0:
+        background = torch.from_numpy(median_frame(train_eps)).permute(2, 0, 1) / 255.0
 
     with torch_threads(config.threads) as threads, torch.random.fork_rng(devices=[]):
         torch.manual_seed(config.seed)
@@ -582,7 +647,7 @@ def train_sarnn(
                     "point": w_pt,
                 }
                 train_terms = _train_epoch(
-                    model, optimizer, train_data, rng, generator, config, weights
+                    model, optimizer, train_data, rng, generator, config, weights, background
                 )
                 final = epoch == config.epochs - 1
                 last = final or _out_of_time(session_start, config)
@@ -781,6 +846,7 @@ def _train_epoch(
     generator: torch.Generator,
     config: TrainConfig,
     weights: dict[str, float],
+    background: torch.Tensor | None = None,
 ) -> dict[str, float]:
     """One pass in random batches; returns the epoch's unweighted MSEs."""
     model.train()
@@ -798,9 +864,17 @@ def _train_epoch(
         optimizer.zero_grad(set_to_none=True)
         for ep in batch:
             losses = _episode_losses(
-                model, ep, config.joint_noise, config.image_augmentation, generator, fraction
+                model,
+                ep,
+                config.joint_noise,
+                config.image_augmentation,
+                generator,
+                fraction,
+                background,
+                config.foreground_weight,
             )
-            total = sum(weights[k] * losses[k] / batch_counts[k] for k in sums)
+            objective = {**losses, "image": losses["image_objective"]}
+            total = sum(weights[k] * objective[k] / batch_counts[k] for k in sums)
             total.backward()
             for key in sums:
                 sums[key] += float(losses[key].detach())
@@ -880,6 +954,8 @@ def load_npz_episodes(path: str | Path, successful_only: bool = True) -> list[Ep
 
 
 __all__ = [
+    "BACKGROUND_FRAMES",
+    "FOREGROUND_SCALE",
     "TARGET_MODES",
     "Episode",
     "TrainConfig",
@@ -887,8 +963,10 @@ __all__ = [
     "cosine_lr",
     "default_threads",
     "episodes_from_arrays",
+    "foreground_weights",
     "load_npz_episodes",
     "loss_plot_path",
+    "median_frame",
     "point_loss_weight",
     "split_episodes",
     "torch_threads",
