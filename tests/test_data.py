@@ -480,7 +480,8 @@ def test_an_output_path_holding_another_dataset_is_never_overwritten(demos, tmp_
         ({"keep": "most"}, "keep must be"),
         ({"backend": "dask"}, "backend must be"),
         ({"speed": 2.0}, "needs a smoother"),
-        ({"speed": 1.5, "smoother": "linear"}, "choose speed"),
+        ({"dataset_period": 0.05}, "choose speed"),  # the env's own steps are 0.1 s
+        ({"speed": 1.5, "smoother": "linear", "dataset_period": 0.1025}, "control periods"),
         ({"dataset_id": "demos"}, "version suffix|malformed"),
         ({"policy": "no-such-policy"}, "unknown policy"),
         ({"env_kwargs": {"image_size": object()}}, "JSON-ready"),

@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 
 from dpl_aug_env.cli import main
-from dpl_aug_env.data import collect, episode_metadata, load_sequences, open_dataset
+from dpl_aug_env.data import (
+    collect,
+    episode_metadata,
+    load_sequences,
+    open_dataset,
+    package_metadata,
+)
 from dpl_aug_env.evaluation import make_policy
 from dpl_aug_env.wrappers import SpeedSmoothingWrapper, stack_tick_logs
 
@@ -120,6 +126,55 @@ def test_3x_keeps_every_third_frame_despite_fractional_tick_counts(tmp_path):
     np.testing.assert_allclose(episode.infos["task_time"], [0.0, 0.1, 0.2, 0.3], atol=1e-9)
     (meta,) = episode_metadata(open_dataset("dpl_aug_env/aug-3x-v0", tmp_path))
     assert meta["dropped_tail_s"] == pytest.approx(1 / 30, abs=0.005)
+
+
+def test_1_5x_records_the_grid_instants_inside_the_steps(tmp_path):
+    # At 1.5x a step lasts 66.7 ms: the 100 ms grid falls inside every other step.
+    collect(
+        "expert",
+        "dpl_aug_env/aug-1p5x-v0",
+        root=tmp_path,
+        episodes=1,
+        speed=1.5,
+        smoother="linear",
+        max_steps=12,
+        **FAST,
+    )
+    dataset = open_dataset("dpl_aug_env/aug-1p5x-v0", tmp_path)
+    episode = dataset[0]
+    observations, infos, actions = _rollout(1.5, "linear", 12, capture_period=0.1)
+    captures = [capture for info in infos[1:] for capture in info["captures"]]
+    assert len(captures) == 8  # 12 x 66.7 ms = 0.8 s
+    frames = np.stack([observations[0]["pixels"], *[c["obs"]["pixels"] for c in captures]])
+    np.testing.assert_array_equal(episode.observations["pixels"], frames)
+    np.testing.assert_allclose(episode.infos["task_time"], np.arange(9) * 0.1, atol=1e-9)
+    np.testing.assert_array_equal(episode.infos["tick_index"], np.arange(9) * 20)
+    np.testing.assert_array_equal(episode.infos["policy_step"], [0, 1, 3, 4, 6, 7, 9, 10, 12])
+    np.testing.assert_array_equal(episode.infos["waypoints"], actions)
+    # A grid instant at a step's end is that step's observation (0.2 s: the end of step 3) ...
+    np.testing.assert_array_equal(episode.observations["pixels"][2], observations[3]["pixels"])
+    assert not np.array_equal(episode.observations["pixels"][1], observations[1]["pixels"])
+    # ... and every frame's joints and action are the tick log's at its instant.
+    ticks = episode.infos["ticks"]
+    at = episode.infos["tick_index"][1:] - 1
+    np.testing.assert_allclose(ticks["time"][at], np.arange(1, 9) * 0.1, atol=1e-9)
+    np.testing.assert_array_equal(
+        episode.observations["agent_pos"][1:, :8], ticks["position"][at].astype(np.float32)
+    )
+    expected_actions = np.column_stack(
+        [ticks["setpoint_position"][at], ticks["gripper_target"][at]]
+    )
+    np.testing.assert_array_equal(episode.actions, expected_actions.astype(np.float32))
+    ours = package_metadata(dataset)
+    assert ours["recording"] == "captures" and ours["frames_per_dataset_period"] is None
+    (meta,) = episode_metadata(dataset)
+    assert meta["speed"] == 1.5 and meta["dataset_steps"] == 8 and meta["policy_steps"] == 12
+    assert meta["dropped_tail_s"] == pytest.approx(0.0, abs=1e-9)
+    env = dataset.recover_environment()
+    try:
+        assert env.capture_period == 0.1
+    finally:
+        env.close()
 
 
 def test_preview_chunks_and_two_workers_give_the_serial_dataset(tmp_path):

@@ -5,7 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from dpl_aug_env.data import frames_per_dataset_period, grid_indices
+from dpl_aug_env.data import (
+    frames_per_dataset_period,
+    grid_indices,
+    observations_per_dataset_period,
+)
 
 TICK = 0.005
 
@@ -57,6 +61,16 @@ def test_grid_without_samples_is_refused():
 def test_bad_times_are_refused(times):
     with pytest.raises(ValueError):
         grid_indices(times, 0.1, TICK / 2)
+
+
+def test_observations_per_dataset_period_is_none_between_steps():
+    assert observations_per_dataset_period(0.1, 0.1, 2.0, TICK) == 2
+    assert observations_per_dataset_period(0.1, 0.1, 1.5, TICK) is None  # 66.7 ms steps
+    assert observations_per_dataset_period(0.1, 0.1, 0.5, TICK) is None  # 200 ms steps
+    with pytest.raises(ValueError, match="control periods"):
+        observations_per_dataset_period(0.1025, 0.1, 1.5, TICK)
+    with pytest.raises(ValueError, match="positive"):
+        observations_per_dataset_period(0.1, 0.1, 0.0, TICK)
 
 
 def test_frames_per_dataset_period():

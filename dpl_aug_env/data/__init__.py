@@ -8,8 +8,8 @@
   dataset ids or ``.npz`` files into SARNN training episodes (:mod:`.loader`);
 * :func:`open_dataset` opens a dataset with clear errors; :func:`episode_metadata` reads the
   per-episode metadata (:mod:`.store`);
-* :func:`grid_indices` and :func:`frames_per_dataset_period` are the resampling rule
-  (:mod:`.resample`).
+* :func:`grid_indices`, :func:`frames_per_dataset_period` and
+  :func:`observations_per_dataset_period` are the resampling rule (:mod:`.resample`).
 
 Minari and h5py come with the ``data`` extra (``pip install 'dpl-aug-env[data]'``), Ray with
 ``ray``.
@@ -25,7 +25,11 @@ from dpl_aug_env.data.loader import (
     load_sequences,
     load_training_episodes,
 )
-from dpl_aug_env.data.resample import frames_per_dataset_period, grid_indices
+from dpl_aug_env.data.resample import (
+    frames_per_dataset_period,
+    grid_indices,
+    observations_per_dataset_period,
+)
 from dpl_aug_env.data.store import (
     DEMOS_DATASET_ID,
     DatasetError,
@@ -58,6 +62,7 @@ __all__ = [
     "load_sequences",
     "load_training_episodes",
     "make_env",
+    "observations_per_dataset_period",
     "open_dataset",
     "package_metadata",
     "run_attempt",

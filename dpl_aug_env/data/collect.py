@@ -63,7 +63,7 @@ from dpl_aug_env.data.config import (
     make_env,
 )
 from dpl_aug_env.data.episode import run_attempt
-from dpl_aug_env.data.resample import frames_per_dataset_period
+from dpl_aug_env.data.resample import observations_per_dataset_period
 from dpl_aug_env.data.store import (
     DatasetError,
     DatasetWriter,
@@ -257,7 +257,7 @@ def collect(
     env = make_env(config)
     try:
         base = env.unwrapped
-        frames = frames_per_dataset_period(
+        frames = observations_per_dataset_period(
             config.dataset_period,
             base.config.policy_period,
             config.speed,
@@ -269,6 +269,7 @@ def collect(
             "env_kwargs": config.env_kwargs,
             "dataset_period": config.dataset_period,
             "frames_per_dataset_period": frames,
+            "recording": "steps" if frames is not None else "captures",
             "policy_period": base.config.policy_period,
             "control_period": base.config.control_period,
             "requirements": _requirements(),

@@ -21,6 +21,10 @@ from typing import Any
 import gymnasium as gym
 
 from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env.data.resample import (
+    frames_per_dataset_period,
+    observations_per_dataset_period,
+)
 from dpl_aug_env.rollout import POLICIES, make_policy
 from dpl_aug_env.validation import check_positive_int, check_speed
 
@@ -199,8 +203,34 @@ class CollectionConfig:
 
 
 def make_env(config: CollectionConfig) -> gym.Env:
-    """Build the env of a collection: ``gym.make`` plus, if a smoother is set, the wrapper."""
+    """Build the env of a collection: ``gym.make`` plus, if a smoother is set, the wrapper.
+
+    The wrapper captures observations on the dataset's grid (``capture_period``) when the
+    speed puts the grid instants inside its steps
+    (:func:`~dpl_aug_env.data.resample.observations_per_dataset_period` is None).
+
+    Raises
+    ------
+    ValueError
+        The dataset period is not a whole number of control ticks, or, without a smoother, not
+        a whole number of the env's own steps.
+    """
     env = gym.make(config.env_id, **config.env_kwargs)
+    try:
+        periods = env.unwrapped.config
+        per_period = observations_per_dataset_period(
+            config.dataset_period, periods.policy_period, config.speed, periods.control_period
+        )
+        if per_period is None and not config.wrapped:
+            frames_per_dataset_period(
+                config.dataset_period,
+                periods.policy_period,
+                config.speed,
+                periods.control_period,
+            )
+    except Exception:
+        env.close()
+        raise
     if config.wrapped:
         from dpl_aug_env.wrappers import SpeedSmoothingWrapper
 
@@ -210,6 +240,7 @@ def make_env(config: CollectionConfig) -> gym.Env:
                 speed=config.speed,
                 smoother=config.smoother,
                 preview=config.preview,
+                capture_period=config.dataset_period if per_period is None else None,
                 **config.smoother_options,
             )
         except Exception:

@@ -48,6 +48,12 @@ class EpisodeRecording(EpisodeObserver):
         self.tick_counts = [0]
         self.terminated = False
         self.last_info: Mapping[str, Any] = {}
+        self.captured = False
+        self.frames: list[dict[str, np.ndarray]] = []
+        self.frame_infos: list[dict[str, Any]] = []
+        self.frame_setpoints: list[np.ndarray] = []
+        self.frame_steps: list[int] = []
+        self.frame_ticks: list[int] = []
 
     def on_reset(self, env: gym.Env, obs: Any, info: dict[str, Any]) -> None:
         """Keep the first observation, its scalar infos and the servo's setpoint."""
@@ -56,6 +62,11 @@ class EpisodeRecording(EpisodeObserver):
         self.infos.append({k: info[k] for k in self.keys})
         self.setpoints.append(_setpoint(env.unwrapped))
         self.last_info = info
+        self.frames.append(obs)
+        self.frame_infos.append(self.infos[-1])
+        self.frame_setpoints.append(self.setpoints[-1])
+        self.frame_steps.append(0)
+        self.frame_ticks.append(0)
 
     def on_step(self, env: gym.Env, transition: Transition) -> None:
         """Keep the step's observation, infos, setpoint, reward, waypoint and tick log."""
@@ -69,6 +80,18 @@ class EpisodeRecording(EpisodeObserver):
         if log is not None:
             self.ticks.append(log)
             self.tick_counts.append(len(log["time"]))
+        captures = info.get("captures")
+        if captures is not None:
+            self.captured = True
+            steps = len(self.rewards)
+            last_tick = getattr(env, "elapsed_ticks", None)
+            for capture in captures:
+                own = capture["info"]
+                self.frames.append(capture["obs"])
+                self.frame_infos.append({k: own.get(k, info[k]) for k in self.keys})
+                self.frame_setpoints.append(capture["setpoint"])
+                self.frame_steps.append(steps if capture["tick"] == last_tick else steps - 1)
+                self.frame_ticks.append(int(capture["tick"]))
         self.terminated = transition.terminated
         self.last_info = info
 
@@ -136,23 +159,43 @@ def resample(
     episode : EpisodeRecording
         What the observer kept.
     """
-    observations, infos, setpoints = episode.observations, episode.infos, episode.setpoints
     rewards, waypoints, ticks = episode.rewards, episode.waypoints, episode.ticks
     terminated = episode.terminated
-    times = np.array([i["task_time"] for i in infos], dtype=np.float64)
-    tolerance = 0.5 * base.config.control_period
-    index = grid_indices(times, config.dataset_period, tolerance)
-    steps = len(index) - 1
+    final_time = float(episode.infos[-1]["task_time"])
+    if episode.captured:
+        # The wrapper observed the env at every grid instant (inside its steps).
+        observations, infos, setpoints = (
+            episode.frames,
+            episode.frame_infos,
+            episode.frame_setpoints,
+        )
+        times = np.array([i["task_time"] for i in infos], dtype=np.float64)
+        frames = np.arange(len(observations))
+        policy_steps = np.asarray(episode.frame_steps, dtype=np.int64)
+        tick_index = np.asarray(episode.frame_ticks, dtype=np.int64)
+        expected = np.arange(len(times)) * config.dataset_period
+        if np.any(np.abs(times - expected) > 0.5 * base.config.control_period):
+            raise RuntimeError(
+                f"captures are not {config.dataset_period} s apart: {times[:5].tolist()} ... s"
+            )
+    else:
+        observations, infos, setpoints = episode.observations, episode.infos, episode.setpoints
+        times = np.array([i["task_time"] for i in infos], dtype=np.float64)
+        tolerance = 0.5 * base.config.control_period
+        frames = grid_indices(times, config.dataset_period, tolerance)
+        policy_steps = frames
+        tick_index = np.cumsum(episode.tick_counts)[frames] if ticks else None
+    steps = len(frames) - 1
     success = bool(episode.last_info.get("is_success", False))
     cumulative = np.concatenate([[0.0], np.cumsum(rewards)])
-    obs_out = {k: np.stack([observations[i][k] for i in index]) for k in observations[0]}
-    info_out: dict[str, Any] = {k: np.asarray([infos[i][k] for i in index]) for k in infos[0]}
-    info_out["policy_step"] = index
+    obs_out = {k: np.stack([observations[i][k] for i in frames]) for k in observations[0]}
+    info_out: dict[str, Any] = {k: np.asarray([infos[i][k] for i in frames]) for k in infos[0]}
+    info_out["policy_step"] = policy_steps
     if waypoints:
         info_out["waypoints"] = np.stack(waypoints)
     if ticks:
         info_out["ticks"] = {k: np.concatenate([log[k] for log in ticks]) for k in ticks[0]}
-        info_out["tick_index"] = np.cumsum(episode.tick_counts)[index]
+        info_out["tick_index"] = tick_index
     terminations = np.zeros(steps, dtype=bool)
     truncations = np.zeros(steps, dtype=bool)
     if steps:
@@ -168,14 +211,14 @@ def resample(
         "success": success,
         "terminated": bool(terminated),
         "truncated": bool(not terminated),
-        "task_time_s": float(times[-1]),
+        "task_time_s": final_time,
         "policy_steps": len(rewards),
         "dataset_steps": steps,
         "dataset_period": config.dataset_period,
-        "dropped_tail_s": float(times[-1] - times[index[-1]]),
+        "dropped_tail_s": final_time - float(times[frames[-1]]),
     }
     joints = obs_out.get("agent_pos")
-    task_time = float(times[-1]) if success else None
+    task_time = final_time if success else None
     if joints is not None:
         figures = _motion_metrics(joints[:, :N_ARM_JOINTS], config.dataset_period, task_time)
         if figures is not None:
@@ -190,8 +233,8 @@ def resample(
         seed=seed,
         success=success,
         observations=obs_out,
-        actions=np.stack([setpoints[i] for i in index[1:]]) if steps else np.zeros((0, 9)),
-        rewards=cumulative[index[1:]] - cumulative[index[:-1]],
+        actions=np.stack([setpoints[i] for i in frames[1:]]) if steps else np.zeros((0, 9)),
+        rewards=cumulative[policy_steps[1:]] - cumulative[policy_steps[:-1]],
         terminations=terminations,
         truncations=truncations,
         infos=info_out,

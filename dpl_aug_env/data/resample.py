@@ -8,15 +8,19 @@ through :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper` delivers an observa
 ``0, T_d, 2 T_d, ...`` stores the *fast* motion at 10 Hz, and a policy trained on it moves fast
 natively (DESIGN.md, "Data flow").
 
-How: every dataset frame is a real observation, never an interpolated one. The grid instants
-``j T_d`` must therefore coincide with observation instants, which holds when
-``m = T_d / (Δt / s)`` is a whole number (:func:`frames_per_dataset_period`): the dataset keeps
-every m-th observation (every 2nd at 2x, every 3rd at 3x, each one at 1x). The joints of a
-dataset frame are the ``agent_pos`` measured at the same instant as its image, so images and joints
-stay consistent, as the paper asks of augmented data. Selection is by simulated time, not by step
-count (:func:`grid_indices`), because at a speed whose waypoint period is not a whole number of
+How: every dataset frame is a real observation, never an interpolated one. When
+``m = T_d / (Δt / s)`` is a whole number (:func:`observations_per_dataset_period`), the grid
+instants ``j T_d`` are observation instants and the dataset keeps every m-th observation (every
+2nd at 2x, every 3rd at 3x, each one at 1x). Selection is by simulated time, not by step count
+(:func:`grid_indices`), because at a speed whose waypoint period is not a whole number of
 control ticks (3x: 6.67 ticks of 5 ms) the wrapper runs steps of 6 or 7 ticks and only every
-third observation lands exactly on the 100 ms grid.
+third observation lands exactly on the 100 ms grid. At any other speed (1.5x: a step every
+66.7 ms) the grid instants fall inside steps; since ``T_d`` is a whole number of control ticks,
+each of them is the end of a tick, and the wrapper observes the env there
+(:class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`'s ``capture_period``): the dataset frames
+are those captures. Either way the joints of a dataset frame are the ``agent_pos`` measured at
+the instant of its image, so images and joints stay consistent, as the paper asks of augmented
+data.
 
 The executed motion between grid instants is not lost: the collector stores the wrapper's dense
 per-tick log (setpoints and measured joints every control tick) in the episode's ``infos``.
@@ -29,6 +33,51 @@ import math
 import numpy as np
 
 _RATIO_TOLERANCE = 1e-6
+
+
+def observations_per_dataset_period(
+    dataset_period: float, policy_period: float, speed: float, control_period: float
+) -> int | None:
+    """Return m, the observations per dataset period, or None when it is not a whole number.
+
+    None means the grid instants fall between the wrapper's steps (1.5x: a step every 66.7 ms
+    on a 100 ms grid): the collector then records through the wrapper's ``capture_period``,
+    an observation taken at the control tick of each grid instant.
+
+    Parameters
+    ----------
+    dataset_period, policy_period, speed, control_period : float
+        As :func:`frames_per_dataset_period`.
+
+    Raises
+    ------
+    ValueError
+        If a value is not a positive finite number, or if the dataset period is not a whole
+        number of control ticks (no tick would fall on the grid).
+    """
+    for name, value in (
+        ("dataset_period", dataset_period),
+        ("policy_period", policy_period),
+        ("speed", speed),
+        ("control_period", control_period),
+    ):
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not (math.isfinite(value) and value > 0)
+        ):
+            raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    ticks = dataset_period / control_period
+    if abs(ticks - round(ticks)) > _RATIO_TOLERANCE * max(1.0, ticks):
+        raise ValueError(
+            f"dataset_period ({dataset_period} s) must be a whole number of control periods "
+            f"({control_period} s)"
+        )
+    ratio = dataset_period * speed / policy_period
+    m = round(ratio)
+    if m < 1 or abs(ratio - m) > _RATIO_TOLERANCE * max(1.0, ratio):
+        return None
+    return m
 
 
 def frames_per_dataset_period(
@@ -59,27 +108,9 @@ def frames_per_dataset_period(
         dataset frames would fall between two rendered frames), or if the dataset period is not
         a whole number of control ticks.
     """
-    for name, value in (
-        ("dataset_period", dataset_period),
-        ("policy_period", policy_period),
-        ("speed", speed),
-        ("control_period", control_period),
-    ):
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, int | float)
-            or not (math.isfinite(value) and value > 0)
-        ):
-            raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-    ticks = dataset_period / control_period
-    if abs(ticks - round(ticks)) > _RATIO_TOLERANCE * max(1.0, ticks):
-        raise ValueError(
-            f"dataset_period ({dataset_period} s) must be a whole number of control periods "
-            f"({control_period} s)"
-        )
-    ratio = dataset_period * speed / policy_period
-    m = round(ratio)
-    if m < 1 or abs(ratio - m) > _RATIO_TOLERANCE * max(1.0, ratio):
+    m = observations_per_dataset_period(dataset_period, policy_period, speed, control_period)
+    if m is None:
+        ratio = dataset_period * speed / policy_period
         raise ValueError(
             f"at speed {speed} an observation arrives every {policy_period / speed:.6g} s, which "
             f"does not divide the dataset period {dataset_period} s ({ratio:.4g} observations "

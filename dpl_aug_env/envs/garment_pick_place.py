@@ -593,6 +593,15 @@ class GarmentPickPlaceEnv(gym.Env):
         """Simulated time since reset [s]."""
         return float(self.data.time)
 
+    def observe(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Return the observation and info of this instant without closing a step.
+
+        What :meth:`finish_step` would return here, less the reward and the episode's end:
+        for recording at instants that are not a step's end (see
+        :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`'s ``capture_period``).
+        """
+        return self._observation(), self._info(self._reward_terms())
+
     def finish_step(self) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         """Observe, compute the reward and close a step driven through :meth:`tick`.
 

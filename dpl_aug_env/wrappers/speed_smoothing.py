@@ -100,6 +100,15 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         smoother sees as a preview (the MPC uses it over its horizon).
     record_ticks : bool, default True
         Put the dense per-tick log in ``info["ticks"]``.
+    capture_period : float, optional
+        Also observe the env every ``capture_period`` seconds of simulated time (a whole number
+        of control periods), whatever the step boundaries: ``info["captures"]`` lists the
+        captures made during the step, each a dict with ``time`` [s] and ``tick`` (since the
+        reset), ``obs`` and ``info`` (:meth:`~dpl_aug_env.envs.GarmentPickPlaceEnv.observe`)
+        and ``setpoint`` (9,) float32, the arm setpoint [rad] and the gripper target [m] sent
+        for that tick. The reset's observation is the capture at t = 0 and is not repeated. A
+        dataset at 10 Hz is recorded this way at any speed (1.5x: a step every 66.7 ms, a
+        capture every 100 ms).
     **smoother_options
         Passed to :func:`~dpl_aug_env.smoothing.make_smoother` (e.g. ``solver="osqp"``,
         ``R1=0.5``, ``mpc_joints=range(5)``); not allowed with a ready smoother.
@@ -134,6 +143,7 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         smoother: str | Smoother = "mpc",
         preview: int = 1,
         record_ticks: bool = True,
+        capture_period: float | None = None,
         **smoother_options: Any,
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
@@ -142,6 +152,7 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             smoother=smoother,
             preview=preview,
             record_ticks=record_ticks,
+            capture_period=capture_period,
             **smoother_options,
         )
         gym.Wrapper.__init__(self, env)
@@ -157,6 +168,7 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         config = base.config
         self.control_period = config.control_period
         self.waypoint_period = config.policy_period / self.speed
+        self.capture_period, self._capture_ticks = self._check_capture_period(capture_period)
         self.smoother = self._build_smoother(smoother, smoother_options)
         self.smoother_name = self.smoother.name
         self.smoother_options: Mapping[str, Any] = dict(smoother_options)
@@ -170,6 +182,25 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._steps = 0
         self._ticks = 0
         self._needs_reset = True
+
+    def _check_capture_period(self, period: float | None) -> tuple[float | None, int]:
+        if period is None:
+            return None, 0
+        if (
+            isinstance(period, bool)
+            or not isinstance(period, numbers.Real)
+            or not (math.isfinite(period) and period > 0)
+        ):
+            raise ValueError(
+                f"capture_period must be a positive number [s] or None, got {period!r}"
+            )
+        ticks = round(period / self.control_period)
+        if ticks < 1 or abs(ticks * self.control_period - period) > 1e-6 * period:
+            raise ValueError(
+                f"capture_period ({period} s) must be a whole number of control periods "
+                f"({self.control_period} s)"
+            )
+        return float(period), ticks
 
     def _build_smoother(self, smoother: str | Smoother, options: dict[str, Any]) -> Smoother:
         if isinstance(smoother, Smoother):
@@ -232,12 +263,19 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gripper = float(waypoints[0, N_ARM_JOINTS])
         self._steps += 1
         due = math.floor(self._steps * self.waypoint_period / self.control_period + _TICK_EPS)
-        n_ticks = due - self._ticks
+        first_tick = self._ticks
+        n_ticks = due - first_tick
         self._ticks = due
         log = self._new_log(n_ticks) if self.record_ticks else None
+        every = self._capture_ticks
+        captures: list[dict[str, Any]] | None = [] if every else None
+        next_capture = (first_tick // every + 1) * every if every else -1
         for k in range(n_ticks):
             setpoint = smoother.tick()
             base.tick(setpoint.position, setpoint.velocity, gripper)
+            if first_tick + k + 1 == next_capture:
+                captures.append(self._capture(next_capture))
+                next_capture += every
             if log is not None:
                 position, velocity = base.measured_state()
                 stats = smoother.last_tick_stats
@@ -258,6 +296,8 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info["n_ticks"] = n_ticks
         if log is not None:
             info["ticks"] = log
+        if captures is not None:
+            info["captures"] = captures
         if terminated or truncated:
             info["smoother_stats"] = smoother.stats_summary()
         return obs, reward, terminated, truncated, info
@@ -272,6 +312,14 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def elapsed_ticks(self) -> int:
         """Control ticks since the last reset."""
         return self._ticks
+
+    def _capture(self, tick: int) -> dict[str, Any]:
+        base = self.base_env
+        obs, info = base.observe()
+        setpoint = np.empty(N_ARM_JOINTS + 1, dtype=np.float32)
+        setpoint[:N_ARM_JOINTS] = base.setpoint[0]
+        setpoint[N_ARM_JOINTS] = base.gripper_target
+        return {"time": base.sim_time, "tick": tick, "obs": obs, "info": info, "setpoint": setpoint}
 
     def _validate(self, action: np.ndarray) -> np.ndarray:
         array = np.asarray(action, dtype=np.float64)
