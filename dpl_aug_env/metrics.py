@@ -253,6 +253,7 @@ def motion_metrics(
     reference: ArrayLike | None = None,
     joints: Sequence[int] | None = None,
     task_time_s: float | None = None,
+    sparc_cutoff_hz: float = SPARC_CUTOFF_HZ,
 ) -> MotionMetrics:
     """Compute the motion metrics of a sampled joint trajectory.
 
@@ -268,14 +269,18 @@ def motion_metrics(
         Joints the aggregates cover (e.g. the paper's MPC joints ``range(5)``); all by default.
     task_time_s : float, optional
         Time to complete the task [s], passed through.
+    sparc_cutoff_hz : float
+        SPARC's upper frequency bound [Hz] (finite, > 0).
 
     Raises
     ------
     ValueError
-        Wrong shapes, NaN, too few samples, a bad ``dt`` or joint index.
+        Wrong shapes, NaN, too few samples, a bad ``dt``, joint index or cut-off.
     """
     p = _as_trajectory(position)
     dt = _check_dt(dt)
+    if not (math.isfinite(sparc_cutoff_hz) and sparc_cutoff_hz > 0):
+        raise ValueError(f"sparc_cutoff_hz must be a finite number > 0, got {sparc_cutoff_hz}")
     n_joints = p.shape[1]
     if joints is None:
         chosen = tuple(range(n_joints))
@@ -317,7 +322,7 @@ def motion_metrics(
         peak_abs_vel=float(abs_v[:, idx].max()),
         peak_abs_acc=float(abs_a[:, idx].max()),
         peak_abs_jerk=float(abs_j[:, idx].max()),
-        sparc=sparc(speed, dt),
+        sparc=sparc(speed, dt, cutoff_hz=sparc_cutoff_hz),
         ldlj=log_dimensionless_jerk(speed, dt),
         tracking_rmse=rmse,
         task_time_s=task_time_s,

@@ -70,6 +70,12 @@ METRIC_KEYS = (
 )
 """Motion metrics averaged over episodes in each condition (see :mod:`dpl_aug_env.metrics`)."""
 
+SPARC_WAYPOINT_CUTOFF = 2.0
+"""``sparc_waypoint`` is SPARC with its cut-off at this multiple of the waypoint rate at the
+speed (20 Hz at 1x, 40 Hz at 2x for a 10 Hz policy): the standard 10 Hz cut-off
+(:data:`~dpl_aug_env.metrics.SPARC_CUTOFF_HZ`) cannot see the steps between waypoints that
+arrive at 20 Hz."""
+
 
 @dataclass(frozen=True)
 class Condition:
@@ -384,6 +390,12 @@ def _episode_row(
         task_time_s=outcome["task_time_s"],
     )
     every = motion_metrics(log["position"], dt, reference=outcome["reference"])
+    waypoint_cutoff = (
+        SPARC_WAYPOINT_CUTOFF * condition.speed / wrapper.base_env.config.policy_period
+    )
+    waypoint_sparc = motion_metrics(
+        log["position"], dt, joints=condition.metric_joints, sparc_cutoff_hz=waypoint_cutoff
+    ).sparc
     exceed = limit_exceedance(log["setpoint_position"], dt, wrapper.base_env.arm_limits)
     setpoints = motion_metrics(log["setpoint_position"], dt)
     velocity_limit = wrapper.base_env.arm_limits.velocity_max
@@ -395,6 +407,8 @@ def _episode_row(
         "window_steps": outcome["window_steps"],
         "metrics": {key: getattr(main, key) for key in METRIC_KEYS},
         "metrics_all_joints": {key: getattr(every, key) for key in METRIC_KEYS},
+        "sparc_waypoint": waypoint_sparc,
+        "sparc_waypoint_cutoff_hz": waypoint_cutoff,
         "per_joint": {
             key: every.per_joint[key].tolist()
             for key in ("mean_abs_vel", "mean_abs_acc", "mean_abs_jerk")
@@ -499,6 +513,8 @@ def run_condition(
         ),
         "measured_over_setpoint_acc": _mean([e["measured_over_setpoint_acc"] for e in episodes]),
         "peak_speed_over_limit": max(e["peak_speed_over_limit"] for e in episodes),
+        "sparc_waypoint": _mean([e["sparc_waypoint"] for e in episodes]),
+        "sparc_waypoint_cutoff_hz": episodes[0]["sparc_waypoint_cutoff_hz"],
     }
     for key in METRIC_KEYS:
         row[key] = _mean([e["metrics"][key] for e in episodes])

@@ -94,6 +94,24 @@ def test_sparc_and_ldlj_rank_submovements_as_less_smooth():
     assert log_dimensionless_jerk(two, dt) < log_dimensionless_jerk(bump, dt) - 0.5
 
 
+def test_a_higher_sparc_cutoff_sees_the_steps_between_waypoints():
+    # A 1.5 s reach whose speed steps at 20 Hz (waypoints at 2x): a 10 Hz cut-off is blind to
+    # the ripple, a 40 Hz one counts it.
+    dt = 0.005
+    smooth = _minjerk_speed(1.5, dt)
+    t = np.arange(smooth.size) * dt
+    stepped = smooth * (1.0 + 0.2 * np.sign(np.sin(2 * np.pi * 20.0 * t)))
+    position = np.cumsum(stepped) * dt
+    assert sparc(stepped, dt) == pytest.approx(sparc(smooth, dt), abs=0.01)
+    assert sparc(stepped, dt, cutoff_hz=40.0) < sparc(smooth, dt, cutoff_hz=40.0) - 0.5
+    metrics = motion_metrics(position, dt, sparc_cutoff_hz=40.0)
+    default = motion_metrics(position, dt)
+    assert metrics.sparc < default.sparc - 0.5
+    assert metrics.mean_abs_acc == default.mean_abs_acc
+    with pytest.raises(ValueError, match="sparc_cutoff_hz"):
+        motion_metrics(position, dt, sparc_cutoff_hz=0.0)
+
+
 def test_tracking_rmse_and_task_time():
     dt = 0.01
     t = np.arange(0.0, 1.0, dt)

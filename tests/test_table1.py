@@ -87,6 +87,9 @@ def test_rows_hold_the_documented_fields(rows):
     assert row["success_rate"] == 0.0 and math.isnan(row["mean_task_time_s"])
     assert rows[2]["row"]["mpc_joints"] == [0, 1, 2, 3, 4]
     assert rows[2]["row"]["metric_joints"] == [0, 1, 2, 3, 4]
+    assert row["sparc_waypoint_cutoff_hz"] == pytest.approx(40.0)  # 2 x 20 waypoints/s
+    assert math.isfinite(row["sparc_waypoint"])
+    assert all(math.isfinite(e["sparc_waypoint"]) for e in row["per_episode"])
 
 
 def test_every_condition_measures_the_same_window(rows):
