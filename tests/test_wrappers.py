@@ -48,6 +48,31 @@ def test_time_accounting_carries_fractional_ticks(base_env):
     np.testing.assert_allclose(np.diff(stack_tick_logs([info["ticks"]])["time"]), 0.005)
 
 
+def test_captures_keep_the_grid_through_speed_changes(base_env):
+    wrapper = SpeedSmoothingWrapper(base_env, speed=1.5, smoother="linear", capture_period=0.1)
+    actions = _demo_actions(base_env, 0, 10)
+    for _ in range(2):  # the second episode checks that reset restores the speed
+        wrapper.reset(seed=0)
+        assert wrapper.speed == 1.5
+        captures, ticks_after = [], []
+        for m, action in enumerate(actions):
+            if m == 5:
+                wrapper.set_speed(2.5)
+            _, _, _, _, info = wrapper.step(action)
+            captures += info["captures"]
+            ticks_after.append(wrapper.elapsed_ticks)
+            assert info["speed"] == (1.5 if m < 5 else 2.5)
+        # 5 x 66.7 ms, then 5 x 40 ms: 533.3 ms, 106 whole ticks.
+        assert ticks_after[4] == 66 and ticks_after[-1] == 106
+        assert [c["tick"] for c in captures] == [20, 40, 60, 80, 100]
+        np.testing.assert_allclose([c["time"] for c in captures], [0.1, 0.2, 0.3, 0.4, 0.5])
+        for capture in captures:
+            assert capture["obs"]["agent_pos"].shape == (9,) and "is_success" in capture["info"]
+            assert capture["setpoint"].dtype == np.float32
+    with pytest.raises(ValueError, match="speed"):
+        wrapper.set_speed(0.0)
+
+
 def test_slow_speed_runs_more_ticks(base_env):
     wrapper = SpeedSmoothingWrapper(base_env, speed=0.7, smoother="zoh")
     wrapper.reset(seed=0)

@@ -9,7 +9,9 @@ tick API (:meth:`~dpl_aug_env.envs.GarmentPickPlaceEnv.tick`,
 
 Time is exact over an episode: after ``m`` steps the env has run
 ``floor(m (Δt / s) / Δk)`` ticks, so at a speed whose waypoint period is not a whole number of
-ticks (``s = 3``: 6.67 ticks) the steps run 6 or 7 ticks and the remainder is carried.
+ticks (``s = 3``: 6.67 ticks) the steps run 6 or 7 ticks and the remainder is carried. The
+speed may change between steps (:meth:`SpeedSmoothingWrapper.set_speed`): each constant-speed
+segment is accounted the same way from the exact end time of the one before.
 """
 
 from __future__ import annotations
@@ -168,6 +170,9 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         config = base.config
         self.control_period = config.control_period
         self.waypoint_period = config.policy_period / self.speed
+        self._initial_speed = self.speed
+        self._segment_start_s = 0.0
+        self._segment_steps = 0
         self.capture_period, self._capture_ticks = self._check_capture_period(capture_period)
         self.smoother = self._build_smoother(smoother, smoother_options)
         self.smoother_name = self.smoother.name
@@ -232,13 +237,15 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
-        """Reset the env, then the smoother from the env's setpoint, and the tick counters."""
+        """Reset the env, the smoother (from the env's setpoint), the tick counters and speed."""
         obs, info = self.env.reset(seed=seed, options=options)
         position, velocity = self.base_env.setpoint
         self.smoother.reset(position, velocity)
         self._steps = 0
         self._ticks = 0
         self._needs_reset = False
+        self._set_speed(self._initial_speed)
+        self._segment_start_s = 0.0
         info = dict(info)
         info["speed"] = self.speed
         info["waypoint_period"] = self.waypoint_period
@@ -262,7 +269,9 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         smoother.set_reference(waypoints[:, :N_ARM_JOINTS], self.waypoint_period)
         gripper = float(waypoints[0, N_ARM_JOINTS])
         self._steps += 1
-        due = math.floor(self._steps * self.waypoint_period / self.control_period + _TICK_EPS)
+        self._segment_steps += 1
+        end = self._segment_start_s + self._segment_steps * self.waypoint_period
+        due = math.floor(end / self.control_period + _TICK_EPS)
         first_tick = self._ticks
         n_ticks = due - first_tick
         self._ticks = due
@@ -301,6 +310,26 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if terminated or truncated:
             info["smoother_stats"] = smoother.stats_summary()
         return obs, reward, terminated, truncated, info
+
+    def set_speed(self, speed: float) -> None:
+        """Play the following waypoints at ``speed`` (per-segment time scaling).
+
+        Takes effect from the next :meth:`step`; the time already executed is kept exactly
+        (the tick accounting restarts its count from the end of the last step). :meth:`reset`
+        returns to the speed the wrapper was built with.
+
+        Raises
+        ------
+        ValueError
+            A speed outside :data:`SPEED_RANGE`.
+        """
+        self._set_speed(check_speed(speed))
+
+    def _set_speed(self, speed: float) -> None:
+        self._segment_start_s += self._segment_steps * self.waypoint_period
+        self._segment_steps = 0
+        self.speed = float(speed)
+        self.waypoint_period = self.base_env.config.policy_period / self.speed
 
     # ------------------------------------------------------------------ helpers
     @property
