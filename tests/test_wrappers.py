@@ -66,6 +66,8 @@ def test_captures_keep_the_grid_through_speed_changes(base_env):
         assert ticks_after[4] == 66 and ticks_after[-1] == 106
         assert [c["tick"] for c in captures] == [20, 40, 60, 80, 100]
         np.testing.assert_allclose([c["time"] for c in captures], [0.1, 0.2, 0.3, 0.4, 0.5])
+        # 0.2 s ends step 3 (3 x 66.7 ms); the others fall inside steps.
+        assert [c["step_end"] for c in captures] == [False, True, False, False, False]
         for capture in captures:
             assert capture["obs"]["agent_pos"].shape == (9,) and "is_success" in capture["info"]
             assert capture["setpoint"].dtype == np.float32

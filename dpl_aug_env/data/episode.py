@@ -84,13 +84,12 @@ class EpisodeRecording(EpisodeObserver):
         if captures is not None:
             self.captured = True
             steps = len(self.rewards)
-            last_tick = getattr(env, "elapsed_ticks", None)
             for capture in captures:
                 own = capture["info"]
                 self.frames.append(capture["obs"])
                 self.frame_infos.append({k: own.get(k, info[k]) for k in self.keys})
                 self.frame_setpoints.append(capture["setpoint"])
-                self.frame_steps.append(steps if capture["tick"] == last_tick else steps - 1)
+                self.frame_steps.append(steps if capture["step_end"] else steps - 1)
                 self.frame_ticks.append(int(capture["tick"]))
         self.terminated = transition.terminated
         self.last_info = info

@@ -105,10 +105,10 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     capture_period : float, optional
         Also observe the env every ``capture_period`` seconds of simulated time (a whole number
         of control periods), whatever the step boundaries: ``info["captures"]`` lists the
-        captures made during the step, each a dict with ``time`` [s] and ``tick`` (since the
-        reset), ``obs`` and ``info`` (:meth:`~dpl_aug_env.envs.GarmentPickPlaceEnv.observe`)
-        and ``setpoint`` (9,) float32, the arm setpoint [rad] and the gripper target [m] sent
-        for that tick. The reset's observation is the capture at t = 0 and is not repeated. A
+        captures made during the step, each a dict with ``time`` [s], ``tick`` (since the
+        reset), ``step_end`` (the capture is the step's last tick), ``obs`` and ``info``
+        (:meth:`~dpl_aug_env.envs.GarmentPickPlaceEnv.observe`) and ``setpoint`` (9,)
+        float32, the arm setpoint [rad] and the gripper target [m] sent for that tick. The reset's observation is the capture at t = 0 and is not repeated. A
         dataset at 10 Hz is recorded this way at any speed (1.5x: a step every 66.7 ms, a
         capture every 100 ms).
     **smoother_options
@@ -283,7 +283,7 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             setpoint = smoother.tick()
             base.tick(setpoint.position, setpoint.velocity, gripper)
             if first_tick + k + 1 == next_capture:
-                captures.append(self._capture(next_capture))
+                captures.append(self._capture(next_capture, next_capture == due))
                 next_capture += every
             if log is not None:
                 position, velocity = base.measured_state()
@@ -342,13 +342,20 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """Control ticks since the last reset."""
         return self._ticks
 
-    def _capture(self, tick: int) -> dict[str, Any]:
+    def _capture(self, tick: int, step_end: bool) -> dict[str, Any]:
         base = self.base_env
         obs, info = base.observe()
         setpoint = np.empty(N_ARM_JOINTS + 1, dtype=np.float32)
         setpoint[:N_ARM_JOINTS] = base.setpoint[0]
         setpoint[N_ARM_JOINTS] = base.gripper_target
-        return {"time": base.sim_time, "tick": tick, "obs": obs, "info": info, "setpoint": setpoint}
+        return {
+            "time": base.sim_time,
+            "tick": tick,
+            "step_end": step_end,
+            "obs": obs,
+            "info": info,
+            "setpoint": setpoint,
+        }
 
     def _validate(self, action: np.ndarray) -> np.ndarray:
         array = np.asarray(action, dtype=np.float64)
