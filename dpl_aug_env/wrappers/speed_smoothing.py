@@ -108,9 +108,9 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         captures made during the step, each a dict with ``time`` [s], ``tick`` (since the
         reset), ``step_end`` (the capture is the step's last tick), ``obs`` and ``info``
         (:meth:`~dpl_aug_env.envs.GarmentPickPlaceEnv.observe`) and ``setpoint`` (9,)
-        float32, the arm setpoint [rad] and the gripper target [m] sent for that tick. The reset's observation is the capture at t = 0 and is not repeated. A
-        dataset at 10 Hz is recorded this way at any speed (1.5x: a step every 66.7 ms, a
-        capture every 100 ms).
+        float32, the arm setpoint [rad] and the gripper target [m] sent for that tick. The
+        reset's observation is the capture at t = 0 and is not repeated. A dataset at 10 Hz is
+        recorded this way at any speed (1.5x: a step every 66.7 ms, a capture every 100 ms).
     **smoother_options
         Passed to :func:`~dpl_aug_env.smoothing.make_smoother` (e.g. ``solver="osqp"``,
         ``R1=0.5``, ``mpc_joints=range(5)``); not allowed with a ready smoother.
