@@ -251,3 +251,13 @@ def test_a_sarnn_checkpoint_collects_the_same_dataset_with_one_or_two_workers(tm
         np.testing.assert_array_equal(x.observations["agent_pos"], y.observations["agent_pos"])
     policy = episode_metadata(a)[0]["policy"]
     assert policy["checkpoint"] == str(path.resolve()) and len(policy["sha256"]) == 64
+
+
+def test_the_default_augmented_id_is_a_valid_id_at_any_speed():
+    from dpl_aug_env.cli.data import default_augmented_id
+    from dpl_aug_env.data.store import check_dataset_id
+
+    assert default_augmented_id(2.0, "linear") == "dpl_aug_env/augmented-2x-linear-v0"
+    assert default_augmented_id(1.5, "mpc") == "dpl_aug_env/augmented-1p5x-mpc-v0"
+    for speed in (1.5, 0.75, 2.25):
+        check_dataset_id(default_augmented_id(speed, "mpc"))

@@ -113,12 +113,20 @@ def _cmd_demos(args: argparse.Namespace) -> int:
     return _collect(args, policy=args.policy)
 
 
+def default_augmented_id(speed: float, smoother: str) -> str:
+    """The dataset id ``augment`` writes by default: ``dpl_aug_env/augmented-1p5x-mpc-v0``.
+
+    A decimal point in the speed becomes ``p`` (Minari ids have no dots in their names).
+    """
+    return f"dpl_aug_env/augmented-{speed:g}x-{smoother}-v0".replace(".", "p")
+
+
 def _cmd_augment(args: argparse.Namespace) -> int:
     options = dict(args.option or [])
     if args.solver is not None:
         options["solver"] = args.solver
     if args.dataset_id is None:
-        args.dataset_id = f"dpl_aug_env/augmented-{args.speed:g}x-{args.smoother}-v0"
+        args.dataset_id = default_augmented_id(args.speed, args.smoother)
     return _collect(
         args,
         policy=args.policy,
@@ -198,7 +206,8 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
     )
     p.add_argument("--preview", type=positive_int, default=1, help="waypoints per action")
     p.add_argument(
-        "--dataset-id", help="dataset id; default: dpl_aug_env/augmented-{speed}x-{smoother}-v0"
+        "--dataset-id",
+        help="dataset id; default: dpl_aug_env/augmented-{speed}x-{smoother}-v0 (1.5x: 1p5x)",
     )
     _add_common(p)
     p.set_defaults(func=_cmd_augment)
