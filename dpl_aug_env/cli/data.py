@@ -114,7 +114,7 @@ def _cmd_demos(args: argparse.Namespace) -> int:
 
 
 def default_augmented_id(speed: float, smoother: str) -> str:
-    """The dataset id ``augment`` writes by default: ``dpl_aug_env/augmented-1p5x-mpc-v0``.
+    """Return the dataset id ``augment`` writes by default (``dpl_aug_env/augmented-1p5x-mpc-v0``).
 
     A decimal point in the speed becomes ``p`` (Minari ids have no dots in their names).
     """
