@@ -42,6 +42,20 @@ def _rollout(speed, smoother, steps, seed=0, **options):
         env.close()
 
 
+def _assert_frames_are_the_tick_log_at_their_instants(episode):
+    """Frame j sits at j x 100 ms; its joints and its action are the tick log's there."""
+    ticks = episode.infos["ticks"]
+    at = episode.infos["tick_index"][1:] - 1
+    np.testing.assert_allclose(ticks["time"][at], np.arange(1, len(at) + 1) * 0.1, atol=1e-9)
+    np.testing.assert_array_equal(
+        episode.observations["agent_pos"][1:, :8], ticks["position"][at].astype(np.float32)
+    )
+    expected_actions = np.column_stack(
+        [ticks["setpoint_position"][at], ticks["gripper_target"][at]]
+    )
+    np.testing.assert_array_equal(episode.actions, expected_actions.astype(np.float32))
+
+
 @pytest.fixture(scope="module")
 def mpc_2x(tmp_path_factory):
     """One episode of the demonstrator at 2x through the MPC, 16 wrapper steps."""
@@ -77,15 +91,7 @@ def test_2x_dataset_holds_every_second_real_frame_and_the_joints_at_that_instant
     for key in log:
         np.testing.assert_array_equal(ticks[key], log[key])
     np.testing.assert_array_equal(episode.infos["tick_index"], np.arange(9) * 20)
-    at = episode.infos["tick_index"][1:] - 1
-    np.testing.assert_allclose(ticks["time"][at], np.arange(1, 9) * 0.1, atol=1e-9)
-    np.testing.assert_array_equal(
-        episode.observations["agent_pos"][1:, :8], ticks["position"][at].astype(np.float32)
-    )
-    expected_actions = np.column_stack(
-        [ticks["setpoint_position"][at], ticks["gripper_target"][at]]
-    )
-    np.testing.assert_array_equal(episode.actions, expected_actions.astype(np.float32))
+    _assert_frames_are_the_tick_log_at_their_instants(episode)
 
 
 def test_2x_episode_metadata(mpc_2x):
@@ -155,16 +161,7 @@ def test_1_5x_records_the_grid_instants_inside_the_steps(tmp_path):
     np.testing.assert_array_equal(episode.observations["pixels"][2], observations[3]["pixels"])
     assert not np.array_equal(episode.observations["pixels"][1], observations[1]["pixels"])
     # ... and every frame's joints and action are the tick log's at its instant.
-    ticks = episode.infos["ticks"]
-    at = episode.infos["tick_index"][1:] - 1
-    np.testing.assert_allclose(ticks["time"][at], np.arange(1, 9) * 0.1, atol=1e-9)
-    np.testing.assert_array_equal(
-        episode.observations["agent_pos"][1:, :8], ticks["position"][at].astype(np.float32)
-    )
-    expected_actions = np.column_stack(
-        [ticks["setpoint_position"][at], ticks["gripper_target"][at]]
-    )
-    np.testing.assert_array_equal(episode.actions, expected_actions.astype(np.float32))
+    _assert_frames_are_the_tick_log_at_their_instants(episode)
     ours = package_metadata(dataset)
     assert ours["recording"] == "captures" and ours["frames_per_dataset_period"] is None
     (meta,) = episode_metadata(dataset)
