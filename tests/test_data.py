@@ -581,6 +581,8 @@ def test_demos_curve_trains_and_evaluates_each_count_then_reuses_them(demos, tmp
     assert plot_demos_curve(curve, tmp_path / "curve.png").stat().st_size > 0
     with pytest.raises(ValueError, match="trained with another recipe or data"):
         run_demos_curve(*args[:3], TrainConfig(**{**config.to_dict(), "epochs": 2}), **options)
+    with pytest.raises(ValueError, match="another architecture"):
+        run_demos_curve(*args, **options, model_overrides={"heatmap_size": 0.02})
     with pytest.raises(ValueError, match="holds 2 episodes, fewer than the count 3"):
         run_demos_curve(args[0], [3], *args[2:], **options)
     with pytest.raises(ValueError, match="counts must be distinct"):

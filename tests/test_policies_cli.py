@@ -204,6 +204,30 @@ def test_train_command_offers_every_conv_precision():
             parser.parse_args(
                 ["train", "--data", "x.npz", "--out", "m.pt", "--foreground-weight", bad]
             )
+    for flag in ("--heatmap-size", "--softmax-temperature", "--attention-points"):
+        for bad in ("0", "-1"):
+            with pytest.raises(SystemExit):
+                parser.parse_args(["train", "--data", "x.npz", "--out", "m.pt", flag, bad])
+
+
+def test_train_command_builds_the_architecture_asked_for(tmp_path, capsys):
+    data = write_npz(tmp_path / "demos.npz")
+    out = tmp_path / "wide.pt"
+    code = main(
+        ["train", "--data", str(data), "--out", str(out), "--epochs", "1", "--threads", "1",
+         "--quiet", "--attention-points", "3", "--heatmap-size", "0.02",
+         "--softmax-temperature", "0.01"]
+    )  # fmt: skip
+    assert code == 0
+    config = load_checkpoint(out).model_config
+    assert (config.k_dim, config.heatmap_size, config.temperature) == (3, 0.02, 0.01)
+    assert config.image_size == (16, 16)
+    code = main(
+        ["train", "--data", str(data), "--out", str(tmp_path / "tuned.pt"), "--init", str(out),
+         "--quiet", "--heatmap-size", "0.05"]
+    )  # fmt: skip
+    assert code == 2
+    assert "with --init the checkpoint fixes the architecture" in capsys.readouterr().err
 
 
 def test_a_checkpoint_records_its_env_id_and_warns_on_another(tmp_path):

@@ -61,6 +61,17 @@ def _train_config(args: argparse.Namespace) -> Any:
     )
 
 
+def _model_overrides(args: argparse.Namespace) -> dict[str, Any] | None:
+    """Return the architecture options given (:func:`_add_model_options`), None for defaults."""
+    overrides = {
+        "k_dim": args.attention_points,
+        "heatmap_size": args.heatmap_size,
+        "temperature": args.softmax_temperature,
+    }
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    return overrides or None
+
+
 def _cmd_demos_curve(args: argparse.Namespace) -> int:
     from dpl_aug_env.policies.demos_curve import plot_demos_curve, run_demos_curve
     from dpl_aug_env.stats import format_rate
@@ -87,6 +98,7 @@ def _cmd_demos_curve(args: argparse.Namespace) -> int:
         max_steps=args.max_steps,
         progress=not args.quiet,
         command=_command_line("demos-curve", args),
+        model_overrides=_model_overrides(args),
     )
     for point in curve["points"]:
         rates = ", ".join(
@@ -119,6 +131,20 @@ def _cmd_train(args: argparse.Namespace) -> int:
         specs, args.root, args.val_fraction, args.seed, max_episodes=args.max_episodes
     )
     config = _train_config(args)
+    overrides = _model_overrides(args)
+    model_config = None
+    if overrides is not None:
+        from dpl_aug_env.policies.sarnn import SARNNConfig
+
+        if args.init is not None:
+            raise ValueError(
+                "--attention-points, --heatmap-size and --softmax-temperature make a new model; "
+                "with --init the checkpoint fixes the architecture"
+            )
+        first = train[0]
+        model_config = SARNNConfig(
+            joint_dim=first.joints.shape[1], image_size=first.images.shape[1:3], **overrides
+        )
     env_ids = set(summary.get("env_ids") or ())
     meta = {
         "data": summary,
@@ -130,6 +156,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         config,
         val_episodes=val,
         init=args.init,
+        model_config=model_config,
         out=args.out,
         resume=args.resume,
         progress=not args.quiet,
@@ -247,6 +274,25 @@ def _add_recipe_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_model_options(p: argparse.ArgumentParser) -> None:
+    """Add the architecture options of a fresh SARNN (read back by :func:`_model_overrides`)."""
+    p.add_argument(
+        "--attention-points", type=positive_int, metavar="K", help="attention points (default 5)"
+    )
+    p.add_argument(
+        "--heatmap-size",
+        type=positive_float,
+        metavar="S",
+        help="heatmap width exp(-d^2 / S), d in feature-map units (default 0.1, the reference's)",
+    )
+    p.add_argument(
+        "--softmax-temperature",
+        type=positive_float,
+        metavar="T",
+        help="spatial-softmax temperature (default 1e-4, the reference's: nearly an argmax)",
+    )
+
+
 def register(subparsers: Any, bench_sub: Any) -> None:
     """Add ``train`` to ``dpl-aug`` and ``policy`` to ``dpl-aug bench``."""
     p = subparsers.add_parser(
@@ -273,6 +319,7 @@ def register(subparsers: Any, bench_sub: Any) -> None:
         help="start from this checkpoint (fine-tuning); default: from scratch",
     )
     _add_recipe_options(p)
+    _add_model_options(p)
     p.add_argument(
         "--max-episodes",
         type=positive_int,
@@ -327,6 +374,7 @@ def register(subparsers: Any, bench_sub: Any) -> None:
     )
     add_workers(p)
     _add_recipe_options(p)
+    _add_model_options(p)
     p.add_argument("--plot", metavar="PNG", help="write the curve as a figure")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     add_json(p)

@@ -99,6 +99,7 @@ def run_demos_curve(
     max_steps: int | None = None,
     progress: bool = True,
     command: str | None = None,
+    model_overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Train one SARNN per demonstration count and evaluate each; return the curve.
 
@@ -133,6 +134,9 @@ def run_demos_curve(
         Policy steps per evaluation episode at most (default: the env's limit).
     progress : bool
         Progress bars.
+    model_overrides : dict, optional
+        Fields of :class:`~dpl_aug_env.policies.sarnn.SARNNConfig` for every fresh model (e.g.
+        ``{"heatmap_size": 0.02}``); joints and image size come from the data.
     command : str, optional
         The command line, for the record.
 
@@ -155,6 +159,7 @@ def run_demos_curve(
     from dpl_aug_env.data import load_training_episodes, open_dataset
     from dpl_aug_env.evaluation import evaluate
     from dpl_aug_env.policies.checkpoint import load_checkpoint
+    from dpl_aug_env.policies.sarnn import SARNNConfig
     from dpl_aug_env.policies.train import resume_state_path, train_sarnn
     from dpl_aug_env.rollout import PIXEL_MODES
 
@@ -207,11 +212,17 @@ def run_demos_curve(
         recorded_kwargs = json.loads(kwargs_seen.pop()) if kwargs_seen else {}
         recorded_kwargs.pop("obs_mode", None)  # each evaluation picks what its policy sees
         checkpoint = out / f"sarnn_{n}demos.pt"
+        model_config = SARNNConfig(
+            joint_dim=train[0].joints.shape[1],
+            image_size=train[0].images.shape[1:3],
+            **(model_overrides or {}),
+        )
         if not checkpoint.is_file() or resume_state_path(checkpoint).is_file():
             train_sarnn(
                 train,
                 train_config,
                 val_episodes=val,
+                model_config=model_config,
                 out=checkpoint,
                 resume=True,
                 progress=progress,
@@ -225,8 +236,14 @@ def run_demos_curve(
         if resume_state_path(checkpoint).is_file():
             complete = False  # stopped at its time limit
             break
-        meta = load_checkpoint(checkpoint).metadata
+        trained = load_checkpoint(checkpoint)
+        meta = trained.metadata
         _check_trained_as_asked(checkpoint, meta, train_config, train, val)
+        if trained.model_config != model_config:
+            raise ValueError(
+                f"{checkpoint} has another architecture ({trained.model_config}) than asked "
+                f"({model_config}); delete it (and its .eval.json files) or choose another out_dir"
+            )
         digest = checkpoint_digest(checkpoint)
         point: dict[str, Any] = {
             "demos": n,
