@@ -25,7 +25,7 @@ from dpl_aug_env.policies import (
     train_sarnn,
 )
 from dpl_aug_env.policies.augment import augment_images
-from dpl_aug_env.policies.sarnn import PointHeatmap, SpatialSoftmax
+from dpl_aug_env.policies.sarnn import PointHeatmap, SpatialSoftmax, flush_denormals
 from dpl_aug_env.policies.train import (
     FOREGROUND_SCALE,
     _episode_losses,
@@ -110,6 +110,29 @@ def test_spatial_softmax_points_lie_in_the_unit_square_and_find_the_peak():
     model = SARNN(TINY)
     enc = model.encode_points(torch.rand(4, 3, 16, 16))
     assert torch.all((enc >= 0) & (enc <= 1))
+
+
+def test_the_spatial_softmax_gradient_holds_no_subnormal_numbers():
+    tiny = torch.finfo(torch.float32).tiny
+    gradient = torch.tensor([1e-3, -2e-39, 5e-40, -1e-20, 0.0])
+    flushed = flush_denormals(gradient)
+    assert torch.equal(flushed, torch.tensor([1e-3, 0.0, 0.0, -1e-20, 0.0]))
+    # Features spread over a range: at temperature 1e-2 the far tail of the softmax is below
+    # float32's normal range, and so would be its gradient.
+    torch.manual_seed(0)
+    features = (torch.randn(2, 5, 58, 58) * 0.3).requires_grad_()
+    softmax = SpatialSoftmax(58, 58, temperature=1e-2)
+    softmax(features).square().sum().backward()
+    grad = features.grad
+    assert not torch.any((grad != 0) & (grad.abs() < tiny))
+    assert torch.count_nonzero(grad) > 0.2 * grad.numel()
+    plain = features.detach().clone().requires_grad_()
+    attention = torch.softmax(plain.reshape(2, 5, -1) * 100.0, dim=-1).reshape(2, 5, 58, 58)
+    x = (attention.sum(dim=2) * torch.linspace(0, 1, 58)).sum(dim=-1)
+    y = (attention.sum(dim=3) * torch.linspace(0, 1, 58)).sum(dim=-1)
+    torch.stack((x, y), dim=-1).square().sum().backward()
+    assert torch.any((plain.grad != 0) & (plain.grad.abs() < tiny))  # what the flush removes
+    torch.testing.assert_close(grad, plain.grad, rtol=1e-5, atol=tiny)
 
 
 def test_heatmap_peaks_at_the_point_with_value_one():

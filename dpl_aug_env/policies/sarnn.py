@@ -172,11 +172,28 @@ class SpatialSoftmax(nn.Module):
                 f"feature maps must be {self.height}x{self.width}, got {h}x{w} (the image size "
                 "must match the model's image_size)"
             )
+        if features.requires_grad:
+            features.register_hook(flush_denormals)
         attention = torch.softmax(features.reshape(b, k, h * w) * self.inv_temperature, dim=-1)
         attention = attention.reshape(b, k, h, w)
         x = (attention.sum(dim=2) * self.grid_x).sum(dim=-1)
         y = (attention.sum(dim=3) * self.grid_y).sum(dim=-1)
         return torch.stack((x, y), dim=-1)
+
+
+def flush_denormals(gradient: torch.Tensor) -> torch.Tensor:
+    """Return ``gradient`` with its subnormal entries (below float32's smallest normal) set to 0.
+
+    The spatial softmax's backward multiplies by the attention probabilities; far from a peak
+    (a softer softmax, temperature 1e-2) they fall below 1e-38 and a few percent of the
+    gradient entries become subnormal. CPUs compute with subnormals many times slower than
+    with normal numbers, and the convolution backward that follows took 6x longer per frame
+    (measured on one thread). ``torch.set_flush_denormal`` would only cover the calling thread,
+    not torch's intra-op threads; zeroing these entries changes the gradient by less than
+    1e-38 per entry.
+    """
+    tiny = torch.finfo(gradient.dtype).tiny
+    return gradient.masked_fill(gradient.abs() < tiny, 0.0)
 
 
 class PointHeatmap(nn.Module):
