@@ -24,8 +24,12 @@ from pathlib import Path
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env.data import load_training_episodes
 from dpl_aug_env.policies.attention import measure_attention
-from dpl_aug_env.policies.sarnn import SARNNConfig
-from dpl_aug_env.policies.train import TrainConfig, resume_state_path, train_sarnn
+from dpl_aug_env.policies.train import (
+    TrainConfig,
+    fresh_model_config,
+    resume_state_path,
+    train_sarnn,
+)
 
 VARIANTS = {
     # name: (foreground weight, heatmap size, softmax temperature)
@@ -67,12 +71,7 @@ def main() -> None:
                 image_loss_fraction=0.25,
                 foreground_weight=foreground,
             )
-            model = SARNNConfig(
-                joint_dim=train[0].joints.shape[1],
-                image_size=train[0].images.shape[1:3],
-                heatmap_size=heatmap,
-                temperature=temperature,
-            )
+            model = fresh_model_config(train, heatmap_size=heatmap, temperature=temperature)
             train_sarnn(
                 train,
                 config,

@@ -31,6 +31,7 @@ from dpl_aug_env.policies.train import (
     _episode_losses,
     _prepare,
     foreground_weights,
+    fresh_model_config,
     loss_plot_path,
     median_frame,
     point_loss_weight,
@@ -323,6 +324,14 @@ def test_median_frame_is_the_static_scene_under_a_moving_object():
     assert np.array_equal(median_frame(eps, max_frames=5), background)
     with pytest.raises(ValueError, match="no frames"):
         median_frame([])
+
+
+def test_a_fresh_model_config_is_sized_on_the_episodes():
+    config = fresh_model_config(synthetic_episodes(1, size=16), heatmap_size=0.02, k_dim=3)
+    assert (config.joint_dim, config.image_size) == (3, (16, 16))
+    assert (config.heatmap_size, config.k_dim) == (0.02, 3)
+    with pytest.raises(ValueError, match="no episodes"):
+        fresh_model_config([])
 
 
 def test_foreground_weights_rise_with_the_distance_from_the_background():

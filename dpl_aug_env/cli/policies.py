@@ -134,17 +134,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
     overrides = _model_overrides(args)
     model_config = None
     if overrides is not None:
-        from dpl_aug_env.policies.sarnn import SARNNConfig
+        from dpl_aug_env.policies.train import fresh_model_config
 
         if args.init is not None:
             raise ValueError(
                 "--attention-points, --heatmap-size and --softmax-temperature make a new model; "
                 "with --init the checkpoint fixes the architecture"
             )
-        first = train[0]
-        model_config = SARNNConfig(
-            joint_dim=first.joints.shape[1], image_size=first.images.shape[1:3], **overrides
-        )
+        model_config = fresh_model_config(train, **overrides)
     env_ids = set(summary.get("env_ids") or ())
     meta = {
         "data": summary,

@@ -134,11 +134,11 @@ def run_demos_curve(
         Policy steps per evaluation episode at most (default: the env's limit).
     progress : bool
         Progress bars.
+    command : str, optional
+        The command line, for the record.
     model_overrides : dict, optional
         Fields of :class:`~dpl_aug_env.policies.sarnn.SARNNConfig` for every fresh model (e.g.
         ``{"heatmap_size": 0.02}``); joints and image size come from the data.
-    command : str, optional
-        The command line, for the record.
 
     Returns
     -------
@@ -159,8 +159,7 @@ def run_demos_curve(
     from dpl_aug_env.data import load_training_episodes, open_dataset
     from dpl_aug_env.evaluation import evaluate
     from dpl_aug_env.policies.checkpoint import load_checkpoint
-    from dpl_aug_env.policies.sarnn import SARNNConfig
-    from dpl_aug_env.policies.train import resume_state_path, train_sarnn
+    from dpl_aug_env.policies.train import fresh_model_config, resume_state_path, train_sarnn
     from dpl_aug_env.rollout import PIXEL_MODES
 
     counts = [int(n) for n in counts]
@@ -212,11 +211,7 @@ def run_demos_curve(
         recorded_kwargs = json.loads(kwargs_seen.pop()) if kwargs_seen else {}
         recorded_kwargs.pop("obs_mode", None)  # each evaluation picks what its policy sees
         checkpoint = out / f"sarnn_{n}demos.pt"
-        model_config = SARNNConfig(
-            joint_dim=train[0].joints.shape[1],
-            image_size=train[0].images.shape[1:3],
-            **(model_overrides or {}),
-        )
+        model_config = fresh_model_config(train, **(model_overrides or {}))
         if not checkpoint.is_file() or resume_state_path(checkpoint).is_file():
             train_sarnn(
                 train,

@@ -44,6 +44,9 @@ from dpl_aug_env.policies.normalization import JointNormalizer
 from dpl_aug_env.policies.sarnn import CONV_PRECISIONS, SARNN, SARNNConfig
 
 TARGET_MODES = ("auto", "targets", "next_joints")
+"""Where the joint targets come from: ``targets`` (the episodes' commanded targets),
+``next_joints`` (the observed joints one step later), ``auto`` (targets when every episode has
+them)."""
 
 FOREGROUND_SCALE = 0.1
 """Channel difference from the median frame (images in [0, 1]) at which a pixel is wholly
@@ -51,9 +54,6 @@ foreground for :attr:`TrainConfig.foreground_weight`."""
 
 BACKGROUND_FRAMES = 2000
 """At most this many frames, evenly spaced over the training episodes, give the median frame."""
-"""Where the joint targets come from: ``targets`` (the episodes' commanded targets),
-``next_joints`` (the observed joints one step later), ``auto`` (targets when every episode has
-them)."""
 
 
 @dataclass
@@ -345,6 +345,20 @@ def _prepare(
         targets = torch.from_numpy(normalizer.normalize(raw_targets))
         out.append(_Prepared(images.contiguous(), joints, targets))
     return out
+
+
+def fresh_model_config(episodes: Sequence[Episode], **overrides: Any) -> SARNNConfig:
+    """Return the :class:`SARNNConfig` of a new model for these episodes.
+
+    Joints and image size come from the first episode; ``overrides`` set other fields (e.g.
+    ``heatmap_size=0.02``).
+    """
+    if not episodes:
+        raise ValueError("no episodes to size the model on")
+    first = episodes[0]
+    return SARNNConfig(
+        joint_dim=first.joints.shape[1], image_size=first.images.shape[1:3], **overrides
+    )
 
 
 def median_frame(episodes: Sequence[Episode], max_frames: int = BACKGROUND_FRAMES) -> np.ndarray:
@@ -964,6 +978,7 @@ __all__ = [
     "default_threads",
     "episodes_from_arrays",
     "foreground_weights",
+    "fresh_model_config",
     "load_npz_episodes",
     "loss_plot_path",
     "median_frame",
