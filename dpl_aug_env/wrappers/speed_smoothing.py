@@ -244,8 +244,8 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._steps = 0
         self._ticks = 0
         self._needs_reset = False
+        self._segment_start_s, self._segment_steps = 0.0, 0
         self._set_speed(self._initial_speed)
-        self._segment_start_s = 0.0
         info = dict(info)
         info["speed"] = self.speed
         info["waypoint_period"] = self.waypoint_period
