@@ -136,7 +136,7 @@ def test_the_command_line_package_registers_every_documented_command():
     top = {name for p in [parser] for a in p._actions if hasattr(a, "choices") and a.choices
            for name in a.choices}  # fmt: skip
     expected = {"evaluate", "table1", "video", "attention", "demo", "continual", "bench",
-                "demos", "augment", "train", "rl"}  # fmt: skip
+                "demos", "augment", "time-optimal", "train", "rl"}  # fmt: skip
     assert expected <= top
 
 
@@ -152,6 +152,7 @@ def test_the_command_line_package_registers_every_documented_command():
         ["continual", "--init", "MISSING"],
         ["train", "--data", "MISSING.npz", "--out", "OUT/m.pt"],
         ["train", "--data", "x.npz", "--init", "MISSING", "--out", "OUT/m.pt"],
+        ["time-optimal", "--data", "dpl_aug_env/missing-v0", "--root", "OUT"],
     ],
 )
 def test_missing_files_end_in_one_line_before_anything_is_created(argv, tmp_path, capsys):

@@ -1,6 +1,7 @@
-"""``dpl-aug demos``, ``augment`` and ``bench collect``: argument parsing only.
+"""``dpl-aug demos``, ``augment``, ``time-optimal`` and ``bench collect``: argument parsing only.
 
-Each command calls :func:`dpl_aug_env.data.collect` or
+Each command calls :func:`dpl_aug_env.data.collect`,
+:func:`dpl_aug_env.retime.dataset_time_optimal` or
 :func:`dpl_aug_env.data.benchmark.run_collect_benchmark`.
 """
 
@@ -137,6 +138,22 @@ def _cmd_augment(args: argparse.Namespace) -> int:
     )
 
 
+def _cmd_time_optimal(args: argparse.Namespace) -> int:
+    from dpl_aug_env.retime import dataset_time_optimal
+
+    result = dataset_time_optimal(
+        args.data, args.root, max_episodes=args.max_episodes, subdivisions=args.subdivisions
+    )
+    q = result["speedup_quantiles"]
+    print(
+        f"{result['dataset_id']}: {result['episodes']} episodes; time-optimal speed-up of the "
+        f"arm path under the arm's limits: median {q['median']:.2f}x "
+        f"(min {q['min']:.2f}x, 10 % {q['p10']:.2f}x, 90 % {q['p90']:.2f}x, max {q['max']:.2f}x)"
+    )
+    write_json(args.json, result)
+    return 0
+
+
 def _cmd_bench_collect(args: argparse.Namespace) -> int:
     from dpl_aug_env.data.benchmark import format_collect_benchmark, run_collect_benchmark
 
@@ -211,6 +228,24 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
     )
     _add_common(p)
     p.set_defaults(func=_cmd_augment)
+
+    p = subparsers.add_parser(
+        "time-optimal",
+        formatter_class=HelpFormatter,
+        help="how fast each recorded motion could go under the arm's limits (TOPP-RA)",
+        description="Time-optimal retiming (toppra) of each episode's commanded arm path "
+        "under the arm's velocity and acceleration limits, rest to rest; still stretches take "
+        "no time, so the speed-up is an upper bound for the task. --json writes {dataset_id, "
+        "period_s, episodes, limits, per_episode, speedup_quantiles}.",
+    )
+    p.add_argument("--data", default=DEMOS_DATASET_ID, help="dataset id")
+    p.add_argument("--root", default="data", help="datasets directory (default: data)")
+    p.add_argument("--max-episodes", type=positive_int, help="only the first N episodes")
+    p.add_argument(
+        "--subdivisions", type=positive_int, default=4, help="TOPP-RA grid points per segment"
+    )
+    add_json(p)
+    p.set_defaults(func=_cmd_time_optimal)
 
     if bench_subparsers is not None:
         p = bench_subparsers.add_parser(
