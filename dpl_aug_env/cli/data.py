@@ -1,6 +1,7 @@
-"""``dpl-aug demos``, ``augment``, ``time-optimal`` and ``bench collect``: argument parsing only.
+"""``dpl-aug demos``, ``augment``, ``downsample``, ``time-optimal``, ``bench collect``: parsing.
 
 Each command calls :func:`dpl_aug_env.data.collect`,
+:func:`dpl_aug_env.data.downsample.downsample`,
 :func:`dpl_aug_env.retime.dataset_time_optimal` or
 :func:`dpl_aug_env.data.benchmark.run_collect_benchmark`.
 """
@@ -138,6 +139,26 @@ def _cmd_augment(args: argparse.Namespace) -> int:
     )
 
 
+def _cmd_downsample(args: argparse.Namespace) -> int:
+    from dpl_aug_env.data.downsample import downsample
+
+    result = downsample(
+        args.data,
+        args.factor,
+        args.root,
+        dataset_id=args.dataset_id,
+        max_episodes=args.max_episodes,
+        overwrite=args.overwrite,
+    )
+    print(
+        f"{result.dataset_id}: {result.episodes} episodes (every {result.factor}-th frame of "
+        f"{result.source_id}), {result.dataset_steps} steps from {result.source_steps}"
+        + (f"; resumed from {result.resumed_from}" if result.resumed_from else "")
+    )
+    write_json(args.json, result.to_json())
+    return 0
+
+
 def _cmd_time_optimal(args: argparse.Namespace) -> int:
     from dpl_aug_env.retime import dataset_time_optimal
 
@@ -228,6 +249,26 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
     )
     _add_common(p)
     p.set_defaults(func=_cmd_augment)
+
+    p = subparsers.add_parser(
+        "downsample",
+        formatter_class=HelpFormatter,
+        help="every k-th frame of a dataset at the same period (the DemoSpeedup baseline)",
+        description="Write every FACTOR-th frame of each episode of a dataset as a new dataset "
+        "at the same dataset period, so that a policy trained on it moves FACTOR times as fast "
+        "(nothing is smoothed or simulated again). A rerun resumes. --json writes {dataset_id, "
+        "source_id, root, factor, episodes, resumed_from, dataset_steps, source_steps}.",
+    )
+    p.add_argument("--data", default=DEMOS_DATASET_ID, help="source dataset id")
+    p.add_argument("--factor", type=positive_int, default=2, help="keep every FACTOR-th frame")
+    p.add_argument("--root", default="data", help="datasets directory (default: data)")
+    p.add_argument(
+        "--dataset-id", help="dataset id to write; default: {source id}-every{FACTOR}-v0"
+    )
+    p.add_argument("--max-episodes", type=positive_int, help="only the first N episodes")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
+    add_json(p)
+    p.set_defaults(func=_cmd_downsample)
 
     p = subparsers.add_parser(
         "time-optimal",

@@ -1,0 +1,296 @@
+"""Downsampled demonstrations: every k-th frame of a dataset, at the same dataset period.
+
+The simpler alternative to MPC augmentation for a natively fast policy (DemoSpeedup; the
+same-lab result that trains on slow teaching and infers fast): keep every ``factor``-th frame of
+each episode and store the result at the source's dataset period, so a policy trained on it
+moves ``factor`` times as fast. Nothing is smoothed or re-simulated: the images jump and the
+joint stream is the recorded one, sub-sampled.
+
+What one downsampled step holds (source steps ``[i k, (i + 1) k)``, ``k = factor``):
+
+* ``observations``: the source frames ``0, k, 2k, ...`` and always the source's last frame
+  (the last step then covers fewer than ``k`` source steps);
+* ``actions``: the source action of the step's last source step (the setpoint at its end);
+* ``rewards``: the sum over the covered source steps; ``terminations`` / ``truncations``: the
+  source's, on the last step;
+* ``infos``: the per-frame infos at the kept frames (the per-policy-step ``waypoints`` and the
+  per-tick ``ticks`` logs are not carried over).
+
+The dataset's metadata records the source, the factor and the resulting ``speed`` (the source's
+times ``factor``); each episode keeps its seed and source episode id. Like a collection, a rerun
+with the same arguments resumes where an interruption left it.
+"""
+
+from __future__ import annotations
+
+import os
+import shlex
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from dpl_aug_env.data.store import (
+    DatasetError,
+    DatasetWriter,
+    EpisodeRecord,
+    episode_metadata,
+    open_dataset,
+    package_metadata,
+    resolve_root,
+)
+
+PER_STEP_INFOS = ("waypoints", "ticks")
+"""Infos logged per policy step or per control tick, not per frame: not carried over."""
+
+
+def kept_frames(steps: int, factor: int) -> np.ndarray:
+    """Source frame indices a downsampled episode keeps: ``0, k, 2k, ...`` and the last.
+
+    Parameters
+    ----------
+    steps : int
+        Source steps T (T + 1 frames), >= 1.
+    factor : int
+        Keep every ``factor``-th frame, >= 1.
+
+    Returns
+    -------
+    numpy.ndarray
+        Increasing int indices in ``[0, T]``, first 0 and last T.
+    """
+    frames = np.arange(0, steps + 1, factor)
+    if frames[-1] != steps:
+        frames = np.append(frames, steps)
+    return frames
+
+
+def downsample_episode(episode: Any, factor: int) -> dict[str, Any]:
+    """Return the arrays of one downsampled episode, from a Minari ``EpisodeData``-like object.
+
+    Parameters
+    ----------
+    episode
+        Has ``observations`` (dict of (T + 1, ...) arrays), ``actions`` (T, ...), ``rewards``,
+        ``terminations``, ``truncations`` (T,) and ``infos`` (dict).
+    factor : int
+        >= 1.
+
+    Returns
+    -------
+    dict
+        ``observations``, ``actions``, ``rewards``, ``terminations``, ``truncations``,
+        ``infos`` and ``frames`` (the kept source frame indices).
+    """
+    actions = np.asarray(episode.actions)
+    steps = len(actions)
+    frames = kept_frames(steps, factor)
+    ends = frames[1:]  # a downsampled step ends on these source frames
+    rewards = np.add.reduceat(np.asarray(episode.rewards, dtype=np.float64), frames[:-1])
+    terminations = np.zeros(len(ends), dtype=bool)
+    truncations = np.zeros(len(ends), dtype=bool)
+    terminations[-1] = bool(np.asarray(episode.terminations)[-1])
+    truncations[-1] = bool(np.asarray(episode.truncations)[-1])
+    infos = {
+        key: np.asarray(value)[frames]
+        for key, value in episode.infos.items()
+        if key not in PER_STEP_INFOS and not isinstance(value, dict)
+    }
+    return {
+        "observations": {key: np.asarray(v)[frames] for key, v in episode.observations.items()},
+        "actions": actions[ends - 1],
+        "rewards": rewards,
+        "terminations": terminations,
+        "truncations": truncations,
+        "infos": infos,
+        "frames": frames,
+    }
+
+
+@dataclass(frozen=True)
+class DownsampleResult:
+    """What :func:`downsample` wrote.
+
+    Attributes
+    ----------
+    dataset_id, source_id : str
+        The written dataset and its source.
+    root : str
+        The datasets directory.
+    factor : int
+        Every ``factor``-th frame kept.
+    episodes : int
+        Episodes in the written dataset.
+    resumed_from : int
+        Episodes it held before this run.
+    dataset_steps, source_steps : int
+        Steps in the written dataset and in the source's episodes used.
+    """
+
+    dataset_id: str
+    source_id: str
+    root: str
+    factor: int
+    episodes: int
+    resumed_from: int
+    dataset_steps: int
+    source_steps: int
+
+    def to_json(self) -> dict[str, Any]:
+        """Return the fields as a JSON-ready dict."""
+        return dict(self.__dict__)
+
+
+def default_downsampled_id(source_id: str, factor: int) -> str:
+    """``dpl_aug_env/demos-v1`` downsampled by 2 is ``dpl_aug_env/demos-v1-every2-v0``."""
+    return f"{source_id}-every{factor}-v0"
+
+
+def downsample(
+    source_id: str,
+    factor: int,
+    root: str | os.PathLike | None = None,
+    *,
+    dataset_id: str | None = None,
+    max_episodes: int | None = None,
+    overwrite: bool = False,
+    command: str | None = None,
+) -> DownsampleResult:
+    """Write every ``factor``-th frame of each episode of ``source_id`` as a new dataset.
+
+    Parameters
+    ----------
+    source_id : str
+        A dataset written by :mod:`dpl_aug_env.data` under ``root``.
+    factor : int
+        >= 2: keep every ``factor``-th frame (the policy trained on it runs ``factor`` x faster).
+    root : path, optional
+        The datasets directory of both datasets.
+    dataset_id : str, optional
+        The written dataset (default :func:`default_downsampled_id`).
+    max_episodes : int, optional
+        Only the source's first ``max_episodes`` episodes.
+    overwrite : bool
+        Delete an existing dataset of that id first (otherwise a rerun resumes it).
+    command : str, optional
+        Recorded in the metadata (default: this process's command line).
+
+    Returns
+    -------
+    DownsampleResult
+
+    Raises
+    ------
+    ValueError
+        For a bad factor or episode count.
+    DatasetError
+        For a missing or foreign source, or an existing dataset written with other settings.
+    """
+    if isinstance(factor, bool) or not isinstance(factor, int) or factor < 2:
+        raise ValueError(f"factor must be an int >= 2, got {factor!r}")
+    if max_episodes is not None and (
+        isinstance(max_episodes, bool) or not isinstance(max_episodes, int) or max_episodes < 1
+    ):
+        raise ValueError(f"max_episodes must be an int >= 1, got {max_episodes!r}")
+    import gymnasium as gym
+
+    import dpl_aug_env  # noqa: F401  (registers the envs)
+
+    root_path = resolve_root(root)
+    source = open_dataset(source_id, root_path)
+    ours = package_metadata(source)
+    dataset_id = dataset_id or default_downsampled_id(source_id, factor)
+    if dataset_id == source_id:
+        raise ValueError("dataset_id must differ from source_id")
+    metas = episode_metadata(source)
+    count = len(metas) if max_episodes is None else max_episodes
+    if count > len(metas):
+        raise DatasetError(
+            f"dataset {source_id!r} holds {len(metas)} episodes, fewer than "
+            f"max_episodes={max_episodes}"
+        )
+    source_speed = float(ours.get("collection", {}).get("speed", 1.0))
+    period = float(ours["dataset_period"])
+    metadata = {
+        **{k: v for k, v in ours.items() if k not in ("runs", "summary", "fingerprint")},
+        "downsampled_from": source_id,
+        "downsample_factor": factor,
+        "speed": source_speed * factor,
+        "frames_per_dataset_period": None,
+        "recording": f"every {factor}-th frame of {source_id}",
+    }
+    env = gym.make(str(ours["env_id"]), **dict(ours.get("env_kwargs") or {}))
+    try:
+        writer = DatasetWriter(
+            root_path,
+            dataset_id,
+            fingerprint={
+                "downsampled_from": source_id,
+                "source_fingerprint": ours.get("fingerprint"),
+                "factor": factor,
+            },
+            metadata=metadata,
+            env=env,
+            observation_space=source.observation_space,
+            action_space=source.action_space,
+            overwrite=overwrite,
+            description=f"{source_id}, every {factor}-th frame at the same dataset period",
+            algorithm_name=f"downsampled x{factor}",
+        )
+        writer.open(
+            {
+                "command": command if command is not None else shlex.join(sys.argv),
+                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                "episodes_requested": count,
+            }
+        )
+        resumed = writer.kept
+        source_steps = 0
+        for index, (episode, meta) in enumerate(zip(source.iterate_episodes(), metas, strict=True)):
+            if index >= count:
+                break
+            source_steps += len(episode.actions)
+            if index < writer.resolved:
+                continue
+            arrays = downsample_episode(episode, factor)
+            record = EpisodeRecord(
+                attempt=index,
+                seed=int(meta.get("seed", index)),
+                success=bool(meta.get("success", True)),
+                observations=arrays["observations"],
+                actions=arrays["actions"],
+                rewards=arrays["rewards"],
+                terminations=arrays["terminations"],
+                truncations=arrays["truncations"],
+                infos=arrays["infos"],
+                metadata={
+                    "attempt": index,
+                    "seed": meta.get("seed"),
+                    "success": meta.get("success"),
+                    # The recorded motion at its new pace: it ends after its last step.
+                    "task_time_s": len(arrays["actions"]) * period,
+                    "source_task_time_s": meta.get("task_time_s"),
+                    "source_episode_id": index,
+                    "downsample_factor": factor,
+                    "speed": float(meta.get("speed", source_speed)) * factor,
+                    "dataset_steps": len(arrays["actions"]),
+                    "source_dataset_steps": len(episode.actions),
+                },
+            )
+            writer.resolve(record, keep=True)
+        result = DownsampleResult(
+            dataset_id=dataset_id,
+            source_id=source_id,
+            root=str(root_path),
+            factor=factor,
+            episodes=writer.kept,
+            resumed_from=resumed,
+            dataset_steps=int(writer.dataset.total_steps),
+            source_steps=source_steps,
+        )
+        writer.finish({"episodes": result.episodes, "dataset_steps": result.dataset_steps})
+    finally:
+        env.close()
+    return result
