@@ -31,13 +31,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from dpl_aug_env._jsonio import json_ready
 from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
 from dpl_aug_env.metrics import motion_metrics
 from dpl_aug_env.robot import N_ARM_JOINTS, PAPER_MPC_JOINTS
@@ -174,6 +175,26 @@ def select_conditions(
         return "mpc5" if c.smoother == "mpc" and c.mpc_joints is not None else c.smoother
 
     return [c for c in conditions if name(c) in wanted]
+
+
+def with_mpc_options(conditions: Sequence[Condition], options: dict[str, Any]) -> list[Condition]:
+    """Return ``conditions`` with ``options`` added to every ``mpc`` condition's smoother options.
+
+    Raises
+    ------
+    ValueError
+        If the MPC smoother does not take one of the options (the message names it).
+    """
+    from dpl_aug_env.smoothing import make_smoother
+
+    try:
+        make_smoother("mpc", n_joints=N_ARM_JOINTS, control_period=0.005, **options)
+    except TypeError as error:
+        raise ValueError(f"bad --mpc-option for the mpc smoother: {error}") from None
+    return [
+        replace(c, options={**c.options, **options}) if c.smoother == "mpc" else c
+        for c in conditions
+    ]
 
 
 def _reference_at(
@@ -700,6 +721,13 @@ def run_table1(
         for condition in conditions:
             bar.set_postfix_str(condition.label)
             if condition.label in reuse and condition.label in (previous_traces or {}):
+                if reuse[condition.label].get("options", {}) != json_ready(condition.options):
+                    raise ValueError(
+                        f"the earlier result's {condition.label!r} was made with smoother options "
+                        f"{reuse[condition.label].get('options', {})}, these are "
+                        f"{condition.options}: pass --overwrite to dpl-aug table1, or choose "
+                        "another output"
+                    )
                 rows.append(reuse[condition.label])
                 traces[condition.label] = previous_traces[condition.label]
                 bar.update(episodes)

@@ -170,6 +170,29 @@ def test_run_table1_reuses_finished_conditions_and_checks_settings(rows, tmp_pat
     stale = {"settings": {**settings, "task_fingerprint": "0" * 16}, "conditions": [linear["row"]]}
     with pytest.raises(ValueError, match="other settings"):
         resume(stale)
+    # A row made with other smoother options is not reused under the same label.
+    other = {"settings": settings, "conditions": [{**linear["row"], "options": {"q": 1.0}}]}
+    with pytest.raises(ValueError, match="smoother options"):
+        resume(other)
+
+
+def test_mpc_options_reach_the_mpc_conditions_only_and_unknown_ones_are_refused(capsys):
+    from dpl_aug_env.cli import main
+    from dpl_aug_env.table1 import with_mpc_options
+
+    conditions = with_mpc_options(select_conditions([2.0], ["mpc", "mpc5"]),
+                                  {"terminal_braking": True})  # fmt: skip
+    assert [c.options for c in conditions] == [
+        {},
+        {"terminal_braking": True},
+        {"terminal_braking": True},
+    ]
+    assert conditions[2].smoother_options()["mpc_joints"] == [0, 1, 2, 3, 4]
+    with pytest.raises(ValueError, match="bogus"):
+        with_mpc_options(conditions, {"bogus": 1})
+    assert main(["table1", "--mpc-option", "bogus=1", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "bogus" in err and len(err.strip().splitlines()) == 1
 
 
 def test_the_task_fingerprint_follows_the_task():

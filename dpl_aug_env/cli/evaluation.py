@@ -18,6 +18,7 @@ from dpl_aug_env.cli.args import (
     add_seed,
     add_workers,
     check_policy_checkpoint,
+    key_value,
     positive_int,
     speed,
     write_json,
@@ -50,6 +51,10 @@ def _cmd_table1(args: argparse.Namespace) -> int:
 
     check_policy_checkpoint(args)
     conditions = select_conditions(args.speeds, args.smoothers)
+    if args.mpc_option:
+        from dpl_aug_env.table1 import with_mpc_options
+
+        conditions = with_mpc_options(conditions, dict(args.mpc_option))
     previous, previous_traces, save = None, None, None
     if args.json is not None:
         from dpl_aug_env.table1 import load_traces, save_traces
@@ -249,6 +254,14 @@ def register(sub: Any) -> None:
         help=f"subset of {' '.join(CONDITION_NAMES)} (linear is always run); default: all",
     )
     p.add_argument("--preview", type=positive_int, default=5, help="waypoints per step")
+    p.add_argument(
+        "--mpc-option",
+        type=key_value,
+        action="append",
+        metavar="KEY=VALUE",
+        help="option of the mpc and mpc5 conditions' smoother (VALUE parsed as JSON if it can "
+        "be; e.g. terminal_braking=true), repeatable",
+    )
     add_checkpoint(p)
     p.add_argument("--plots", metavar="DIR", help="folder of the figures")
     p.add_argument(
