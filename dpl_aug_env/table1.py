@@ -183,14 +183,12 @@ def with_mpc_options(conditions: Sequence[Condition], options: dict[str, Any]) -
     Raises
     ------
     ValueError
-        If the MPC smoother does not take one of the options (the message names it).
+        If the MPC smoother does not take one of the options or a value (from
+        :func:`dpl_aug_env.smoothing.make_smoother`, which names it).
     """
     from dpl_aug_env.smoothing import make_smoother
 
-    try:
-        make_smoother("mpc", n_joints=N_ARM_JOINTS, control_period=0.005, **options)
-    except TypeError as error:
-        raise ValueError(f"bad --mpc-option for the mpc smoother: {error}") from None
+    make_smoother("mpc", n_joints=N_ARM_JOINTS, **options)  # checked before any episode runs
     return [
         replace(c, options={**c.options, **options}) if c.smoother == "mpc" else c
         for c in conditions
@@ -710,6 +708,14 @@ def run_table1(
         earlier.setdefault("env_id", V0_ENV_ID)  # results written before the settings held it
         if earlier == settings:
             reuse = {row["label"]: _with_interval(row) for row in previous.get("conditions", [])}
+            for condition in conditions:  # a row is reused by label: its options must match too
+                row = reuse.get(condition.label)
+                if row is not None and row.get("options", {}) != json_ready(condition.options):
+                    raise ValueError(
+                        f"the earlier result's {condition.label!r} was made with smoother options "
+                        f"{row.get('options', {})}, these are {condition.options}: pass "
+                        "--overwrite to dpl-aug table1, or choose another output"
+                    )
         else:
             raise ValueError(
                 "the earlier result was made with other settings "
@@ -721,13 +727,6 @@ def run_table1(
         for condition in conditions:
             bar.set_postfix_str(condition.label)
             if condition.label in reuse and condition.label in (previous_traces or {}):
-                if reuse[condition.label].get("options", {}) != json_ready(condition.options):
-                    raise ValueError(
-                        f"the earlier result's {condition.label!r} was made with smoother options "
-                        f"{reuse[condition.label].get('options', {})}, these are "
-                        f"{condition.options}: pass --overwrite to dpl-aug table1, or choose "
-                        "another output"
-                    )
                 rows.append(reuse[condition.label])
                 traces[condition.label] = previous_traces[condition.label]
                 bar.update(episodes)

@@ -283,3 +283,12 @@ def test_ruckig_errors_fall_back_instead_of_raising():
     assert stats["fallbacks"] == 1  # one failed synchronised update, then time-optimal
     assert abs(positions[-1] - 0.3) < 1e-9
     assert max(abs(np.diff(positions))) <= 2.4 * 0.005 + 1e-12
+
+
+def test_an_option_a_smoother_does_not_take_is_refused_with_the_ones_it_takes():
+    with pytest.raises(ValueError, match=r"takes no option 'bogus'; its options: horizon, .*"
+                                         r"terminal_braking"):  # fmt: skip
+        make_smoother("mpc", n_joints=2, bogus=1)
+    with pytest.raises(ValueError, match="its options: none"):
+        make_smoother("linear", n_joints=2, horizon=3)
+    assert make_smoother("mpc", n_joints=2, horizon=3).__class__.__name__ == "MPCSmoother"

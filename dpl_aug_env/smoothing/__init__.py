@@ -14,6 +14,7 @@ True
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
 from dpl_aug_env.smoothing.base import (
@@ -66,7 +67,8 @@ def make_smoother(
     Raises
     ------
     ValueError
-        For an unknown name (the message lists the known ones) or bad options.
+        For an unknown name (the message lists the known ones), an option the smoother does not
+        take (the message lists those it takes) or a bad option value.
     MissingDependencyError
         When an optional dependency (ruckig, a QP backend) is missing.
     """
@@ -74,6 +76,15 @@ def make_smoother(
         cls = _REGISTRY[name]
     except (KeyError, TypeError):
         raise ValueError(f"unknown smoother {name!r}; known: {list_smoothers()}") from None
+    parameters = inspect.signature(cls).parameters
+    if not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()):
+        taken = [p for p in parameters if p not in ("n_joints", "control_period", "bounds")]
+        unknown = sorted(set(options) - set(taken))
+        if unknown:
+            raise ValueError(
+                f"the {name} smoother takes no option {', '.join(map(repr, unknown))}; "
+                f"its options: {', '.join(taken) or 'none'}"
+            )
     return cls(n_joints, control_period, bounds, **options)
 
 
