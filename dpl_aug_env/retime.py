@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dpl_aug_env.smoothing.base import MissingDependencyError
+from dpl_aug_env.validation import check_positive_int
 
 INSTALL_HINT = "pip install 'dpl-aug-env[retime]' (or: pip install toppra)"
 """How to install the optional dependency of this module."""
@@ -118,8 +119,7 @@ def time_optimal_timing(
         raise ValueError("waypoints must be finite (found NaN or inf)")
     if not (np.isfinite(period) and period > 0):
         raise ValueError(f"period must be a positive number of seconds, got {period!r}")
-    if isinstance(subdivisions, bool) or not isinstance(subdivisions, int) or subdivisions < 1:
-        raise ValueError(f"subdivisions must be an int >= 1, got {subdivisions!r}")
+    check_positive_int(subdivisions, "subdivisions")
     n, d = path.shape
     vmax = _limit_vector(velocity_max, d, "velocity_max")
     amax = _limit_vector(acceleration_max, d, "acceleration_max")
@@ -130,34 +130,31 @@ def time_optimal_timing(
     keep = np.concatenate([[True], moving])
     if not moving.any():
         return TimeOptimalTiming(np.zeros(n), 0.0, original)
-    distinct = path[keep]
+    distinct = path[keep]  # at least two waypoints: the first and a moving one
+    ta = _toppra()
+    # Parametrise the path by its cumulative joint-space arc length (a well-scaled s).
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(distinct, axis=0), axis=1))])
+    spline = ta.SplineInterpolator(s, distinct, bc_type="not-a-knot")
+    grid = np.concatenate(
+        [np.linspace(s[i], s[i + 1], subdivisions + 1)[:-1] for i in range(len(s) - 1)] + [s[-1:]]
+    )
+    constraints = [
+        ta.constraint.JointVelocityConstraint(np.column_stack([-vmax, vmax])),
+        ta.constraint.JointAccelerationConstraint(np.column_stack([-amax, amax])),
+    ]
+    solver = ta.algorithm.TOPPRA(constraints, spline, gridpoints=grid)
+    _, sd, _ = solver.compute_parameterization(0.0, 0.0)
+    if sd is None or not np.all(np.isfinite(sd)):
+        raise ValueError("TOPP-RA found no time parametrisation of this path under the limits")
+    # Constant path acceleration on each grid interval: dt = 2 ds / (sd_i + sd_{i+1}).
+    rate = sd[:-1] + sd[1:]
+    if np.any(rate <= 0):
+        raise ValueError("TOPP-RA stopped on the path (zero path speed inside it)")
+    grid_times = np.concatenate([[0.0], np.cumsum(2.0 * np.diff(grid) / rate)])
+    # A still waypoint is passed at the time of the waypoint before it.
     times = np.zeros(n)
-    if len(distinct) >= 2:
-        ta = _toppra()
-        # Parametrise the path by its cumulative joint-space arc length (a well-scaled s).
-        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(distinct, axis=0), axis=1))])
-        spline = ta.SplineInterpolator(s, distinct, bc_type="not-a-knot")
-        grid = np.concatenate(
-            [np.linspace(s[i], s[i + 1], subdivisions + 1)[:-1] for i in range(len(s) - 1)]
-            + [s[-1:]]
-        )
-        constraints = [
-            ta.constraint.JointVelocityConstraint(np.column_stack([-vmax, vmax])),
-            ta.constraint.JointAccelerationConstraint(np.column_stack([-amax, amax])),
-        ]
-        solver = ta.algorithm.TOPPRA(constraints, spline, gridpoints=grid)
-        _, sd, _ = solver.compute_parameterization(0.0, 0.0)
-        if sd is None or not np.all(np.isfinite(sd)):
-            raise ValueError("TOPP-RA found no time parametrisation of this path under the limits")
-        # Constant path acceleration on each grid interval: dt = 2 ds / (sd_i + sd_{i+1}).
-        rate = sd[:-1] + sd[1:]
-        step = np.diff(grid)
-        if np.any(rate <= 0):
-            raise ValueError("TOPP-RA stopped on the path (zero path speed inside it)")
-        grid_times = np.concatenate([[0.0], np.cumsum(2.0 * step / rate)])
-        distinct_times = grid_times[::subdivisions]
-        times[np.flatnonzero(keep)] = distinct_times
-        times = np.maximum.accumulate(times)
+    times[np.flatnonzero(keep)] = grid_times[::subdivisions]
+    times = np.maximum.accumulate(times)
     return TimeOptimalTiming(times, float(times[-1]), original)
 
 
@@ -187,10 +184,11 @@ def dataset_time_optimal(
     Returns
     -------
     dict
-        ``dataset_id``, ``period_s``, ``episodes``, ``per_episode`` (``episode_id``, ``seed``,
-        ``duration_s``, ``time_optimal_s``, ``speedup``, ``slowest_segment_fraction``: the share
-        of the time-optimal duration spent on the tenth of the segments where the limits bind
-        most) and ``speedup_quantiles`` (min, 10 %, median, 90 %, max).
+        ``dataset_id``, ``period_s``, ``episodes``, ``limits`` (the arm's ``velocity_max``
+        [rad/s] and ``acceleration_max`` [rad/s²] per joint), ``per_episode`` (``episode_id``,
+        ``seed``, ``duration_s``, ``time_optimal_s``, ``speedup``, ``slowest_segment_fraction``:
+        the share of the time-optimal duration spent on the tenth of the segments where the
+        limits bind most) and ``speedup_quantiles`` (min, 10 %, median, 90 %, max).
 
     Raises
     ------
@@ -207,10 +205,8 @@ def dataset_time_optimal(
     )
     from dpl_aug_env.robot import N_ARM_JOINTS, arm_limits
 
-    if max_episodes is not None and (
-        isinstance(max_episodes, bool) or not isinstance(max_episodes, int) or max_episodes < 1
-    ):
-        raise ValueError(f"max_episodes must be an int >= 1, got {max_episodes!r}")
+    if max_episodes is not None:
+        check_positive_int(max_episodes, "max_episodes")
     dataset = open_dataset(dataset_id, root)
     period = float(package_metadata(dataset)["dataset_period"])
     limits = arm_limits()

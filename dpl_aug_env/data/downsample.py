@@ -41,6 +41,7 @@ from dpl_aug_env.data.store import (
     package_metadata,
     resolve_root,
 )
+from dpl_aug_env.validation import check_positive_int
 
 PER_STEP_INFOS = ("waypoints", "ticks")
 """Infos logged per policy step or per control tick, not per frame: not carried over."""
@@ -190,10 +191,8 @@ def downsample(
     """
     if isinstance(factor, bool) or not isinstance(factor, int) or factor < 2:
         raise ValueError(f"factor must be an int >= 2, got {factor!r}")
-    if max_episodes is not None and (
-        isinstance(max_episodes, bool) or not isinstance(max_episodes, int) or max_episodes < 1
-    ):
-        raise ValueError(f"max_episodes must be an int >= 1, got {max_episodes!r}")
+    if max_episodes is not None:
+        check_positive_int(max_episodes, "max_episodes")
     import gymnasium as gym
 
     import dpl_aug_env  # noqa: F401  (registers the envs)
