@@ -111,6 +111,13 @@ def _collect(args: argparse.Namespace, **settings: Any) -> int:
     return 0 if result.complete else 1
 
 
+def _add_source(p: argparse.ArgumentParser) -> None:
+    """Add ``--data``, ``--root`` and ``--max-episodes``: a dataset that is read."""
+    p.add_argument("--data", default=DEMOS_DATASET_ID, help="dataset id to read")
+    p.add_argument("--root", default="data", help="datasets directory (default: data)")
+    p.add_argument("--max-episodes", type=positive_int, help="only the first N episodes")
+
+
 def _cmd_demos(args: argparse.Namespace) -> int:
     return _collect(args, policy=args.policy)
 
@@ -259,13 +266,11 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
         "(nothing is smoothed or simulated again). A rerun resumes. --json writes {dataset_id, "
         "source_id, root, factor, episodes, resumed_from, dataset_steps, source_steps}.",
     )
-    p.add_argument("--data", default=DEMOS_DATASET_ID, help="source dataset id")
+    _add_source(p)
     p.add_argument("--factor", type=positive_int, default=2, help="keep every FACTOR-th frame")
-    p.add_argument("--root", default="data", help="datasets directory (default: data)")
     p.add_argument(
         "--dataset-id", help="dataset id to write; default: {source id}-every{FACTOR}-v0"
     )
-    p.add_argument("--max-episodes", type=positive_int, help="only the first N episodes")
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
     add_json(p)
     p.set_defaults(func=_cmd_downsample)
@@ -279,9 +284,7 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
         "no time, so the speed-up is an upper bound for the task. --json writes {dataset_id, "
         "period_s, episodes, limits, per_episode, speedup_quantiles}.",
     )
-    p.add_argument("--data", default=DEMOS_DATASET_ID, help="dataset id")
-    p.add_argument("--root", default="data", help="datasets directory (default: data)")
-    p.add_argument("--max-episodes", type=positive_int, help="only the first N episodes")
+    _add_source(p)
     p.add_argument(
         "--subdivisions", type=positive_int, default=4, help="TOPP-RA grid points per segment"
     )
