@@ -14,7 +14,6 @@ True
 
 from __future__ import annotations
 
-import inspect
 from typing import Any
 
 from dpl_aug_env.smoothing.base import (
@@ -76,6 +75,8 @@ def make_smoother(
         cls = _REGISTRY[name]
     except (KeyError, TypeError):
         raise ValueError(f"unknown smoother {name!r}; known: {list_smoothers()}") from None
+    import inspect
+
     parameters = inspect.signature(cls).parameters
     if not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()):
         taken = [p for p in parameters if p not in ("n_joints", "control_period", "bounds")]
