@@ -71,7 +71,7 @@ def test_points_land_where_they_are_drawn(feature_size):
 
 
 class _PointsOnTheHand:
-    """The demonstrator, with one attention point on the pinch point and one in a corner."""
+    """The demonstrator, with attention points on the pinch point, in a corner, on the basket."""
 
     def __init__(self, env):
         self.env = env
@@ -84,10 +84,10 @@ class _PointsOnTheHand:
 
     def act(self, obs):
         base = self.env.unwrapped
-        pinch = base.data.site_xpos[base._pinch_site][None]
-        column, row = project_to_image(base.model, base.data, "head_camera", pinch, (64, 64))[0]
-        on_hand = ((column - 0.5) / 63, (row - 0.5) / 63)
-        self.last_enc_points = np.array([on_hand, (0.0, 0.0)])
+        world = np.vstack([base.data.site_xpos[base._pinch_site], base.basket_centre])
+        pixels = project_to_image(base.model, base.data, "head_camera", world, (64, 64))
+        hand, basket = (pixels - 0.5) / 63
+        self.last_enc_points = np.array([hand, (0.0, 0.0), basket])
         return self.demonstrator.act(obs)
 
 
@@ -96,14 +96,17 @@ def test_the_meter_pairs_each_step_s_points_with_the_frame_they_came_from(v1):
     meter = AttentionMeter(policy, (64, 64))
     run_episode(v1, policy, 2, observers=[meter], max_steps=130)
     to_garment, to_gripper, before = meter.record.arrays()
-    assert to_gripper.shape == to_garment.shape == (130, 2) and np.isfinite(to_garment).all()
+    assert to_gripper.shape == to_garment.shape == (130, 3) and np.isfinite(to_garment).all()
     # The hand moves between frames: paired with any other frame, the distance would not be 0.
     np.testing.assert_allclose(to_gripper[:, 0], 0.0, atol=1e-6)
     assert to_gripper[:, 1].min() > 4.0
+    np.testing.assert_allclose(meter.record.basket_distances()[:, 2], 0.0, atol=1e-6)
     assert 0 < before.sum() < 130  # the garment counts until the first grasp
     summary = summarise_attention([meter.record])
     assert summary["gripper"]["fraction_with_a_point_within"] == 1.0
-    assert summary["gripper"]["per_point_fraction_within"] == [1.0, 0.0]
+    assert summary["gripper"]["per_point_fraction_within"][:2] == [1.0, 0.0]
+    assert summary["basket"]["per_point_fraction_within"][1:] == [0.0, 1.0]
+    assert summary["basket"]["frames"] == 130
     assert summary["garment"]["frames"] == int(before.sum())
     assert summarise_attention([])["garment"] == {"frames": 0}
 

@@ -150,7 +150,11 @@ def _measure_attention(args: argparse.Namespace) -> int:
     )
     radius = result["radius_px"]
     print(f"SARNN attention on {args.env}, seeds {seeds.start}-{seeds.stop - 1} ({args.pixels}):")
-    for name, when in (("garment", "before the first grasp"), ("gripper", "on every frame")):
+    for name, when in (
+        ("garment", "before the first grasp"),
+        ("gripper", "on every frame"),
+        ("basket", "on every frame"),
+    ):
         entry = result[name]
         if not entry["frames"]:
             print(f"  {name}: no frames {when}")

@@ -5,7 +5,8 @@ module puts them on the policy's image in pixels (as :func:`~dpl_aug_env.policie
 draw_points` draws them), projects the garment's centroid and the gripper's pinch point into the
 same image through the head camera's pose and field of view (privileged state), and measures,
 frame by frame, how far the nearest point is from each. The garment counts until the first
-grasp (afterwards it moves with the hand); the gripper counts on every frame.
+grasp (afterwards it moves with the hand); the gripper and the basket floor's centre (where the
+garment must go: it moves with every reset on v1) count on every frame.
 """
 
 from __future__ import annotations
@@ -94,6 +95,7 @@ class AttentionRecord:
     to_garment: list[np.ndarray] = field(default_factory=list)
     to_gripper: list[np.ndarray] = field(default_factory=list)
     before_grasp: list[bool] = field(default_factory=list)
+    to_basket: list[np.ndarray] = field(default_factory=list)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``to_garment`` (n, k), ``to_gripper`` (n, k) and ``before_grasp`` (n,)."""
@@ -104,6 +106,10 @@ class AttentionRecord:
             np.array(self.to_gripper),
             np.array(self.before_grasp, dtype=bool),
         )
+
+    def basket_distances(self) -> np.ndarray:
+        """``to_basket`` (n, k)."""
+        return np.array(self.to_basket) if self.to_basket else np.empty((0, 0))
 
 
 class AttentionMeter(EpisodeObserver):
@@ -136,9 +142,8 @@ class AttentionMeter(EpisodeObserver):
         base = env.unwrapped
         garment = base.garment_vertices().mean(axis=0)
         pinch = base.data.site_xpos[base._pinch_site]
-        return project_to_image(
-            base.model, base.data, self.camera, np.vstack([garment, pinch]), self.image_size
-        )
+        world = np.vstack([garment, pinch, base.basket_centre])
+        return project_to_image(base.model, base.data, self.camera, world, self.image_size)
 
     def on_reset(self, env: gym.Env, obs: Any, info: dict[str, Any]) -> None:
         """Start an episode: the targets of the first frame."""
@@ -151,9 +156,10 @@ class AttentionMeter(EpisodeObserver):
         points = getattr(self.policy, "last_enc_points", None)
         if points is not None and self._targets is not None:
             pixels = attention_pixels(points, self.image_size, self.feature_size)
-            garment, gripper = self._targets
+            garment, gripper, basket = self._targets
             self.record.to_garment.append(np.linalg.norm(pixels - garment, axis=1))
             self.record.to_gripper.append(np.linalg.norm(pixels - gripper, axis=1))
+            self.record.to_basket.append(np.linalg.norm(pixels - basket, axis=1))
             self.record.before_grasp.append(not self._grasped)
         self._grasped = self._grasped or bool(transition.info.get("is_grasped", False))
         self._targets = self._project_targets(env)
@@ -167,26 +173,29 @@ def summarise_attention(
     Returns
     -------
     dict
-        JSON-ready: for ``garment`` (frames before the first grasp) and ``gripper`` (all
-        frames): ``frames``, ``fraction_with_a_point_within`` (some point within ``radius``),
-        ``per_point_fraction_within`` and ``per_point_median_px`` (k each); ``radius_px``.
+        JSON-ready: for ``garment`` (frames before the first grasp), ``gripper`` and ``basket``
+        (all frames): ``frames``, ``fraction_with_a_point_within`` (some point within
+        ``radius``), ``per_point_fraction_within`` and ``per_point_median_px`` (k each);
+        ``radius_px``.
     """
-    garment, gripper, before = [], [], []
+    garment, gripper, basket, before = [], [], [], []
     for record in records:
         g, h, b = record.arrays()
         if len(b):
             garment.append(g)
             gripper.append(h)
+            basket.append(record.basket_distances())
             before.append(b)
     summary: dict[str, Any] = {"radius_px": float(radius)}
     if not garment:
-        for name in ("garment", "gripper"):
+        for name in ("garment", "gripper", "basket"):
             summary[name] = {"frames": 0}
         return summary
     mask = np.concatenate(before)
     for name, distances in (
         ("garment", np.concatenate(garment)[mask]),
         ("gripper", np.concatenate(gripper)),
+        ("basket", np.concatenate(basket)),
     ):
         entry: dict[str, Any] = {"frames": len(distances)}
         if len(distances):
@@ -260,6 +269,7 @@ def measure_attention(
                     "frames_before_grasp": one["garment"]["frames"],
                     "garment_fraction": one["garment"].get("fraction_with_a_point_within"),
                     "gripper_fraction": one["gripper"].get("fraction_with_a_point_within"),
+                    "basket_fraction": one["basket"].get("fraction_with_a_point_within"),
                 }
             )
     finally:
