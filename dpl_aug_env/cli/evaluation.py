@@ -312,7 +312,8 @@ def register(sub: Any) -> None:
         "points, as an mp4 or a PNG contact sheet (--json writes {success, steps, seed, out, "
         "checkpoint}). With --episodes N: run N episodes from --seed and measure, in the "
         "policy's image, the distance of every point to the garment's projected centroid "
-        "(frames before the first grasp) and to the gripper's pinch point (every frame), from "
+        "(frames before the first grasp), to the gripper's pinch point and to the basket "
+        "floor's centre (every frame), from "
         "the simulator's state and the camera's pose; prints the fraction of frames with some "
         "point within 4 px of each (--json writes the figures, per point and per episode).",
     )
