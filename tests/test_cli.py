@@ -199,3 +199,12 @@ def test_bad_values_name_the_valid_range(capsys):
             main(argv)
         err = capsys.readouterr().err
         assert text in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_frozen_attention_without_an_init_is_refused_before_anything_is_read(tmp_path, capsys):
+    argv = ["train", "--data", "dpl_aug_env/missing-v0", "--root", str(tmp_path / "d"),
+            "--out", str(tmp_path / "o" / "m.pt"), "--freeze-attention"]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--freeze-attention keeps --init's attention points" in err, err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "o").exists()

@@ -452,6 +452,24 @@ def test_fine_tuning_starts_from_the_init_checkpoint(tmp_path, tiny_checkpoint):
         train_sarnn(eps, config, init=tiny_checkpoint, model_config=TINY, progress=False)
 
 
+def test_a_frozen_attention_keeps_the_init_s_position_encoder_and_trains_the_rest(tiny_checkpoint):
+    eps = synthetic_episodes(3, seed=2)
+    config = TrainConfig(epochs=2, batch_size=1, threads=1, val_fraction=0.0, lr=1e-2,
+                         freeze_attention=True, image_augmentation=None)  # fmt: skip
+    result = train_sarnn(eps, config, init=tiny_checkpoint, progress=False, plot=False)
+    init = load_checkpoint(tiny_checkpoint).state_dict
+    trained = result.model.state_dict()
+    for key, value in init.items():
+        if key.startswith("pos_encoder."):
+            assert torch.equal(trained[key], value), key
+    moved = [k for k, v in init.items() if not k.startswith("pos_encoder.")
+             and v.is_floating_point() and not torch.equal(trained[k], v)]  # fmt: skip
+    assert any(k.startswith("rec.") for k in moved) and any(k.startswith("im_") for k in moved)
+    assert result.metadata["train_config"]["freeze_attention"] is True
+    with pytest.raises(ValueError, match="freeze_attention keeps init"):
+        train_sarnn(eps, config, progress=False, plot=False)
+
+
 def test_training_rejects_data_that_do_not_fit_the_model():
     eps = synthetic_episodes(2)
     with pytest.raises(ValueError, match="the model expects"):

@@ -58,6 +58,7 @@ def _train_config(args: argparse.Namespace) -> Any:
         targets=args.targets,
         time_limit_s=args.time_limit * 60 if args.time_limit else None,
         conv_precision=args.conv_precision,
+        freeze_attention=args.freeze_attention,
     )
 
 
@@ -124,6 +125,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     specs = [s for s in args.data.split(",") if s]
     if not specs:
         raise ValueError("--data needs at least one dataset")
+    if args.freeze_attention and args.init is None:
+        raise ValueError("--freeze-attention keeps --init's attention points: give --init CKPT")
     for spec in specs:
         if spec.endswith(".npz") and not Path(spec).is_file():
             raise ValueError(f"--data: no such file: {spec}")
@@ -268,6 +271,11 @@ def _add_recipe_options(p: argparse.ArgumentParser) -> None:
         default="float32",
         help="the convolutions' arithmetic while training (bfloat16: faster on CPUs with bf16 "
         "units; weights stay float32)",
+    )
+    p.add_argument(
+        "--freeze-attention",
+        action="store_true",
+        help="keep --init's position encoder (its attention points) and train the rest",
     )
 
 

@@ -170,6 +170,11 @@ class TrainConfig:
         One of :data:`~dpl_aug_env.policies.sarnn.CONV_PRECISIONS`: the convolutions'
         arithmetic during training and validation (``bfloat16``: about 1.8x faster epochs on
         CPUs with bf16 units; the saved weights and the returned model stay float32).
+    freeze_attention : bool
+        Keep the position encoder (the convolutions whose spatial softmax gives the attention
+        points) as ``init`` has it: only the rest of the network trains. For an encoder trained
+        beforehand to put its points on chosen targets (the garment, the hand, the basket), so
+        that the joint and image losses cannot move them. Needs ``init``.
     """
 
     epochs: int = 300
@@ -194,6 +199,7 @@ class TrainConfig:
     grad_clip: float | None = 1.0
     time_limit_s: float | None = None
     conv_precision: str = "float32"
+    freeze_attention: bool = False
 
     def __post_init__(self) -> None:
         if self.conv_precision not in CONV_PRECISIONS:
@@ -548,6 +554,11 @@ def train_sarnn(
         raise ValueError("no training episodes")
     start = time.perf_counter()
     init_ckpt = load_checkpoint(init) if isinstance(init, str | Path) else init
+    if config.freeze_attention and init_ckpt is None:
+        raise ValueError(
+            "freeze_attention keeps init's position encoder: give init (a checkpoint whose "
+            "attention points already sit on their targets)"
+        )
     if val_episodes is None:
         train_eps, val_eps = split_episodes(episodes, config.val_fraction, config.seed)
     else:
@@ -593,10 +604,13 @@ def train_sarnn(
         model = SARNN(model_config)
         if init_ckpt is not None:
             model.load_state_dict(init_ckpt.state_dict)
+        if config.freeze_attention:
+            model.pos_encoder.requires_grad_(False)
         model.set_conv_precision(config.conv_precision)
         generator = torch.Generator().manual_seed(config.seed + 1)
         rng = np.random.default_rng(config.seed + 2)
-        optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, eps=config.adam_eps)
+        trained = [p for p in model.parameters() if p.requires_grad]
+        optimizer = torch.optim.Adam(trained, lr=config.lr, eps=config.adam_eps)
         history: dict[str, list[float]] = {k: [] for k in _HISTORY_KEYS}
         best_loss, best_epoch, best_state = math.inf, 0, None
         base_meta = {
