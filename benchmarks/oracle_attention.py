@@ -23,6 +23,8 @@ Phases (each resumable; the states are cached per episode, the model as one file
 2. ``train``: fit the recurrent half on the training split.
 3. ``evaluate``: closed loop on seeds 0..N-1 for each points mode, Wilson 95 % intervals.
 
+``--json`` writes the out-dir's report (its training and evaluations) with the data's ids.
+
 Run from the repository's root (about 15 min for the states, 5 for the training, 10 per
 50-seed evaluation on 2 cores)::
 
@@ -413,7 +415,8 @@ def main() -> None:
     """Run the phases asked for and write the JSON."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--phases", nargs="+", default=["states", "train", "evaluate"],
-                        choices=["states", "train", "evaluate"])  # fmt: skip
+                        choices=["states", "train", "evaluate", "report"],
+                        help="report: only write --json from the out-dir's report")  # fmt: skip
     parser.add_argument("--data", nargs="+", default=["dpl_aug_env/demos-v1"])
     parser.add_argument("--root", default="out/data")
     parser.add_argument("--targets", nargs="+", default=list(TARGETS), choices=TARGETS)
@@ -424,6 +427,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--epochs", type=int, default=TrainSettings.epochs)
     parser.add_argument("--seeds", type=int, default=50, help="evaluation seeds 0..N-1")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the training")
     parser.add_argument("--points", nargs="+", default=list(POINT_MODES), choices=POINT_MODES)
     parser.add_argument("--json", metavar="PATH")
     args = parser.parse_args()
@@ -441,7 +445,7 @@ def main() -> None:
     model_path = out / "recurrent_half.pt"
     if "train" in args.phases:
         report["training"] = train(data, env_id, states, model_path,
-                                   TrainSettings(epochs=args.epochs),
+                                   TrainSettings(epochs=args.epochs, seed=args.seed),
                                    tuple(args.targets))  # fmt: skip
         report["evaluations"] = {}
         report_path.write_text(json.dumps(report, indent=1))
