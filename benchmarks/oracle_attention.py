@@ -25,8 +25,9 @@ Phases (each resumable; the states are cached per episode, the model as one file
 
 ``--json`` writes the out-dir's report (its training and evaluations) with the data's ids.
 
-Run from the repository's root (about 15 min for the states, 5 for the training, 10 per
-50-seed evaluation on 2 cores)::
+Run from the repository's root (measured on 2 cores: the states of 80 demonstrations in 9 min,
+the training in 1.5 min for 64 of them and 3 min for 128, a 50-seed evaluation in 3-6 min live
+and 1 min frozen)::
 
     .venv/bin/python benchmarks/oracle_attention.py --json results/oracle_attention.json
 """
@@ -253,8 +254,10 @@ def train(
             out.append(_episode_tensors(s, points, normalizer))
         return out
 
-    train_set, val_set = tensors(data.train), tensors(data.validation)
-    env.close()
+    try:
+        train_set, val_set = tensors(data.train), tensors(data.validation)
+    finally:
+        env.close()
     points_dim = train_set[0][0].shape[2]
     model = build_model(points_dim, train_set[0][1].shape[2])
     optimiser = torch.optim.Adam(model.parameters(), lr=settings.lr, eps=1e-7)

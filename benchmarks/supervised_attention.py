@@ -20,7 +20,7 @@ target, and saves the result as a SARNN checkpoint (the other weights untrained,
 split's joint normalisation) for ``dpl-aug train --init CKPT --freeze-attention``: SARNN trained
 with its attention points held where they belong.
 
-Run from the repository's root (about 2 min per epoch of 128 demonstrations on 2 cores)::
+Run from the repository's root (about 80 s per epoch of 128 demonstrations on 2 cores)::
 
     .venv/bin/python benchmarks/oracle_attention.py --phases states \\
         --data dpl_aug_env/demos-v1 dpl_aug_env/demos-v1-more-v0
