@@ -97,11 +97,11 @@ def test_missing_demonstrations_are_reported(tmp_path):
                       progress=False)  # fmt: skip
 
 
-def test_the_packaged_fast_checkpoint_is_a_fine_tune_of_the_packaged_one():
-    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR, default_checkpoint_path
+def test_the_packaged_fast_v0_checkpoint_is_a_fine_tune_of_the_v0_one():
+    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
 
-    base = load_checkpoint(default_checkpoint_path())
-    fast = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_2x.pt")
+    base = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v0.pt")
+    fast = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v0_2x.pt")
     assert fast.metadata["continual_round"] == 1
     assert fast.model_config == base.model_config
     # Fine-tuning keeps the starting checkpoint's normalisation and changes the weights.

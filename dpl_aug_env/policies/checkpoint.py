@@ -27,7 +27,7 @@ from dpl_aug_env.policies.sarnn import SARNN, SARNNConfig
 FORMAT = "dpl_aug_env.sarnn"
 VERSION = 1
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
-DEFAULT_CHECKPOINT_NAME = "sarnn_garment.pt"
+DEFAULT_CHECKPOINT_NAME = "sarnn_garment_v0.pt"
 _COMPILED_PREFIX = "_orig_mod."
 
 
