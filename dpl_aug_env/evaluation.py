@@ -250,3 +250,75 @@ __all__ = [
     "evaluate",
     "make_policy",
 ]
+
+
+def _label(result: dict[str, Any]) -> str:
+    parts = [str(result.get("policy", "?"))]
+    if result.get("checkpoint"):
+        parts.append(str(result["checkpoint"]))
+    if result.get("pixels") not in (None, "live"):
+        parts.append(f"pixels {result['pixels']}")
+    return ", ".join(parts)
+
+
+def compare_results(first: dict[str, Any], second: dict[str, Any]) -> dict[str, Any]:
+    """Pair two ``evaluate`` results (their ``--json``) on the seeds both ran.
+
+    Parameters
+    ----------
+    first, second : dict
+        :meth:`EvaluationResult.to_json` payloads (``per_episode`` with ``seed`` and
+        ``success``).
+
+    Returns
+    -------
+    dict
+        ``seeds`` (the common seeds), ``first`` and ``second`` (``label``, ``success_rate``,
+        ``success_ci95`` on those seeds) and ``paired``
+        (:func:`dpl_aug_env.stats.paired_success_test`).
+
+    Raises
+    ------
+    ValueError
+        A payload without per-episode outcomes, results from different env ids, or no seed in
+        common.
+    """
+    from dpl_aug_env.stats import paired_success_test
+
+    outcomes = []
+    for name, result in (("first", first), ("second", second)):
+        episodes = result.get("per_episode") if isinstance(result, dict) else None
+        if not isinstance(episodes, list) or not all(
+            isinstance(e, dict) and "seed" in e and "success" in e for e in episodes
+        ):
+            raise ValueError(
+                f"the {name} result is not an `evaluate --json` result "
+                "(it needs per_episode entries with seed and success)"
+            )
+        outcomes.append({int(e["seed"]): bool(e["success"]) for e in episodes})
+    env_ids = {first.get("env_id"), second.get("env_id")} - {None}
+    if len(env_ids) > 1:
+        raise ValueError(f"the results come from different envs: {sorted(env_ids)}")
+    seeds = sorted(set(outcomes[0]) & set(outcomes[1]))
+    if not seeds:
+        raise ValueError("the two results have no seed in common")
+    sides = {}
+    for name, result, outcome in (("first", first, outcomes[0]), ("second", second, outcomes[1])):
+        sides[name] = {"label": _label(result), **success_summary([outcome[s] for s in seeds])}
+    paired = paired_success_test([outcomes[0][s] for s in seeds], [outcomes[1][s] for s in seeds])
+    return {"seeds": seeds, **sides, "paired": paired}
+
+
+def format_comparison(comparison: dict[str, Any]) -> str:
+    """Three lines: each result's success on the common seeds, then the paired test."""
+    seeds, paired = comparison["seeds"], comparison["paired"]
+    lines = [
+        f"{name}: {side['label']}: {format_rate(side['success_rate'], side['success_ci95'])}"
+        for name, side in (("A", comparison["first"]), ("B", comparison["second"]))
+    ]
+    lines.append(
+        f"on {len(seeds)} common seeds ({seeds[0]}-{seeds[-1]}): both {paired['both']}, "
+        f"A only {paired['first_only']}, B only {paired['second_only']}, neither "
+        f"{paired['neither']}; exact McNemar p = {paired['p_value']:.2g}"
+    )
+    return "\n".join(lines)

@@ -5,6 +5,8 @@
   is 5 points; the interval says what the seeds can tell apart.
 * :func:`bootstrap_ratio_interval`: a bootstrap interval of ``mean(x) / mean(y) - 1`` over
   episodes, for reductions such as "MPC cuts mean jerk by 57 %" (``scipy.stats.bootstrap``).
+* :func:`paired_success_test`: two policies on the same seeds, the exact McNemar test on the
+  seeds where only one of them succeeds (``scipy.stats.binomtest``).
 """
 
 from __future__ import annotations
@@ -58,6 +60,50 @@ def success_summary(successes: Sequence[bool]) -> dict[str, float | list[float] 
         "success_rate": k / len(flags),
         "success_ci95": wilson_interval(k, len(flags)),
         "episodes": len(flags),
+    }
+
+
+def paired_success_test(first: Sequence[bool], second: Sequence[bool]) -> dict[str, float | int]:
+    """Compare two policies' outcomes on the same seeds (exact McNemar test).
+
+    Parameters
+    ----------
+    first, second : sequence of bool
+        Per-seed success of each policy, in the same seed order (equal lengths, >= 1).
+
+    Returns
+    -------
+    dict
+        ``episodes``, ``both``, ``first_only``, ``second_only``, ``neither`` (seed counts) and
+        ``p_value``: two-sided, the probability of a split of the discordant seeds at least as
+        uneven as this one if the two policies succeeded equally often (1.0 with no
+        discordant seed). A small p says the seeds tell the two apart; a large one does not say
+        they are equal.
+
+    Raises
+    ------
+    ValueError
+        For sequences of different lengths or empty ones.
+    """
+    from scipy.stats import binomtest
+
+    a, b = [bool(x) for x in first], [bool(x) for x in second]
+    if len(a) != len(b):
+        raise ValueError(f"paired outcomes need equal lengths, got {len(a)} and {len(b)}")
+    if not a:
+        raise ValueError("no episodes: a paired test needs at least one seed")
+    first_only = sum(x and not y for x, y in zip(a, b, strict=True))
+    second_only = sum(y and not x for x, y in zip(a, b, strict=True))
+    both = sum(x and y for x, y in zip(a, b, strict=True))
+    discordant = first_only + second_only
+    p_value = binomtest(first_only, discordant, 0.5).pvalue if discordant else 1.0
+    return {
+        "episodes": len(a),
+        "both": both,
+        "first_only": first_only,
+        "second_only": second_only,
+        "neither": len(a) - both - discordant,
+        "p_value": float(p_value),
     }
 
 

@@ -208,3 +208,35 @@ def test_a_frozen_attention_without_an_init_is_refused_before_anything_is_read(t
     err = capsys.readouterr().err
     assert "--freeze-attention keeps --init's attention points" in err, err
     assert len(err.strip().splitlines()) == 1 and not (tmp_path / "o").exists()
+
+
+def test_compare_pairs_two_evaluations_on_their_common_seeds(tmp_path, capsys):
+    def result(path, outcomes, env_id="dpl_aug_env/GarmentPickPlace-v1", pixels="live"):
+        episodes = [{"seed": s, "success": ok, "task_time_s": 1.0, "steps": 10}
+                    for s, ok in outcomes.items()]  # fmt: skip
+        path.write_text(json.dumps({"policy": "sarnn", "env_id": env_id, "pixels": pixels,
+                                    "checkpoint": None, "per_episode": episodes}))  # fmt: skip
+        return str(path)
+
+    live = result(tmp_path / "a.json", {s: s % 2 == 0 for s in range(12)})
+    frozen = result(tmp_path / "b.json", {s: s == 4 for s in range(2, 14)}, pixels="frozen")
+    out = tmp_path / "c.json"
+    assert main(["compare", live, frozen, "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "pixels frozen" in printed and "A only 4, B only 0" in printed
+    comparison = json.loads(out.read_text())
+    assert comparison["seeds"] == list(range(2, 12))  # only the seeds both ran
+    assert comparison["first"]["success_rate"] == 0.5
+    assert comparison["second"]["success_rate"] == 0.1
+    assert comparison["paired"]["both"] == 1 and comparison["paired"]["neither"] == 5
+    other_env = result(tmp_path / "d.json", {0: True}, env_id="dpl_aug_env/GarmentPickPlace-v0")
+    disjoint = result(tmp_path / "e.json", {99: True})
+    (tmp_path / "f.json").write_text(json.dumps({"conditions": []}))
+    for argv, text in (
+        ([live, other_env], "different envs"),
+        ([live, disjoint], "no seed in common"),
+        ([live, str(tmp_path / "f.json")], "not an `evaluate --json` result"),
+        ([live, str(tmp_path / "missing.json")], "no evaluate result at"),
+    ):
+        assert main(["compare", *argv]) == 2
+        assert text in capsys.readouterr().err

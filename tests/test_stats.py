@@ -1,4 +1,4 @@
-"""Intervals: Wilson's score interval against its closed form, the paired bootstrap."""
+"""Intervals: Wilson's score interval against its closed form, the paired bootstrap, McNemar."""
 
 import math
 
@@ -8,6 +8,7 @@ import pytest
 from dpl_aug_env.stats import (
     bootstrap_ratio_interval,
     format_rate,
+    paired_success_test,
     success_summary,
     wilson_interval,
 )
@@ -54,3 +55,33 @@ def test_paired_bootstrap_covers_the_ratio_and_sees_pairing():
     assert bootstrap_ratio_interval([1.0, 1.0], [2.0, 2.0]) is None
     with pytest.raises(ValueError):
         bootstrap_ratio_interval([1.0, 2.0], [1.0])
+
+
+def _mcnemar_by_counting(first_only, second_only):
+    """Two-sided exact McNemar p from the binomial(n, 1/2) law, summed by hand."""
+    n = first_only + second_only
+    tail = sum(math.comb(n, i) for i in range(min(first_only, second_only) + 1)) / 2**n
+    return min(1.0, 2 * tail)
+
+
+@pytest.mark.parametrize(("first_only", "second_only"), [(26, 0), (3, 1), (4, 1), (5, 5), (0, 7)])
+def test_paired_test_counts_the_seeds_and_matches_the_binomial_law(first_only, second_only):
+    both, neither = 6, 9
+    first = [True] * both + [True] * first_only + [False] * second_only + [False] * neither
+    second = [True] * both + [False] * first_only + [True] * second_only + [False] * neither
+    result = paired_success_test(first, second)
+    assert (result["both"], result["first_only"], result["second_only"], result["neither"]) == (
+        both, first_only, second_only, neither
+    )  # fmt: skip
+    assert result["episodes"] == len(first)
+    assert result["p_value"] == pytest.approx(_mcnemar_by_counting(first_only, second_only))
+    swapped = paired_success_test(second, first)
+    assert swapped["p_value"] == pytest.approx(result["p_value"])
+
+
+def test_paired_test_without_discordant_seeds_and_its_errors():
+    assert paired_success_test([True, False], [True, False])["p_value"] == 1.0
+    with pytest.raises(ValueError, match="equal lengths"):
+        paired_success_test([True], [True, False])
+    with pytest.raises(ValueError, match="at least one seed"):
+        paired_success_test([], [])

@@ -1,4 +1,4 @@
-"""``dpl-aug evaluate``, ``table1``, ``video``, ``attention``, ``demo``: argument parsing only."""
+"""``dpl-aug evaluate``, ``compare``, ``table1``, ``video``, ``attention``, ``demo``: parsing."""
 
 from __future__ import annotations
 
@@ -43,6 +43,23 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     )
     print(result.summary())
     write_json(args.json, result.to_json())
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from dpl_aug_env.evaluation import compare_results, format_comparison
+
+    results = []
+    for path in (args.first, args.second):
+        try:
+            results.append(json.loads(Path(path).read_text()))
+        except FileNotFoundError:
+            raise FileNotFoundError(f"no evaluate result at {path}") from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as error:
+            raise ValueError(f"{path} is not a JSON file ({error})") from None
+    comparison = compare_results(*results)
+    print(format_comparison(comparison))
+    write_json(args.json, comparison)
     return 0
 
 
@@ -232,6 +249,20 @@ def register(sub: Any) -> None:
     add_env(p)
     add_json(p)
     p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser(
+        "compare",
+        formatter_class=HelpFormatter,
+        help="two evaluate results on their common seeds: both rates and the exact McNemar test",
+        description="Pair two `evaluate --json` results by seed (the seeds both ran) and "
+        "report each success rate with its Wilson interval on those seeds, the seeds where "
+        "only one succeeds, and the exact McNemar p-value. --json writes {seeds, first, second, "
+        "paired}.",
+    )
+    p.add_argument("first", metavar="A.json", help="an `evaluate --json` result")
+    p.add_argument("second", metavar="B.json", help="another one, on the same env")
+    add_json(p)
+    p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser(
         "table1",
