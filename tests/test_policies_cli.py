@@ -167,7 +167,7 @@ def test_policy_drives_the_speed_smoothing_wrapper_with_its_reference(tmp_path, 
 def test_the_packaged_40_demonstration_checkpoint_loads_and_names_its_data():
     from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
 
-    ckpt = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_40demos.pt")
+    ckpt = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v0_40demos.pt")
     names = ckpt.metadata["train_episodes"] + ckpt.metadata["val_episodes"]
     assert len(names) == 40 and len(ckpt.metadata["val_episodes"]) == 8
     assert ckpt.metadata.get("init") is None  # trained from scratch
@@ -260,3 +260,32 @@ def test_a_checkpoint_records_its_env_id_and_warns_on_another(tmp_path):
                 assert "used on dpl_aug_env/GarmentPickPlace-v0" in messages[0]
     finally:
         env.close()
+
+
+def test_every_packaged_checkpoint_records_the_env_its_name_says():
+    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
+
+    paths = sorted(CHECKPOINT_DIR.glob("*.pt"))
+    assert paths
+    for path in paths:
+        version = path.stem.split("_")[2]  # sarnn_garment_v<N>[_...]
+        assert load_checkpoint(path).env_id == f"dpl_aug_env/GarmentPickPlace-{version}", path
+    v0 = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v0.pt")
+    with pytest.warns(UserWarning, match="trained on dpl_aug_env/GarmentPickPlace-v0"):
+        v0.check_env_id("dpl_aug_env/GarmentPickPlace-v1")
+
+
+def test_the_packaged_supervised_attention_checkpoint_kept_its_encoder_fixed():
+    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
+
+    ckpt = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1_supervised.pt")
+    assert ckpt.env_id == "dpl_aug_env/GarmentPickPlace-v1"
+    assert ckpt.metadata["train_config"]["freeze_attention"] is True
+    assert ckpt.metadata["init"] == "runs/attention_encoder.pt"
+    assert ckpt.model_config.k_dim == 5 and ckpt.model_config.temperature == 1e-2
+    # The same 64 / 16 split of demos-v1 as the first v1 model: the two compare on equal data.
+    first = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1.pt")
+    assert ckpt.metadata["train_episodes"] == first.metadata["train_episodes"]
+    assert ckpt.metadata["val_episodes"] == first.metadata["val_episodes"]
+    obs = {"pixels": np.zeros((64, 64, 3), np.uint8), "agent_pos": np.zeros(9, np.float32)}
+    assert SARNNPolicy(ckpt).act(obs).shape == (9,)
