@@ -180,3 +180,39 @@ def test_a_failed_grasp_is_tried_again_then_given_up(v1_env, monkeypatch):
     assert [name for _, name in demonstrator.events] == ["grasp failed", "grasp failed",
                                                          "give up"]  # fmt: skip
     np.testing.assert_allclose(demonstrator.plan[-1, :8], HOME_POSTURE)
+
+
+def test_a_garment_caught_on_a_finger_is_shaken_off_at_most_twice(v1_env, monkeypatch):
+    from dpl_aug_env.envs import expert_v1
+
+    base = v1_env.unwrapped
+    obs, _ = v1_env.reset(seed=1)
+    demonstrator = ScriptedDemonstratorV1(v1_env, style="clean", seed=1)
+    demonstrator.reset(seed=1)
+    assert sorted(demonstrator._checks.values()) == ["carry", "grasp", "release"]
+    release_at = next(i for i, name in demonstrator._checks.items() if name == "release")
+    planned = demonstrator.plan
+    # Held through the grasp and carry checks, still touching a pad after the release.
+    monkeypatch.setattr(type(base), "gripper_opening", property(lambda self: 0.01))
+    monkeypatch.setattr(base, "garment_contacts", lambda: (True, True))
+    for _ in range(release_at):
+        last = demonstrator.act(obs)
+    np.testing.assert_array_equal(last, planned[release_at - 1].astype(np.float32))
+    monkeypatch.setattr(base, "garment_contacts", lambda: (False, True))
+    after = demonstrator.act(obs)
+    assert [name for _, name in demonstrator.events] == ["release failed"]
+    np.testing.assert_allclose(after[:8], last[:8], atol=0.05)  # no jump of the arm
+    assert after[8] == pytest.approx(expert_v1.GRIPPER_RELEASE)
+    while not demonstrator.done:
+        demonstrator.act(obs)
+    assert demonstrator.unhooks == expert_v1.MAX_UNHOOKS
+    assert [name for _, name in demonstrator.events] == ["release failed"] * expert_v1.MAX_UNHOOKS
+    # A release with both pads free changes nothing.
+    demonstrator.reset(seed=1)
+    planned = demonstrator.plan
+    monkeypatch.setattr(base, "garment_contacts", lambda: (True, True))
+    rows = [demonstrator.act(obs) for _ in range(release_at)]
+    monkeypatch.setattr(base, "garment_contacts", lambda: (False, False))
+    rows += [demonstrator.act(obs) for _ in range(len(planned) - release_at)]
+    np.testing.assert_array_equal(np.array(rows), planned.astype(np.float32))
+    assert demonstrator.events == []

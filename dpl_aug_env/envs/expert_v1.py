@@ -12,7 +12,9 @@ It stands in for the paper's teleoperator, from the simulator's privileged state
 - **Closed loop** on the garment's vertices: the pinch point is chosen on the garment as it
   lies; after the fingers close the demonstrator checks that both pads hold cloth, and after
   the garment is out of the drum that it is still held; otherwise it opens, picks a new pinch
-  point from where the cloth now lies and tries again (at most ``max_attempts`` grasps).
+  point from where the cloth now lies and tries again (at most ``max_attempts`` grasps). After
+  the release it checks that neither pad still touches the garment; a garment caught on a finger
+  is laid on the basket's floor and shaken off with the wrist (at most ``MAX_UNHOOKS`` times).
 
 ``style="human"`` adds a person's hesitations before delicate moves and a slow jitter of the
 targets; ``style="clean"`` moves without either. The planned rows are what :meth:`act` and
@@ -117,6 +119,10 @@ REACHABLE_LATERAL = 0.09
 """Largest sideways distance from the drum's axis of a pinch point [m]."""
 RELEASE_HEIGHT = 0.60
 """Height of the pinch point when the garment is let go over the basket [m] (floor: 0.39)."""
+UNHOOK_HEIGHT = 0.50
+"""Height of the pinch point while shaking off a garment caught on a finger [m]."""
+MAX_UNHOOKS = 2
+"""Times the demonstrator shakes off a garment still caught on a finger after the release."""
 RELEASE_ORIENTATION_COST = 0.02
 """Orientation weight over the basket: the hand tilts to reach a basket far from the shoulder."""
 
@@ -152,7 +158,7 @@ class ScriptedDemonstratorV1:
         seed: int | None = None,
         speed: float = 1.0,
         pace: DemonstratorPace | None = None,
-        max_attempts: int = 3,
+        max_attempts: int = 5,
     ) -> None:
         if style not in STYLES:
             raise ValueError(f"style must be one of {STYLES}, got {style!r}")
@@ -178,6 +184,7 @@ class ScriptedDemonstratorV1:
         self._index = 0
         self._pace_factor = 1.0
         self.attempts = 0
+        self.unhooks = 0
         self._tried: list[np.ndarray] = []
         self.pinch_target: np.ndarray | None = None
         self.ik_errors: list[float] = []
@@ -248,7 +255,7 @@ class ScriptedDemonstratorV1:
             _Move(in_basket, GRIPPER_CLOSED, careful=True, hold_time=0.3),
             _Move(None, GRIPPER_RELEASE, hold_time=0.3),
             # A twist of the wrist unhooks a garment that wrapped around a finger.
-            _Move(None, GRIPPER_RELEASE, wrist_roll=0.9),
+            _Move(None, GRIPPER_RELEASE, wrist_roll=0.9, check="release"),
             _Move(above_basket, GRIPPER_RELEASE),
         ]
         return moves
@@ -358,6 +365,27 @@ class ScriptedDemonstratorV1:
             ]
         self._plan_from(q, gripper, moves)
 
+    def _plan_unhook(self) -> None:
+        """Shake off a garment still on a finger after the release, over the basket."""
+        q = self._plan[self._index - 1, :N_ARM_JOINTS].copy()
+        gripper = float(self._plan[self._index - 1, -1])
+        self.events.append((self._steps, "release failed"))
+        self.unhooks += 1
+        position, _ = self.ik.pose(q)
+        low = PoseTarget((position[0], position[1], UNHOOK_HEIGHT), axis=DOWN,
+                         orientation_cost=RELEASE_ORIENTATION_COST)  # fmt: skip
+        high = PoseTarget((position[0], position[1], position[2] + 0.14), axis=DOWN,
+                          orientation_cost=RELEASE_ORIENTATION_COST)  # fmt: skip
+        last = self.unhooks >= MAX_UNHOOKS
+        moves = [
+            # Down until the cloth lies on the basket's floor, then the wrist back and forth.
+            _Move(low, GRIPPER_RELEASE, careful=True, hold_time=0.3),
+            _Move(None, GRIPPER_RELEASE, wrist_roll=-1.8),
+            _Move(None, GRIPPER_RELEASE, wrist_roll=1.8, check=None if last else "release"),
+            _Move(high, GRIPPER_RELEASE, careful=True),
+        ]
+        self._plan_from(q, gripper, moves)
+
     def _plan_home(self, q: np.ndarray, gripper: float) -> None:
         """Let go and return home, out of the drum through the door first if inside it."""
         position, _ = self.ik.pose(q)
@@ -394,6 +422,7 @@ class ScriptedDemonstratorV1:
         human = self.style == "human"
         self._pace_factor = self._rng.uniform(0.9, 1.15) if human else 1.0
         self.attempts = 0
+        self.unhooks = 0
         self._tried = []
         self.ik_errors = []
         self.events = []
@@ -405,6 +434,10 @@ class ScriptedDemonstratorV1:
     def _check(self, name: str) -> None:
         """Run a due check on the simulator's state; re-plan the rest if it fails."""
         env = self.env
+        if name == "release":
+            if any(env.garment_contacts()):
+                self._plan_unhook()
+            return
         held = all(env.garment_contacts())
         if name == "grasp":
             # Both pads on cloth is not enough: closed on nothing, their outer faces touch the
