@@ -111,14 +111,17 @@ def test_the_meter_pairs_each_step_s_points_with_the_frame_they_came_from(v1):
     assert summarise_attention([])["garment"] == {"frames": 0}
 
 
-def test_the_attention_command_measures_the_packaged_sarnn(tmp_path, capsys):
+def test_the_attention_command_measures_the_packaged_v1_sarnn(tmp_path, capsys):
     import json
 
     from dpl_aug_env.cli import main
+    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
 
     out = tmp_path / "attention.json"
-    code = main(["attention", "--env", V1, "--episodes", "2", "--seed", "4", "--max-steps", "6",
-                 "--pixels", "frozen", "--json", str(out)])  # fmt: skip
+    v1_checkpoint = str(CHECKPOINT_DIR / "sarnn_garment_v1_supervised.pt")
+    code = main(["attention", "--env", V1, "--checkpoint", v1_checkpoint, "--episodes", "2",
+                 "--seed", "4", "--max-steps", "6", "--pixels", "frozen",
+                 "--json", str(out)])  # fmt: skip
     assert code == 0
     result = json.loads(out.read_text())
     assert result["seeds"] == [4, 5] and result["pixels"] == "frozen"
