@@ -365,11 +365,8 @@ class ScriptedDemonstratorV1:
             ]
         self._plan_from(q, gripper, moves)
 
-    def _plan_unhook(self) -> None:
-        """Shake off a garment still on a finger after the release, over the basket."""
-        q = self._plan[self._index - 1, :N_ARM_JOINTS].copy()
-        gripper = float(self._plan[self._index - 1, -1])
-        self.events.append((self._steps, "release failed"))
+    def _plan_unhook(self, q: np.ndarray, gripper: float) -> None:
+        """Shake off a garment still on a finger after the release, from the pose ``q`` (8,)."""
         self.unhooks += 1
         position, _ = self.ik.pose(q)
         low = PoseTarget((position[0], position[1], UNHOOK_HEIGHT), axis=DOWN,
@@ -434,23 +431,26 @@ class ScriptedDemonstratorV1:
     def _check(self, name: str) -> None:
         """Run a due check on the simulator's state; re-plan the rest if it fails."""
         env = self.env
+        contacts = env.garment_contacts()
         if name == "release":
-            if any(env.garment_contacts()):
-                self._plan_unhook()
-            return
-        held = all(env.garment_contacts())
+            passed = not any(contacts)
+        else:
+            passed = all(contacts)
         if name == "grasp":
             # Both pads on cloth is not enough: closed on nothing, their outer faces touch the
             # garment too. Cloth between them keeps the fingers apart (while they close on it;
             # carried, a pinch squeezes thinner).
-            held = held and env.gripper_opening > HELD_OPENING
-        if held:
+            passed = passed and env.gripper_opening > HELD_OPENING
+        if passed:
             return
         # Re-plan from the last row sent (checks come after at least one move).
         q = self._plan[self._index - 1, :N_ARM_JOINTS].copy()
         gripper = float(self._plan[self._index - 1, -1])
         self.events.append((self._steps, f"{name} failed"))
-        self._plan_retry(q, gripper, inside=(name == "grasp"))
+        if name == "release":
+            self._plan_unhook(q, gripper)
+        else:
+            self._plan_retry(q, gripper, inside=(name == "grasp"))
 
     # ------------------------------------------------------------------ policy API
     @property
