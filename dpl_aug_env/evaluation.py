@@ -241,17 +241,6 @@ def evaluate(
     )
 
 
-__all__ = [
-    "PIXEL_POLICIES",
-    "POLICIES",
-    "EpisodeResult",
-    "EvaluationResult",
-    "EvaluationTask",
-    "evaluate",
-    "make_policy",
-]
-
-
 def _label(result: dict[str, Any]) -> str:
     parts = [str(result.get("policy", "?"))]
     if result.get("checkpoint"):
@@ -322,3 +311,16 @@ def format_comparison(comparison: dict[str, Any]) -> str:
         f"{paired['neither']}; exact McNemar p = {paired['p_value']:.2g}"
     )
     return "\n".join(lines)
+
+
+__all__ = [
+    "PIXEL_POLICIES",
+    "POLICIES",
+    "EpisodeResult",
+    "EvaluationResult",
+    "EvaluationTask",
+    "compare_results",
+    "evaluate",
+    "format_comparison",
+    "make_policy",
+]
