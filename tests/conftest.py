@@ -2,11 +2,22 @@
 
 import os
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 import pytest
 
-import dpl_aug_env  # noqa: F401
+os.environ.setdefault("MUJOCO_GL", "egl")
+# The values the tests compare against were recorded with these CPU kernels. OpenBLAS and
+# PyTorch pick their kernels by CPU at load time, and an MPC or SARNN episode turns a last-digit
+# difference into another trajectory; pinned, the recorded values hold on any x86_64 CPU with
+# AVX2. They take effect only if numpy and torch are not loaded yet (``scripts/test`` exports
+# them before Python starts).
+for _name, _value in (
+    ("OPENBLAS_CORETYPE", "Haswell"),
+    ("ATEN_CPU_CAPABILITY", "avx2"),
+    ("ONEDNN_MAX_CPU_ISA", "AVX2"),
+):
+    os.environ.setdefault(_name, _value)
+
+import dpl_aug_env  # noqa: E402, F401  (after the settings above)
 
 
 @pytest.fixture(scope="module")
