@@ -6,14 +6,16 @@ V0_ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
 """The garment task as first published (its figures stay reproducible)."""
 V1_ENV_ID = "dpl_aug_env/GarmentPickPlace-v1"
 """The garment task with its look, build and place drawn per reset."""
+V0_SMOOTH_ENV_ID = "dpl_aug_env/GarmentPickPlaceSmooth-v0"
+"""v0 played at a speed multiplier through a smoother."""
 ENV_IDS = (
     V0_ENV_ID,
     V1_ENV_ID,
-    "dpl_aug_env/GarmentPickPlaceSmooth-v0",
+    V0_SMOOTH_ENV_ID,
     "dpl_aug_env/GarmentReachGrasp-v0",
 )
 """Every environment id this package registers."""
-DEFAULT_ENV_ID = V0_ENV_ID
+DEFAULT_ENV_ID = V1_ENV_ID
 """The garment task every command runs unless told otherwise (``--env ID``)."""
 
 
@@ -41,10 +43,10 @@ def register_envs() -> None:
             entry_point="dpl_aug_env.envs.garment_pick_place_v1:GarmentPickPlaceV1Env",
             max_episode_steps=600,
         )
-    if "dpl_aug_env/GarmentPickPlaceSmooth-v0" not in registry:
+    if V0_SMOOTH_ENV_ID not in registry:
         # The same task played at a speed multiplier through a smoother (MPC by default).
         gym.register(
-            id="dpl_aug_env/GarmentPickPlaceSmooth-v0",
+            id=V0_SMOOTH_ENV_ID,
             entry_point="dpl_aug_env.wrappers.speed_smoothing:make_smoothed_env",
             max_episode_steps=400,
             kwargs={"speed": 2.0, "smoother": "mpc"},

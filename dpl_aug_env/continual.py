@@ -372,7 +372,7 @@ def run_continual(
     work.mkdir(parents=True, exist_ok=True)
     datasets = work / "datasets"
     state_path = work / "state.json"
-    initial_path = Path(initial) if initial is not None else default_checkpoint_path()
+    initial_path = Path(initial) if initial is not None else default_checkpoint_path(env_id)
     initial_ckpt = load_checkpoint(initial_path)  # a clear error now, not after a collection
     demo_ids = trained_episode_ids(initial_ckpt.metadata, demos)
     settings = {

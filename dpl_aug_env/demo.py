@@ -72,7 +72,7 @@ def run_demo(
     from dpl_aug_env.video import record_rollout
 
     start = time.perf_counter()
-    checkpoint = NamedPolicy("sarnn", resolve_checkpoint(checkpoint)).validate().checkpoint
+    checkpoint = NamedPolicy("sarnn", resolve_checkpoint(checkpoint)).validate(env_id).checkpoint
     check_workers(workers)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

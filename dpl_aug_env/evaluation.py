@@ -201,7 +201,7 @@ def evaluate(
     check_workers(workers)
     if pixels not in PIXEL_MODES:
         raise ValueError(f"pixels must be one of {', '.join(PIXEL_MODES)}, got {pixels!r}")
-    spec = NamedPolicy(policy, resolve_checkpoint(checkpoint), replay_seed).validate()
+    spec = NamedPolicy(policy, resolve_checkpoint(checkpoint), replay_seed).validate(env_id)
     from tqdm import tqdm
 
     kwargs = {"obs_mode": "state", **(env_kwargs or {})}

@@ -36,14 +36,14 @@ import multiprocessing
 import os
 import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
 
-from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID, V1_ENV_ID
 from dpl_aug_env.validation import check_positive_int
 
 POLICIES = ("expert", "expert-clean", "sarnn", "replay")
@@ -77,14 +77,17 @@ def make_policy(
     ----------
     name : str
         One of :data:`POLICIES`.
-    env : gymnasium.Env
+    env : gymnasium.Env or None
         The env the policy acts in (the scripted demonstrator reads its privileged state; the
         ``replay`` policy records its source episode in it, before the episode's own reset).
+        None is accepted for ``"sarnn"`` only: no env id is checked and the default env's
+        packaged checkpoint is the default.
     seed : int, optional
         Seed of the demonstrator's randomness (its pace and pauses).
     checkpoint : path, optional
-        SARNN weights for ``name="sarnn"`` (default: the packaged checkpoint); a checkpoint
-        trained on another env id than ``env``'s warns (``UserWarning``).
+        SARNN weights for ``name="sarnn"`` (default: the packaged checkpoint of ``env``'s id,
+        :func:`default_checkpoint_for`); a checkpoint trained on another env id than ``env``'s
+        warns (``UserWarning``).
     replay_seed : int
         Source seed of the ``replay`` policy.
 
@@ -99,15 +102,50 @@ def make_policy(
     if name == "sarnn":
         from dpl_aug_env.policies import SARNNPolicy
 
+        env_id = env_id_of(env) if env is not None else None
+        if checkpoint is None:
+            checkpoint = default_checkpoint_for(env_id)
         policy = SARNNPolicy(checkpoint)
-        spec = getattr(env, "spec", None)
-        policy.checkpoint.check_env_id(spec.id if spec is not None else None)
+        policy.checkpoint.check_env_id(env_id)
         return policy
     if checkpoint is not None:
         raise ValueError(f"policy {name!r} takes no checkpoint (only 'sarnn' does)")
     if name == "replay":
         return ReplayPolicy(recorded_actions(env, replay_seed))
     return make_demonstrator(env, "human" if name == "expert" else "clean", seed)
+
+
+def env_id_of(env: gym.Env) -> str | None:
+    """Return the registered id of ``env`` (through its wrappers), or None for a bare instance.
+
+    A bare :class:`~dpl_aug_env.envs.GarmentPickPlaceV1Env` or
+    :class:`~dpl_aug_env.envs.GarmentPickPlaceEnv` counts as its own version's id.
+    """
+    spec = getattr(env, "spec", None)
+    if spec is not None:
+        return spec.id
+    from dpl_aug_env.envs.garment_pick_place import GarmentPickPlaceEnv
+    from dpl_aug_env.envs.garment_pick_place_v1 import GarmentPickPlaceV1Env
+
+    base = env.unwrapped
+    if isinstance(base, GarmentPickPlaceV1Env):
+        return V1_ENV_ID
+    if type(base) is GarmentPickPlaceEnv:
+        return V0_ENV_ID
+    return None
+
+
+def default_checkpoint_for(env_id: str | None) -> str:
+    """Return the packaged SARNN checkpoint trained on ``env_id`` (the default env's for None).
+
+    Raises
+    ------
+    ValueError
+        For an env id no packaged checkpoint was trained on, listing those that have one.
+    """
+    from dpl_aug_env.policies.checkpoint import default_checkpoint_path
+
+    return os.fspath(default_checkpoint_path(env_id))
 
 
 def make_demonstrator(env: gym.Env, style: str = "human", seed: int | None = None) -> Any:
@@ -222,19 +260,36 @@ class NamedPolicy:
         if self.checkpoint is not None and self.name != "sarnn":
             raise ValueError(f"policy {self.name!r} takes no checkpoint (only 'sarnn' does)")
 
-    def validate(self) -> NamedPolicy:
-        """Load the checkpoint once, so that a bad file fails before any episode; return self.
+    def validate(self, env_id: str | None = None) -> NamedPolicy:
+        """Load the checkpoint once, so that a bad file fails before any episode.
+
+        Parameters
+        ----------
+        env_id : str, optional
+            The env the policy will act in: without a checkpoint, ``"sarnn"`` is given the
+            packaged one of this env (:func:`default_checkpoint_for`).
+
+        Returns
+        -------
+        NamedPolicy
+            ``self``, or a copy naming the packaged checkpoint it resolved to.
 
         Raises
         ------
         FileNotFoundError, dpl_aug_env.policies.checkpoint.CheckpointError
             For a missing or unreadable checkpoint.
+        ValueError
+            No packaged checkpoint for ``env_id``.
         """
-        if self.name == "sarnn":
-            from dpl_aug_env.policies import load_checkpoint
+        if self.name != "sarnn":
+            return self
+        from dpl_aug_env.policies import load_checkpoint
 
-            load_checkpoint(self.checkpoint)
-        return self
+        resolved = self
+        if self.checkpoint is None:
+            resolved = replace(self, checkpoint=default_checkpoint_for(env_id))
+        load_checkpoint(resolved.checkpoint)
+        return resolved
 
     @property
     def sees_pixels(self) -> bool:
@@ -721,6 +776,8 @@ __all__ = [
     "ReplayPolicy",
     "Transition",
     "check_workers",
+    "default_checkpoint_for",
+    "env_id_of",
     "episode_step_limit",
     "make_demonstrator",
     "make_policy",

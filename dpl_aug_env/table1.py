@@ -684,7 +684,7 @@ def run_table1(
 
     check_positive_int(episodes, "episodes")
     check_workers(workers)
-    factory = NamedPolicy(policy, resolve_checkpoint(checkpoint)).validate()
+    factory = NamedPolicy(policy, resolve_checkpoint(checkpoint)).validate(env_id)
     if policy in PIXEL_POLICIES:
         env_kwargs = {**(env_kwargs or {}), "obs_mode": "pixels"}
     conditions = list(conditions) if conditions is not None else default_conditions()

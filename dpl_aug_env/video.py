@@ -20,6 +20,7 @@ from dpl_aug_env.rollout import (
     EpisodeObserver,
     NamedPolicy,
     Transition,
+    default_checkpoint_for,
     make_policy,
     resolve_checkpoint,
     run_episode,
@@ -182,7 +183,7 @@ def record_rollout(
     path = Path(path)
     if path.suffix.lower() != ".mp4":
         raise ValueError(f"the video must be an .mp4 file, got {path.name!r}")
-    checkpoint = NamedPolicy(policy, resolve_checkpoint(checkpoint)).validate().checkpoint
+    checkpoint = NamedPolicy(policy, resolve_checkpoint(checkpoint)).validate(env_id).checkpoint
     if smoother is None and speed != 1.0:
         smoother = "linear"
     if preview is None:
@@ -286,7 +287,7 @@ def record_attention(
     from dpl_aug_env.policies.policy import SARNNPolicy
     from dpl_aug_env.policies.visualize import write_frames
 
-    policy = SARNNPolicy(resolve_checkpoint(checkpoint))
+    policy = SARNNPolicy(resolve_checkpoint(checkpoint) or default_checkpoint_for(env_id))
     policy.checkpoint.check_env_id(env_id)
     frames = _AttentionFrames(policy)
     env = gym.make(env_id, **{"obs_mode": "pixels", **(env_kwargs or {})})

@@ -18,7 +18,7 @@ from dpl_aug_env.cli.args import (
     speed,
     write_json,
 )
-from dpl_aug_env.data.store import DEMOS_DATASET_ID
+from dpl_aug_env.data.store import demos_dataset_id
 
 
 def _cmd_continual(args: argparse.Namespace) -> int:
@@ -49,7 +49,7 @@ def _cmd_continual(args: argparse.Namespace) -> int:
         config,
         args.out,
         initial=args.checkpoint,
-        demos=args.demos,
+        demos=args.demos or demos_dataset_id(args.env),
         demos_root=args.demos_root,
         overwrite=args.overwrite,
         progress=not args.quiet,
@@ -98,7 +98,9 @@ def register(sub: Any) -> None:
     p.add_argument("--no-compare", action="store_true", help="skip round 0 at SPEED, linear")
     p.add_argument("--max-steps", type=positive_int, help="policy steps per episode at most")
     add_checkpoint(p, "--init")
-    p.add_argument("--demos", default=DEMOS_DATASET_ID, help="demonstrations dataset")
+    p.add_argument(
+        "--demos", help="demonstrations dataset (default: the env's, dpl_aug_env/demos-v1 for v1)"
+    )
     p.add_argument("--demos-root", default="out/data", help="its datasets directory")
     p.add_argument("--out", default="out/continual", help="work directory")
     p.add_argument("--overwrite", action="store_true", help="start again in --out")

@@ -22,7 +22,7 @@ from dpl_aug_env.cli.args import (
     speed,
     write_json,
 )
-from dpl_aug_env.data.store import DEMOS_DATASET_ID
+from dpl_aug_env.data.store import DEMOS_DATASET_ID, demos_dataset_id
 
 JSON_KEYS = (
     "dataset_id, root (use it as MINARI_DATASETS_PATH), episodes (in the dataset), requested, "
@@ -119,6 +119,8 @@ def _add_source(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_demos(args: argparse.Namespace) -> int:
+    if args.dataset_id is None:
+        args.dataset_id = demos_dataset_id(args.env)
     return _collect(args, policy=args.policy)
 
 
@@ -192,6 +194,7 @@ def _cmd_bench_collect(args: argparse.Namespace) -> int:
         image_size=args.image_size,
         garment_resolution=args.garment_resolution,
         max_steps=args.max_steps,
+        env_id=args.env,
     )
     print(format_collect_benchmark(result))
     write_json(args.json, result)
@@ -221,7 +224,11 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
     p.add_argument(
         "--policy", choices=("expert", "expert-clean"), default="expert", help="demonstrator"
     )
-    p.add_argument("--dataset-id", default=DEMOS_DATASET_ID, help="dataset id")
+    p.add_argument(
+        "--dataset-id",
+        help="dataset id (default: the env's, dpl_aug_env/demos-v1 for v1, "
+        "dpl_aug_env/demos-v0 for v0)",
+    )
     _add_common(p)
     p.set_defaults(func=_cmd_demos)
 
@@ -310,5 +317,6 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
             "--garment-resolution", type=positive_int, default=9, help="cloth vertices per side"
         )
         p.add_argument("--max-steps", type=positive_int, help="policy steps per episode at most")
+        add_env(p)
         add_json(p)
         p.set_defaults(func=_cmd_bench_collect)

@@ -366,9 +366,9 @@ def register(sub: Any) -> None:
         "demo",
         formatter_class=HelpFormatter,
         help="the main job: a short Table I with the packaged SARNN, its figures and a video",
-        description="With the packaged SARNN checkpoint: {linear, mpc} x {1x, 2x} on EPISODES "
-        "seeds (Table I), Figures 4 and 5, and a video of the policy at 2x with MPC and its "
-        "attention points, all under OUT; prints the table and the files. --json writes "
+        description="With the packaged SARNN checkpoint of --env: {linear, mpc} x {1x, 2x} on "
+        "EPISODES seeds (Table I), Figures 4 and 5, and a video of the policy at 2x with MPC and "
+        "its attention points, all under OUT; prints the table and the files. --json writes "
         "{table1_json, figure4, figure5, video, video_success, conditions, reductions, "
         "wall_time_s}.",
     )

@@ -32,10 +32,12 @@ from dpl_aug_env.data.resample import (
 )
 from dpl_aug_env.data.store import (
     DEMOS_DATASET_ID,
+    DEMOS_DATASET_IDS,
     DatasetError,
     EpisodeRecord,
     dataset_path,
     default_root,
+    demos_dataset_id,
     episode_metadata,
     open_dataset,
     package_metadata,
@@ -45,6 +47,7 @@ from dpl_aug_env.data.workers import BACKENDS
 __all__ = [
     "BACKENDS",
     "DEMOS_DATASET_ID",
+    "DEMOS_DATASET_IDS",
     "KEEP_MODES",
     "CollectionConfig",
     "CollectionResult",
@@ -56,6 +59,7 @@ __all__ = [
     "collect",
     "dataset_path",
     "default_root",
+    "demos_dataset_id",
     "episode_metadata",
     "frames_per_dataset_period",
     "grid_indices",

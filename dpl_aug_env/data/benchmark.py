@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from dpl_aug_env._registration import DEFAULT_ENV_ID
 from dpl_aug_env.data.collect import collect
 from dpl_aug_env.data.config import CollectionConfig, build_policy, make_env
 from dpl_aug_env.data.store import open_dataset
@@ -86,6 +87,7 @@ def run_collect_benchmark(
     image_size: int = 64,
     garment_resolution: int = 9,
     max_steps: int | None = None,
+    env_id: str = DEFAULT_ENV_ID,
 ) -> dict[str, Any]:
     """Measure the collection overhead and the parallel speedup (see the module notes).
 
@@ -102,6 +104,8 @@ def run_collect_benchmark(
         Env settings.
     max_steps : int, optional
         Cap on steps per episode.
+    env_id : str
+        Registered env id.
 
     Returns
     -------
@@ -122,6 +126,7 @@ def run_collect_benchmark(
     }
     config = CollectionConfig(
         policy="expert",
+        env_id=env_id,
         env_kwargs=env_kwargs,
         keep="all",
         first_seed=first_seed,
@@ -133,6 +138,7 @@ def run_collect_benchmark(
     common = {
         "episodes": episodes,
         "first_seed": first_seed,
+        "env_id": env_id,
         "env_kwargs": env_kwargs,
         "keep": "all",
         "max_steps": max_steps,
@@ -177,6 +183,7 @@ def run_collect_benchmark(
         "episodes": episodes,
         "steps": serial.dataset_steps,
         "workers": workers,
+        "env_id": env_id,
         "first_seed": first_seed,
         "image_size": image_size,
         "garment_resolution": garment_resolution,

@@ -51,10 +51,11 @@ def _json_ready(value: Any, what: str) -> Any:
         ) from None
 
 
-def policy_identity(policy: PolicySpec) -> Any:
+def policy_identity(policy: PolicySpec, env_id: str | None = None) -> Any:
     """Return what identifies a policy in a dataset's fingerprint.
 
-    A name is itself; a checkpoint is its absolute path and SHA-256; a factory is its
+    A name is itself (``"sarnn"`` with the SHA-256 of the packaged checkpoint of ``env_id``,
+    default the default env's); a checkpoint is its absolute path and SHA-256; a factory is its
     ``fingerprint`` attribute if it has one, else its qualified name (so a rerun resumes).
     """
     if isinstance(policy, str | os.PathLike):
@@ -63,7 +64,7 @@ def policy_identity(policy: PolicySpec) -> Any:
             if text == "sarnn":  # the packaged checkpoint: identified by its contents
                 from dpl_aug_env.policies.checkpoint import default_checkpoint_path
 
-                packaged = default_checkpoint_path()
+                packaged = default_checkpoint_path(env_id)
                 if packaged.is_file():
                     digest = hashlib.sha256(packaged.read_bytes()).hexdigest()
                     return {"name": text, "checkpoint": str(packaged), "sha256": digest}
@@ -133,9 +134,9 @@ class CollectionConfig:
     policy_id: Any = field(init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "policy_id", policy_identity(self.policy))
         if not isinstance(self.env_id, str):
             raise ValueError(f"env_id must be a str, got {self.env_id!r}")
+        object.__setattr__(self, "policy_id", policy_identity(self.policy, self.env_id))
         kwargs = {**DEFAULT_ENV_KWARGS, **_json_ready(dict(self.env_kwargs), "env_kwargs")}
         object.__setattr__(self, "env_kwargs", kwargs)
         options = _json_ready(dict(self.smoother_options), "smoother_options")

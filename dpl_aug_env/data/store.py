@@ -44,8 +44,32 @@ from typing import Any
 
 import numpy as np
 
-DEMOS_DATASET_ID = "dpl_aug_env/demos-v0"
-"""The id ``dpl-aug demos`` writes the scripted demonstrations under (and training reads)."""
+from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID, V1_ENV_ID
+
+DEMOS_DATASET_IDS: dict[str, str] = {
+    V0_ENV_ID: "dpl_aug_env/demos-v0",
+    V1_ENV_ID: "dpl_aug_env/demos-v1",
+}
+"""The dataset id ``dpl-aug demos`` writes each garment env's demonstrations under."""
+DEMOS_DATASET_ID = DEMOS_DATASET_IDS[DEFAULT_ENV_ID]
+"""The default env's demonstrations: what ``dpl-aug train`` reads unless told otherwise."""
+
+
+def demos_dataset_id(env_id: str) -> str:
+    """Return the dataset id of ``env_id``'s demonstrations.
+
+    :data:`DEMOS_DATASET_IDS` for the garment envs; for another id ``namespace/Name-vN``,
+    ``dpl_aug_env/name-demos-vN``.
+    """
+    known = DEMOS_DATASET_IDS.get(env_id)
+    if known is not None:
+        return known
+    name, _, version = env_id.rpartition("/")[2].rpartition("-v")
+    if not name or not version.isdigit():
+        raise ValueError(f"env id {env_id!r} is not of the form [namespace/]Name-vN")
+    return f"dpl_aug_env/{name.lower()}-demos-v{version}"
+
+
 METADATA_KEY = "dpl_aug_env"
 """Key of this package's part of Minari's dataset metadata."""
 LEDGER_FILE = "collection.json"

@@ -244,10 +244,10 @@ def measure_attention(
     """
     from dpl_aug_env._registration import DEFAULT_ENV_ID
     from dpl_aug_env.policies.policy import SARNNPolicy
-    from dpl_aug_env.rollout import resolve_checkpoint, run_episode
+    from dpl_aug_env.rollout import default_checkpoint_for, resolve_checkpoint, run_episode
 
     env_id = env_id or DEFAULT_ENV_ID
-    path = resolve_checkpoint(checkpoint)
+    path = resolve_checkpoint(checkpoint) or default_checkpoint_for(env_id)
     policy = SARNNPolicy(path)
     policy.checkpoint.check_env_id(env_id)
     env = gym.make(env_id, **{**(env_kwargs or {}), "obs_mode": "pixels"})

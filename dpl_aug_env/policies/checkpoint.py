@@ -21,13 +21,19 @@ from typing import Any
 import numpy as np
 import torch
 
+from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID, V0_SMOOTH_ENV_ID, V1_ENV_ID
 from dpl_aug_env.policies.normalization import JointNormalizer
 from dpl_aug_env.policies.sarnn import SARNN, SARNNConfig
 
 FORMAT = "dpl_aug_env.sarnn"
 VERSION = 1
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
-DEFAULT_CHECKPOINT_NAME = "sarnn_garment_v0.pt"
+PACKAGED_CHECKPOINTS: dict[str, str] = {
+    V0_ENV_ID: "sarnn_garment_v0.pt",
+    V0_SMOOTH_ENV_ID: "sarnn_garment_v0.pt",
+    V1_ENV_ID: "sarnn_garment_v1_supervised.pt",
+}
+"""The packaged checkpoint (file name in :data:`CHECKPOINT_DIR`) each env id defaults to."""
 _COMPILED_PREFIX = "_orig_mod."
 
 
@@ -94,9 +100,29 @@ class Checkpoint:
         return model.eval()
 
 
-def default_checkpoint_path() -> Path:
-    """Return the path of the checkpoint shipped in the package (``policies/checkpoints``)."""
-    return CHECKPOINT_DIR / DEFAULT_CHECKPOINT_NAME
+def default_checkpoint_path(env_id: str | None = None) -> Path:
+    """Return the packaged checkpoint (in ``policies/checkpoints``) trained for ``env_id``.
+
+    Parameters
+    ----------
+    env_id : str, optional
+        A garment env id of :data:`PACKAGED_CHECKPOINTS`; default
+        :data:`dpl_aug_env._registration.DEFAULT_ENV_ID`.
+
+    Raises
+    ------
+    ValueError
+        For an env id no packaged checkpoint was trained on (the message lists those that have
+        one).
+    """
+    env_id = DEFAULT_ENV_ID if env_id is None else env_id
+    name = PACKAGED_CHECKPOINTS.get(env_id)
+    if name is None:
+        raise ValueError(
+            f"no packaged SARNN checkpoint for {env_id!r}; packaged ones are for "
+            f"{', '.join(PACKAGED_CHECKPOINTS)}: pass a checkpoint path for other envs"
+        )
+    return CHECKPOINT_DIR / name
 
 
 def plain_values(value: Any) -> Any:
@@ -213,7 +239,8 @@ def load_checkpoint(path: str | Path | None = None) -> Checkpoint:
     Parameters
     ----------
     path : str or pathlib.Path, optional
-        The file; the packaged checkpoint (:func:`default_checkpoint_path`) if omitted.
+        The file; the default env's packaged checkpoint (:func:`default_checkpoint_path`) if
+        omitted.
 
     Raises
     ------
@@ -227,7 +254,7 @@ def load_checkpoint(path: str | Path | None = None) -> Checkpoint:
     path = Path(path) if path is not None else default_checkpoint_path()
     if not path.is_file():
         hint = ""
-        if path == default_checkpoint_path():
+        if path.parent == CHECKPOINT_DIR and path.name in PACKAGED_CHECKPOINTS.values():
             hint = " (the packaged checkpoint is missing: train one, see docs/policies.md)"
         raise FileNotFoundError(f"no SARNN checkpoint at {path}{hint}")
     try:
