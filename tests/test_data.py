@@ -9,7 +9,6 @@ import minari
 import numpy as np
 import pytest
 
-from dpl_aug_env._registration import DEFAULT_ENV_ID
 from dpl_aug_env.cli import main
 from dpl_aug_env.data import (
     DatasetError,
@@ -25,7 +24,7 @@ from dpl_aug_env.evaluation import make_policy
 ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
 SMALL = {"image_size": 32, "garment_resolution": 7}
 """Small images and a 7 x 7 garment keep the rollouts cheap."""
-SHORT = {"env_kwargs": SMALL, "keep": "all", "max_steps": 8, "progress": False}
+SHORT = {"env_id": ENV_ID, "env_kwargs": SMALL, "keep": "all", "max_steps": 8, "progress": False}
 
 
 def _same_episodes(root_a, id_a, root_b, id_b):
@@ -330,7 +329,7 @@ def test_loader_splits_by_episode_with_train_statistics(demos, tmp_path):
     assert images.shape == (2, 9, 32, 32, 3) and joints.shape == (2, 9, 9)
     np.testing.assert_array_equal(lengths, [9, 9])
     assert data.period == 0.1 and data.summary()["train_frames"] == 18
-    assert data.summary()["env_ids"] == [DEFAULT_ENV_ID, DEFAULT_ENV_ID]
+    assert data.summary()["env_ids"] == [ENV_ID, ENV_ID]
     first = load_sequences("dpl_aug_env/demos-v0", tmp_path, validation_fraction=0.0,
                            max_episodes=1)  # fmt: skip
     assert [e.episode_id for e in first.train] == [0] and not first.validation
@@ -515,7 +514,7 @@ def test_cli_demos_writes_json_and_resumes(tmp_path, capsys, monkeypatch):
     ]  # fmt: skip
     assert main(argv) == 0
     payload = json.loads((tmp_path / "demos.json").read_text())
-    assert payload["dataset_id"] == "dpl_aug_env/demos-v0"
+    assert payload["dataset_id"] == "dpl_aug_env/demos-v1"  # the default env's
     assert payload["root"] == str((tmp_path / "data").absolute())
     assert payload["episodes"] == 1 and payload["complete"] is True
     monkeypatch.setenv("MINARI_DATASETS_PATH", payload["root"])
@@ -565,7 +564,7 @@ def test_demos_curve_trains_and_evaluates_each_count_then_reuses_them(demos, tmp
     args = (["dpl_aug_env/demos-v0"], [2, 1], tmp_path / "curve", config)
     options = dict(root=root, episodes=1, max_steps=2, pixels=("frozen",), progress=False)
     curve = run_demos_curve(*args, **options)
-    assert curve["env_id"] == DEFAULT_ENV_ID and curve["complete"]
+    assert curve["env_id"] == ENV_ID and curve["complete"]
     assert [p["demos"] for p in curve["points"]] == [1, 2]
     assert [p["train_episodes"] for p in curve["points"]] == [1, 2]
     for point in curve["points"]:
@@ -589,3 +588,14 @@ def test_demos_curve_trains_and_evaluates_each_count_then_reuses_them(demos, tmp
         run_demos_curve(args[0], [1, 1], *args[2:], **options)
     with pytest.raises(ValueError, match="pixels must be among"):
         run_demos_curve(*args, **{**options, "pixels": ("blind",)})
+
+
+def test_demonstrations_are_named_after_their_env():
+    from dpl_aug_env.data import DEMOS_DATASET_ID, demos_dataset_id
+
+    assert demos_dataset_id("dpl_aug_env/GarmentPickPlace-v1") == "dpl_aug_env/demos-v1"
+    assert demos_dataset_id("dpl_aug_env/GarmentPickPlace-v0") == "dpl_aug_env/demos-v0"
+    assert DEMOS_DATASET_ID == "dpl_aug_env/demos-v1"  # the default env's
+    assert demos_dataset_id("lab/FoldTowel-v2") == "dpl_aug_env/foldtowel-demos-v2"
+    with pytest.raises(ValueError, match="not of the form"):
+        demos_dataset_id("no-version")

@@ -19,7 +19,7 @@ from dpl_aug_env.wrappers import SpeedSmoothingWrapper, stack_tick_logs
 
 ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
 SMALL = {"image_size": 32, "garment_resolution": 7}
-FAST = {"env_kwargs": SMALL, "keep": "all", "progress": False}
+FAST = {"env_id": ENV_ID, "env_kwargs": SMALL, "keep": "all", "progress": False}
 
 
 def _rollout(speed, smoother, steps, seed=0, **options):
@@ -197,7 +197,8 @@ def test_preview_chunks_and_two_workers_give_the_serial_dataset(tmp_path):
 
 def test_cli_augment_and_loading_it_with_demonstrations(tmp_path):
     out = tmp_path / "data"
-    common = ["--episodes", "1", "--keep", "all", "--max-steps", "4", "--out", str(out)]
+    common = ["--env", ENV_ID, "--episodes", "1", "--keep", "all", "--max-steps", "4", "--out",
+              str(out)]  # fmt: skip
     small = ["--image-size", "32", "--garment-resolution", "7", "--no-progress"]
     argv = ["augment", "--policy", "expert", "--speed", "2", "--smoother", "linear"]
     assert main([*argv, *common, *small, "--json", str(tmp_path / "aug.json")]) == 0

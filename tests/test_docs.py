@@ -80,5 +80,5 @@ def test_the_readme_snippets_run_as_written(tmp_path):
         timeout=600, check=False,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-3000:]
-    assert "True 183 183" in done.stdout  # the runner snippet's printed line, as the README says
-    assert "last: True 8.2" in done.stdout  # the SARNN snippet's comment: True, 8.2 s
+    assert "True 290 290" in done.stdout  # the runner snippet's printed line, as the README says
+    assert "last: True 15.2" in done.stdout  # the SARNN snippet's comment: True, 15.2 s

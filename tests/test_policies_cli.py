@@ -289,3 +289,33 @@ def test_the_packaged_supervised_attention_checkpoint_kept_its_encoder_fixed():
     assert ckpt.metadata["val_episodes"] == first.metadata["val_episodes"]
     obs = {"pixels": np.zeros((64, 64, 3), np.uint8), "agent_pos": np.zeros(9, np.float32)}
     assert SARNNPolicy(ckpt).act(obs).shape == (9,)
+
+
+def test_a_sarnn_without_checkpoint_is_the_packaged_one_of_its_env():
+    import gymnasium as gym
+
+    from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID, V1_ENV_ID
+    from dpl_aug_env.envs import GarmentPickPlaceV1Env
+    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR, default_checkpoint_path
+    from dpl_aug_env.rollout import NamedPolicy, env_id_of, make_policy
+
+    assert DEFAULT_ENV_ID == V1_ENV_ID
+    assert default_checkpoint_path() == default_checkpoint_path(V1_ENV_ID)
+    with pytest.raises(ValueError, match="no packaged SARNN checkpoint for 'other/Task-v0'"):
+        default_checkpoint_path("other/Task-v0")
+    for env_id in (V0_ENV_ID, V1_ENV_ID):
+        env = gym.make(env_id, obs_mode="pixels", garment_resolution=5)
+        try:
+            policy = make_policy("sarnn", env)  # warnings are errors here: it must match
+            assert policy.checkpoint.env_id == env_id
+            assert policy.checkpoint.path == default_checkpoint_path(env_id)
+        finally:
+            env.close()
+        resolved = NamedPolicy("sarnn").validate(env_id)
+        assert resolved.checkpoint == str(default_checkpoint_path(env_id))
+    bare = GarmentPickPlaceV1Env(garment_resolution=5)
+    try:
+        assert env_id_of(bare) == V1_ENV_ID
+    finally:
+        bare.close()
+    assert default_checkpoint_path(V1_ENV_ID).parent == CHECKPOINT_DIR

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from dpl_aug_env._jsonio import json_ready
-from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
 from dpl_aug_env.rollout import (
     EpisodeObserver,
     episode_step_limit,
@@ -20,7 +20,12 @@ from dpl_aug_env.rollout import (
 )
 
 BASELINE = json.loads((Path(__file__).parent / "data" / "rollout_baseline.json").read_text())
-"""Per-episode results recorded with the loops as they were before the runner (same seeds)."""
+"""Per-episode results on v0 recorded with the loops as they were before the runner (same seeds).
+
+The rows that run the MPC or SARNN (``table1_expert``'s ``mpc 2x``, ``evaluate_sarnn``) depend on
+the CPU's BLAS and PyTorch kernels; they were recorded again with the kernels the suite pins
+(``tests/conftest.py``), the other rows are the first recording.
+"""
 TIMING_KEYS = {"tick_time_median_s", "tick_time_p99_s"}
 """Wall-clock figures: they differ from run to run."""
 
@@ -75,7 +80,7 @@ def test_the_same_seed_gives_the_same_episode(state_env):
 
 
 def test_step_limit_comes_from_the_spec_or_must_be_given(state_env):
-    assert episode_step_limit(state_env) == 400
+    assert episode_step_limit(state_env) == 600  # v1's registered limit
     assert episode_step_limit(state_env, 7) == 7
     with pytest.raises(ValueError, match="max_steps"):
         episode_step_limit(state_env.unwrapped)
@@ -189,9 +194,11 @@ def _close(a, b, path=""):
 def test_evaluate_gives_the_results_recorded_before_the_runner():
     from dpl_aug_env.evaluation import evaluate
 
-    expert = evaluate("expert", episodes=2, first_seed=0, progress=False).to_json()
+    expert = evaluate(
+        "expert", episodes=2, first_seed=0, progress=False, env_id=V0_ENV_ID
+    ).to_json()
     _close(expert["per_episode"], BASELINE["evaluate_expert"]["per_episode"][:2])
-    sarnn = evaluate("sarnn", episodes=1, first_seed=0, progress=False).to_json()
+    sarnn = evaluate("sarnn", episodes=1, first_seed=0, progress=False, env_id=V0_ENV_ID).to_json()
     _close(sarnn["per_episode"], BASELINE["evaluate_sarnn"]["per_episode"][:1])
 
 
@@ -204,6 +211,7 @@ def test_table1_gives_the_results_recorded_before_the_runner():
         episodes=2,
         conditions=[Condition("linear", 2.0), Condition("mpc", 2.0)],
         progress=False,
+        env_id=V0_ENV_ID,
     )
     result = json_ready(result)
     for ours, theirs in zip(result["conditions"], BASELINE["table1_expert"]["conditions"],
@@ -224,6 +232,7 @@ def test_two_workers_give_the_json_of_one():
             progress=False,
             max_steps=12,
             workers=workers,
+            env_id=V0_ENV_ID,
         )
         for row in result["conditions"]:
             for episode in row["per_episode"]:
@@ -239,8 +248,8 @@ def test_two_workers_give_the_json_of_one():
     np.testing.assert_array_equal(
         serial_traces["mpc 2x"]["log"]["position"], parallel_traces["mpc 2x"]["log"]["position"]
     )
-    one = evaluate("sarnn", episodes=2, progress=False).to_json()
-    two = evaluate("sarnn", episodes=2, progress=False, workers=2).to_json()
+    one = evaluate("sarnn", episodes=2, progress=False, env_id=V0_ENV_ID).to_json()
+    two = evaluate("sarnn", episodes=2, progress=False, workers=2, env_id=V0_ENV_ID).to_json()
     assert one == two
     _close(one["per_episode"], BASELINE["evaluate_sarnn"]["per_episode"])
 

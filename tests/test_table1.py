@@ -159,6 +159,7 @@ def test_run_table1_reuses_finished_conditions_and_checks_settings(rows, tmp_pat
             progress=False,
             previous=earlier,
             previous_traces=traces,
+            env_id="dpl_aug_env/GarmentPickPlace-v0",
         )
 
     result, _ = resume(previous)
