@@ -55,7 +55,12 @@ from dpl_aug_env.rollout import (
     task_fingerprint,
 )
 from dpl_aug_env.smoothing.base import ReferenceTrack
-from dpl_aug_env.stats import bootstrap_ratio_interval, format_rate, success_summary
+from dpl_aug_env.stats import (
+    bootstrap_ratio_interval,
+    format_rate,
+    paired_success_test,
+    success_summary,
+)
 from dpl_aug_env.validation import check_positive_int
 from dpl_aug_env.wrappers import SpeedSmoothingWrapper, stack_tick_logs
 
@@ -564,7 +569,10 @@ def reductions(rows: Sequence[dict[str, Any]], speed: float) -> dict[str, Any]:
     comparing on the joints of the row (a 5-joint MPC row is compared with linear on the same 5
     joints, from the per-episode all-joint figures where needed). The ``*_ci95`` entries are
     paired bootstrap 95 % intervals over the episodes (both rows ran the same seeds):
-    :func:`dpl_aug_env.stats.bootstrap_ratio_interval`.
+    :func:`dpl_aug_env.stats.bootstrap_ratio_interval`; on the same seeds ``success_test`` is
+    the exact McNemar test of the row's successes against linear's
+    (:func:`dpl_aug_env.stats.paired_success_test`: ``first_only`` counts the seeds only the row
+    succeeds on).
     """
     linear = next(
         (r for r in rows if r["smoother"] == "linear" and math.isclose(r["speed"], speed)), None
@@ -590,6 +598,11 @@ def reductions(rows: Sequence[dict[str, Any]], speed: float) -> dict[str, Any]:
             ]
             change[f"{name}_ci95"] = bootstrap_ratio_interval(ours, theirs) if paired else None
         change["success_delta"] = row["success_rate"] - linear["success_rate"]
+        if paired:
+            change["success_test"] = paired_success_test(
+                [e["success"] for e in row["per_episode"]],
+                [e["success"] for e in linear["per_episode"]],
+            )
         out[row["label"]] = change
     return out
 
@@ -901,8 +914,18 @@ def format_table1(result: dict[str, Any]) -> str:
                 f"- {label} vs linear {speed}: "
                 + ", ".join(parts)
                 + f", success {100 * change['success_delta']:+.0f} points"
+                + _format_success_test(change.get("success_test"))
             )
     return "\n".join(lines)
+
+
+def _format_success_test(test: dict[str, Any] | None) -> str:
+    if test is None:
+        return ""
+    return (
+        f" ({test['first_only']} seeds won, {test['second_only']} lost, "
+        f"McNemar p = {test['p_value']:.2g})"
+    )
 
 
 def _format_change(value: float, interval: Sequence[float] | None) -> str:

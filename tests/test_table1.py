@@ -112,6 +112,24 @@ def test_mpc_is_smoother_than_linear_on_a_swing(rows):
     assert "mpc 2x vs linear 2x" in text
 
 
+def test_success_is_compared_seed_by_seed_against_linear(rows):
+    linear, mpc = rows[0]["row"], rows[1]["row"]
+    flip = [True, False]  # made-up outcomes: the MPC row wins seed 0, linear wins seed 1
+    pairs = zip(mpc["per_episode"], linear["per_episode"], flip, strict=True)
+    won_episodes, lost_episodes = zip(*[({**m, "success": f}, {**li, "success": not f})
+                                        for m, li, f in pairs], strict=True)  # fmt: skip
+    won = {**mpc, "per_episode": list(won_episodes)}
+    lost = {**linear, "per_episode": list(lost_episodes)}
+    test = reductions([lost, won], 2.0)["mpc 2x"]["success_test"]
+    assert (test["both"], test["first_only"], test["second_only"], test["neither"]) == (0, 1, 1, 0)
+    assert test["p_value"] == 1.0
+    shifted = {**won, "per_episode": won["per_episode"][::-1]}  # other seed order: not paired
+    assert "success_test" not in reductions([lost, shifted], 2.0)["mpc 2x"]
+    table = {"2x": reductions([lost, won], 2.0)}
+    text = format_table1({"conditions": [lost, won], "reductions": table})
+    assert "(1 seeds won, 1 lost, McNemar p = 1)" in text
+
+
 def test_reference_is_the_waypoints_linear_interpolation(rows):
     trace = rows[0]["trace"]
     # Linear interpolation tracks its own reference exactly in the setpoints.
