@@ -446,6 +446,10 @@ def _episode_row(
         # Measured against commanded motion (all joints): contact shocks and servo overshoot
         # show as a ratio above 1.
         "setpoint_mean_abs_acc": setpoints.mean_abs_acc,
+        "setpoint_per_joint": {
+            key: setpoints.per_joint[key].tolist()
+            for key in ("mean_abs_vel", "mean_abs_acc", "mean_abs_jerk")
+        },
         "measured_over_setpoint_acc": every.mean_abs_acc / setpoints.mean_abs_acc
         if setpoints.mean_abs_acc > 0
         else None,
@@ -545,6 +549,11 @@ def run_condition(
     row["all_joints"] = {
         key: _mean([e["metrics_all_joints"][key] for e in episodes]) for key in METRIC_KEYS
     }
+    row["setpoints"] = {
+        key: _mean(_per_episode(row | {"per_episode": episodes}, key, condition.metric_joints,
+                                "setpoint_per_joint"))
+        for key in ("mean_abs_vel", "mean_abs_acc", "mean_abs_jerk")
+    }  # fmt: skip
     row["per_episode"] = episodes
     return {"row": row, "trace": trace}
 
@@ -565,14 +574,15 @@ def reductions(rows: Sequence[dict[str, Any]], speed: float) -> dict[str, Any]:
     """Relative change of each smoother's mean |v|, |a|, |j| against linear at ``speed``.
 
     Returns ``{label: {"vel": ..., "acc": ..., "jerk": ..., "success_delta": ..., "vel_ci95":
-    [low, high], ...}}`` with ``(x - x_linear) / x_linear`` (negative: lower than linear),
-    comparing on the joints of the row (a 5-joint MPC row is compared with linear on the same 5
-    joints, from the per-episode all-joint figures where needed). The ``*_ci95`` entries are
-    paired bootstrap 95 % intervals over the episodes (both rows ran the same seeds):
-    :func:`dpl_aug_env.stats.bootstrap_ratio_interval`; on the same seeds ``success_test`` is
-    the exact McNemar test of the row's successes against linear's
-    (:func:`dpl_aug_env.stats.paired_success_test`: ``first_only`` counts the seeds only the row
-    succeeds on).
+    [low, high], "setpoints": {...}, "success_test": {...}}}`` with ``(x - x_linear) /
+    x_linear`` (negative: lower than linear), comparing on the joints of the row (a 5-joint MPC
+    row is compared with linear on the same 5 joints, from the per-episode all-joint figures
+    where needed). The ``*_ci95`` entries are paired bootstrap 95 % intervals over the episodes
+    (both rows ran the same seeds): :func:`dpl_aug_env.stats.bootstrap_ratio_interval`.
+    ``setpoints`` holds the same changes of the smoothers' setpoints (the commanded motion)
+    where both rows recorded them. On the same seeds ``success_test`` is the exact McNemar test
+    of the row's successes against linear's (:func:`dpl_aug_env.stats.paired_success_test`:
+    ``first_only`` counts the seeds only the row succeeds on).
     """
     linear = next(
         (r for r in rows if r["smoother"] == "linear" and math.isclose(r["speed"], speed)), None
@@ -597,6 +607,20 @@ def reductions(rows: Sequence[dict[str, Any]], speed: float) -> dict[str, Any]:
                 e["seed"] for e in linear["per_episode"]
             ]
             change[f"{name}_ci95"] = bootstrap_ratio_interval(ours, theirs) if paired else None
+        if paired and all(
+            "setpoint_per_joint" in e for e in [*row["per_episode"], *linear["per_episode"]]
+        ):
+            setpoints: dict[str, Any] = {}
+            for name, key in (
+                ("vel", "mean_abs_vel"),
+                ("acc", "mean_abs_acc"),
+                ("jerk", "mean_abs_jerk"),
+            ):
+                ours = _per_episode(row, key, joints, "setpoint_per_joint")
+                theirs = _per_episode(linear, key, joints, "setpoint_per_joint")
+                setpoints[name] = _mean(ours) / _mean(theirs) - 1
+                setpoints[f"{name}_ci95"] = bootstrap_ratio_interval(ours, theirs)
+            change["setpoints"] = setpoints
         change["success_delta"] = row["success_rate"] - linear["success_rate"]
         if paired:
             change["success_test"] = paired_success_test(
@@ -607,13 +631,17 @@ def reductions(rows: Sequence[dict[str, Any]], speed: float) -> dict[str, Any]:
     return out
 
 
-def _per_episode(row: dict[str, Any], key: str, joints: Sequence[int]) -> list[float]:
-    """Per-episode mean |v|, |a| or |j| of ``row`` over ``joints``."""
-    if list(row["metric_joints"]) == list(joints):
+def _per_episode(
+    row: dict[str, Any], key: str, joints: Sequence[int], source: str = "per_joint"
+) -> list[float]:
+    """Per-episode mean |v|, |a| or |j| of ``row`` over ``joints``.
+
+    ``source`` is ``"per_joint"`` (the measured motion) or ``"setpoint_per_joint"`` (the
+    smoother's setpoints).
+    """
+    if source == "per_joint" and list(row["metric_joints"]) == list(joints):
         return [e["metrics"][key] for e in row["per_episode"]]
-    return [
-        float(np.mean(np.asarray(e["per_joint"][key])[list(joints)])) for e in row["per_episode"]
-    ]
+    return [float(np.mean(np.asarray(e[source][key])[list(joints)])) for e in row["per_episode"]]
 
 
 TABLE_COLUMNS = (
@@ -915,8 +943,19 @@ def format_table1(result: dict[str, Any]) -> str:
                 + ", ".join(parts)
                 + f", success {100 * change['success_delta']:+.0f} points"
                 + _format_success_test(change.get("success_test"))
+                + _format_setpoints(change.get("setpoints"))
             )
     return "\n".join(lines)
+
+
+def _format_setpoints(change: dict[str, Any] | None) -> str:
+    if change is None:
+        return ""
+    parts = [
+        f"{symbol} {_format_change(change[name], change.get(name + '_ci95'))}"
+        for symbol, name in (("|a|", "acc"), ("|j|", "jerk"))
+    ]
+    return "; setpoints " + ", ".join(parts)
 
 
 def _format_success_test(test: dict[str, Any] | None) -> str:

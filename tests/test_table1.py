@@ -106,10 +106,19 @@ def test_mpc_is_smoother_than_linear_on_a_swing(rows):
     assert set(table) == {"mpc 2x", "mpc[0-4] 2x"}
     assert table["mpc 2x"]["jerk"] < -0.3
     assert table["mpc 2x"]["acc"] < 0.0
+    # The commanded motion too: the MPC's setpoints have no velocity kinks at the waypoints.
+    assert table["mpc 2x"]["setpoints"]["jerk"] < -0.3
+    jerks = [
+        np.mean([np.mean(e["setpoint_per_joint"]["mean_abs_jerk"]) for e in row["per_episode"]])
+        for row in (rows[0]["row"], rows[1]["row"])
+    ]
+    assert table["mpc 2x"]["setpoints"]["jerk"] == pytest.approx(jerks[1] / jerks[0] - 1)
+    linear_setpoints = rows[0]["row"]["setpoints"]
+    assert linear_setpoints["mean_abs_jerk"] > rows[1]["row"]["setpoints"]["mean_abs_jerk"] > 0
     assert rows[1]["row"]["per_episode"][0]["qp_fraction"] == 0.0
     text = format_table1({"conditions": [r["row"] for r in rows], "reductions": {"2x": table}})
     assert "| mpc[0-4] 2x | 0-4 |" in text
-    assert "mpc 2x vs linear 2x" in text
+    assert "mpc 2x vs linear 2x" in text and "; setpoints |a| " in text
 
 
 def test_success_is_compared_seed_by_seed_against_linear(rows):

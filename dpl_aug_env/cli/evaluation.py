@@ -274,8 +274,10 @@ def register(sub: Any) -> None:
         "mean_abs_vel, mean_abs_acc, mean_abs_jerk, success_rate, success_ci95, "
         "mean_task_time_s, tracking_rmse, fallbacks, measured_over_setpoint_acc (measured "
         "mean |a| over the setpoints'), peak_speed_over_limit (fastest joint's peak over its "
-        "velocity limit), ...}], reductions (with bootstrap "
-        "*_ci95), ...}; the figures go to --plots DIR (default: the JSON's folder).",
+        "velocity limit), setpoints (the commanded motion's mean |v|, |a|, |j|), ...}], "
+        "reductions (with bootstrap *_ci95, the setpoints' changes and the McNemar "
+        "success_test against linear), ...}; the figures go to --plots DIR (default: the "
+        "JSON's folder).",
     )
     add_policy(p)
     add_episodes(p, 20, "seeds per condition")
