@@ -43,6 +43,7 @@ from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
 from dpl_aug_env.metrics import motion_metrics
 from dpl_aug_env.robot import N_ARM_JOINTS, PAPER_MPC_JOINTS
 from dpl_aug_env.rollout import (
+    PIXEL_MODES,
     PIXEL_POLICIES,
     EnvSpec,
     EpisodeObserver,
@@ -263,6 +264,7 @@ def run_episode_motion(
     policy: Any,
     seed: int,
     max_steps: int | None = None,
+    pixels: str = "live",
 ) -> dict[str, Any]:
     """Run one episode by the module's protocol; return the dense log and the outcome.
 
@@ -278,6 +280,10 @@ def run_episode_motion(
         Seed of the env's reset and the policy's reset.
     max_steps : int, optional
         Step limit; default the wrapper's ``max_episode_steps``.
+    pixels : str
+        What a pixel policy sees (:data:`~dpl_aug_env.rollout.PIXEL_MODES`, as in
+        :func:`~dpl_aug_env.rollout.run_episode`): the live camera, or a frozen or another
+        seed's reset frame, the baselines that show whether the policy uses its camera.
 
     Returns
     -------
@@ -288,7 +294,13 @@ def run_episode_motion(
     """
     window = MotionWindow(policy)
     outcome = run_episode(
-        wrapper, policy, seed, max_steps=max_steps, observers=[window], stop=window.stop
+        wrapper,
+        policy,
+        seed,
+        max_steps=max_steps,
+        observers=[window],
+        stop=window.stop,
+        pixels=pixels,
     )
     window_steps = window.window_steps if window.window_steps is not None else outcome.steps
     log = stack_tick_logs(window.logs[:window_steps])
@@ -366,6 +378,8 @@ class ConditionTask:
         Step limit per episode.
     keep_log_for : int, optional
         The seed whose dense log and reference the result keeps (for the figures).
+    pixels : str
+        What a pixel policy sees (:data:`~dpl_aug_env.rollout.PIXEL_MODES`).
     """
 
     condition: Condition
@@ -374,6 +388,7 @@ class ConditionTask:
     preview: int = 5
     max_steps: int | None = None
     keep_log_for: int | None = None
+    pixels: str = "live"
 
     def make_env(self) -> gym.Env:
         """Build the env inside :class:`SpeedSmoothingWrapper` with the condition's smoother."""
@@ -397,7 +412,9 @@ class ConditionTask:
     def run(self, wrapper: gym.Env, seed: int) -> dict[str, Any]:
         """Run the episode of ``seed``; return its figures (and ``trace`` for ``keep_log_for``)."""
         policy = self.policy(wrapper.env, seed)
-        outcome = run_episode_motion(wrapper, policy, seed, max_steps=self.max_steps)
+        outcome = run_episode_motion(
+            wrapper, policy, seed, max_steps=self.max_steps, pixels=self.pixels
+        )
         return _episode_row(self.condition, wrapper, outcome, seed, seed == self.keep_log_for)
 
 
@@ -473,6 +490,7 @@ def run_condition(
     *,
     workers: int = 1,
     env_id: str = DEFAULT_ENV_ID,
+    pixels: str = "live",
 ) -> dict[str, Any]:
     """Run one condition on ``seeds``; return its row (JSON-ready) and, optionally, one log.
 
@@ -499,6 +517,8 @@ def run_condition(
         Processes running the episodes (the row does not depend on it).
     env_id : str
         Registered env id.
+    pixels : str
+        What a pixel policy sees (:data:`~dpl_aug_env.rollout.PIXEL_MODES`).
     """
     task = ConditionTask(
         condition,
@@ -507,6 +527,7 @@ def run_condition(
         preview=preview,
         max_steps=max_steps,
         keep_log_for=keep_log_for,
+        pixels=pixels,
     )
     episodes = run_episodes(
         task,
@@ -674,6 +695,7 @@ def run_table1(
     *,
     workers: int = 1,
     env_id: str = DEFAULT_ENV_ID,
+    pixels: str = "live",
 ) -> tuple[dict[str, Any], dict[str, dict[str, np.ndarray]]]:
     """Run every condition on seeds ``first_seed .. first_seed + episodes - 1``.
 
@@ -709,6 +731,10 @@ def run_table1(
         Processes running the episodes of a condition (the result does not depend on it).
     env_id : str
         Registered env id.
+    pixels : str
+        What a pixel policy sees in every condition (:data:`~dpl_aug_env.rollout.PIXEL_MODES`):
+        ``"frozen"`` or ``"shuffled"`` give the blind baselines of a table (recorded in the
+        settings; ``"live"``, the default, is not).
 
     Returns
     -------
@@ -725,6 +751,10 @@ def run_table1(
 
     check_positive_int(episodes, "episodes")
     check_workers(workers)
+    if pixels not in PIXEL_MODES:
+        raise ValueError(f"pixels must be one of {', '.join(PIXEL_MODES)}, got {pixels!r}")
+    if pixels != "live" and policy not in PIXEL_POLICIES:
+        raise ValueError(f"pixels={pixels!r} needs a pixel policy ({', '.join(PIXEL_POLICIES)})")
     factory = NamedPolicy(policy, resolve_checkpoint(checkpoint)).validate(env_id)
     if policy in PIXEL_POLICIES:
         env_kwargs = {**(env_kwargs or {}), "obs_mode": "pixels"}
@@ -743,6 +773,8 @@ def run_table1(
     }
     if max_steps is not None:
         settings["max_steps"] = max_steps
+    if pixels != "live":
+        settings["pixels"] = pixels
     reuse = {}
     if previous is not None:
         earlier = dict(previous.get("settings") or {})
@@ -783,6 +815,7 @@ def run_table1(
                 max_steps=max_steps,
                 workers=workers,
                 env_id=env_id,
+                pixels=pixels,
             )
             rows.append(out["row"])
             traces[condition.label] = out["trace"]

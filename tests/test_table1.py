@@ -334,3 +334,50 @@ def test_rows_compare_measured_and_commanded_motion(rows):
         assert result["row"]["peak_speed_over_limit"] == max(
             e["peak_speed_over_limit"] for e in result["row"]["per_episode"]
         )
+
+
+class FrameSpy:
+    """Keeps the frames it is shown; plans like the demonstrator (with a preview)."""
+
+    def __init__(self, env, seed):
+        from dpl_aug_env.rollout import make_policy
+
+        self.inner = make_policy("expert", env, seed=seed)
+        self.frames = []
+
+    def reset(self, seed=None):
+        """Reset the demonstrator and forget the frames."""
+        self.inner.reset(seed=seed)
+        self.frames = []
+
+    def reference(self, obs, horizon, advance=False):
+        """Keep the frame; the demonstrator's next ``horizon`` waypoints."""
+        self.frames.append(obs["pixels"].copy())
+        return self.inner.reference(obs, horizon, advance=advance)
+
+
+@pytest.mark.slow
+def test_a_table_can_show_its_policy_a_frozen_camera():
+    import gymnasium as gym
+
+    from dpl_aug_env.table1 import run_episode_motion, run_table1
+    from dpl_aug_env.wrappers import SpeedSmoothingWrapper
+
+    env = gym.make("dpl_aug_env/GarmentPickPlace-v1", obs_mode="pixels", image_size=32,
+                   garment_resolution=7)  # fmt: skip
+    wrapper = SpeedSmoothingWrapper(env, speed=2.0, smoother="mpc", preview=3)
+    spy = FrameSpy(env, 0)
+    try:
+        run_episode_motion(wrapper, spy, 0, max_steps=8)
+        live = spy.frames
+        run_episode_motion(wrapper, spy, 0, max_steps=8, pixels="frozen")
+        frozen = spy.frames
+    finally:
+        wrapper.close()
+    np.testing.assert_array_equal(frozen[0], live[0])
+    assert all(np.array_equal(frozen[0], f) for f in frozen)
+    assert not all(np.array_equal(live[0], f) for f in live)  # the arm moves in view
+    with pytest.raises(ValueError, match="pixels must be one of live, frozen, shuffled"):
+        run_table1("sarnn", episodes=1, pixels="blind", progress=False)
+    with pytest.raises(ValueError, match="needs a pixel policy"):
+        run_table1("expert", episodes=1, pixels="frozen", progress=False)

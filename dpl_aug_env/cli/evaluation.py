@@ -103,6 +103,7 @@ def _cmd_table1(args: argparse.Namespace) -> int:
         on_condition=save,
         workers=args.workers,
         env_id=args.env,
+        pixels=args.pixels,
     )
     print(format_table1(result))
     plots_dir = args.plots
@@ -291,6 +292,13 @@ def register(sub: Any) -> None:
         help=f"subset of {' '.join(CONDITION_NAMES)} (linear is always run); default: all",
     )
     p.add_argument("--preview", type=positive_int, default=5, help="waypoints per step")
+    p.add_argument(
+        "--pixels",
+        choices=PIXEL_MODES,
+        default="live",
+        help="what a pixel policy sees in every condition: the live camera, or the blind "
+        "baselines (frozen: the reset frame throughout; shuffled: another seed's)",
+    )
     p.add_argument(
         "--mpc-option",
         type=key_value,
