@@ -820,10 +820,10 @@ def run_table1(
             rows.append(out["row"])
             traces[condition.label] = out["trace"]
             if on_condition is not None:
-                on_condition(_result(settings, rows), traces)
+                on_condition(_result(settings, rows, factory.checkpoint), traces)
     finally:
         bar.close()
-    return _result(settings, rows), traces
+    return _result(settings, rows, factory.checkpoint), traces
 
 
 def write_figures(
@@ -889,13 +889,14 @@ def write_figures(
     return written
 
 
-def _result(settings: dict[str, Any], rows: list[dict[str, Any]]) -> dict[str, Any]:
+def _result(
+    settings: dict[str, Any], rows: list[dict[str, Any]], checkpoint: str | None
+) -> dict[str, Any]:
+    """Assemble the table; ``checkpoint`` is the weights the episodes ran with (resolved)."""
     speeds = sorted({row["speed"] for row in rows})
     return {
-        **{
-            key: settings[key]
-            for key in ("env_id", "policy", "checkpoint", "episodes", "seeds", "preview")
-        },
+        **{key: settings[key] for key in ("env_id", "policy", "episodes", "seeds", "preview")},
+        "checkpoint": checkpoint,
         "settings": settings,
         "control_period_s": 0.005,
         "metrics_scheme": "measured joint angles every control period; central differences "

@@ -192,6 +192,7 @@ def test_run_table1_reuses_finished_conditions_and_checks_settings(rows, tmp_pat
     result, _ = resume(previous)
     assert result["conditions"] == [linear["row"]]  # reused: no episode was run
     assert result["settings"] == settings
+    assert result["checkpoint"] is None  # the demonstrator has none
     with pytest.raises(ValueError, match="other settings"):
         resume(previous, preview=5)
     # Episodes of a task that has changed since (another fingerprint) are not reused.
@@ -381,3 +382,21 @@ def test_a_table_can_show_its_policy_a_frozen_camera():
         run_table1("sarnn", episodes=1, pixels="blind", progress=False)
     with pytest.raises(ValueError, match="needs a pixel policy"):
         run_table1("expert", episodes=1, pixels="frozen", progress=False)
+
+
+@pytest.mark.slow
+def test_a_table_names_the_packaged_checkpoint_it_ran():
+    from dpl_aug_env.policies.checkpoint import default_checkpoint_path
+    from dpl_aug_env.table1 import Condition, run_table1
+
+    result, _ = run_table1(
+        "sarnn",
+        episodes=1,
+        conditions=[Condition("linear", 2.0)],
+        progress=False,
+        max_steps=2,
+        env_kwargs={"garment_resolution": 7},
+        env_id="dpl_aug_env/GarmentPickPlace-v1",
+    )
+    assert result["settings"]["checkpoint"] is None  # as given: resuming compares this
+    assert result["checkpoint"] == str(default_checkpoint_path("dpl_aug_env/GarmentPickPlace-v1"))
