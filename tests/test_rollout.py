@@ -7,6 +7,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from spies import PixelSpy
 
 from dpl_aug_env._jsonio import json_ready
 from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
@@ -125,24 +126,6 @@ def test_make_policy_errors():
         make_policy("nope", None)
     with pytest.raises(ValueError, match="no checkpoint"):
         make_policy("expert", None, checkpoint="x.pt")
-
-
-class PixelSpy:
-    """Records the frames it is shown; acts like the demonstrator."""
-
-    def __init__(self, env, seed):
-        self.inner = make_policy("expert", env, seed=seed)
-        self.frames = []
-
-    def reset(self, seed=None):
-        """Reset the demonstrator and forget the frames."""
-        self.inner.reset(seed=seed)
-        self.frames = []
-
-    def act(self, obs):
-        """Keep the frame, act like the demonstrator."""
-        self.frames.append(obs["pixels"].copy())
-        return self.inner.act(obs)
 
 
 @pytest.mark.slow

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from spies import PixelSpy
 
 from dpl_aug_env.cli import main
 from dpl_aug_env.envs.garment_pick_place import HOME_POSTURE
@@ -337,26 +338,6 @@ def test_rows_compare_measured_and_commanded_motion(rows):
         )
 
 
-class FrameSpy:
-    """Keeps the frames it is shown; plans like the demonstrator (with a preview)."""
-
-    def __init__(self, env, seed):
-        from dpl_aug_env.rollout import make_policy
-
-        self.inner = make_policy("expert", env, seed=seed)
-        self.frames = []
-
-    def reset(self, seed=None):
-        """Reset the demonstrator and forget the frames."""
-        self.inner.reset(seed=seed)
-        self.frames = []
-
-    def reference(self, obs, horizon, advance=False):
-        """Keep the frame; the demonstrator's next ``horizon`` waypoints."""
-        self.frames.append(obs["pixels"].copy())
-        return self.inner.reference(obs, horizon, advance=advance)
-
-
 @pytest.mark.slow
 def test_a_table_can_show_its_policy_a_frozen_camera():
     import gymnasium as gym
@@ -367,7 +348,7 @@ def test_a_table_can_show_its_policy_a_frozen_camera():
     env = gym.make("dpl_aug_env/GarmentPickPlace-v1", obs_mode="pixels", image_size=32,
                    garment_resolution=7)  # fmt: skip
     wrapper = SpeedSmoothingWrapper(env, speed=2.0, smoother="mpc", preview=3)
-    spy = FrameSpy(env, 0)
+    spy = PixelSpy(env, 0)
     try:
         run_episode_motion(wrapper, spy, 0, max_steps=8)
         live = spy.frames
