@@ -15,12 +15,12 @@ import numpy as np
 
 from dpl_aug_env._registration import DEFAULT_ENV_ID
 from dpl_aug_env.rollout import (
-    PIXEL_MODES,
     PIXEL_POLICIES,
     POLICIES,
     REPLAY_SEED,
     EnvSpec,
     NamedPolicy,
+    check_pixel_mode,
     check_workers,
     make_policy,
     resolve_checkpoint,
@@ -199,8 +199,7 @@ def evaluate(
     if max_steps is not None:
         check_positive_int(max_steps, "max_steps")
     check_workers(workers)
-    if pixels not in PIXEL_MODES:
-        raise ValueError(f"pixels must be one of {', '.join(PIXEL_MODES)}, got {pixels!r}")
+    check_pixel_mode(pixels)
     spec = NamedPolicy(policy, resolve_checkpoint(checkpoint), replay_seed).validate(env_id)
     from tqdm import tqdm
 

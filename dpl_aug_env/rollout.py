@@ -495,9 +495,11 @@ def shuffled_seed(seed: int) -> int:
     return seed + SHUFFLE_OFFSET
 
 
-def _check_pixel_mode(pixels: str) -> None:
+def check_pixel_mode(pixels: str) -> str:
+    """Return ``pixels`` if one of :data:`PIXEL_MODES`, else raise ``ValueError`` naming them."""
     if pixels not in PIXEL_MODES:
         raise ValueError(f"pixels must be one of {', '.join(PIXEL_MODES)}, got {pixels!r}")
+    return pixels
 
 
 def _reset_frame(env: gym.Env, seed: int) -> np.ndarray:
@@ -545,7 +547,7 @@ def run_episode(
     -------
     EpisodeOutcome
     """
-    _check_pixel_mode(pixels)
+    check_pixel_mode(pixels)
     observers = list(observers)
     limit = episode_step_limit(env, max_steps)
     if preview is None:
@@ -775,6 +777,7 @@ __all__ = [
     "NamedPolicy",
     "ReplayPolicy",
     "Transition",
+    "check_pixel_mode",
     "check_workers",
     "default_checkpoint_for",
     "env_id_of",

@@ -43,12 +43,12 @@ from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
 from dpl_aug_env.metrics import motion_metrics
 from dpl_aug_env.robot import N_ARM_JOINTS, PAPER_MPC_JOINTS
 from dpl_aug_env.rollout import (
-    PIXEL_MODES,
     PIXEL_POLICIES,
     EnvSpec,
     EpisodeObserver,
     NamedPolicy,
     Transition,
+    check_pixel_mode,
     check_workers,
     resolve_checkpoint,
     run_episode,
@@ -751,8 +751,7 @@ def run_table1(
 
     check_positive_int(episodes, "episodes")
     check_workers(workers)
-    if pixels not in PIXEL_MODES:
-        raise ValueError(f"pixels must be one of {', '.join(PIXEL_MODES)}, got {pixels!r}")
+    check_pixel_mode(pixels)
     if pixels != "live" and policy not in PIXEL_POLICIES:
         raise ValueError(f"pixels={pixels!r} needs a pixel policy ({', '.join(PIXEL_POLICIES)})")
     factory = NamedPolicy(policy, resolve_checkpoint(checkpoint)).validate(env_id)
