@@ -571,10 +571,13 @@ def run_condition(
         key: _mean([e["metrics_all_joints"][key] for e in episodes]) for key in METRIC_KEYS
     }
     row["setpoints"] = {
-        key: _mean(_per_episode(row | {"per_episode": episodes}, key, condition.metric_joints,
-                                "setpoint_per_joint"))
+        key: _mean(
+            _per_episode(
+                {"per_episode": episodes}, key, condition.metric_joints, "setpoint_per_joint"
+            )
+        )
         for key in ("mean_abs_vel", "mean_abs_acc", "mean_abs_jerk")
-    }  # fmt: skip
+    }
     row["per_episode"] = episodes
     return {"row": row, "trace": trace}
 
@@ -615,33 +618,14 @@ def reductions(rows: Sequence[dict[str, Any]], speed: float) -> dict[str, Any]:
         if row is linear or not math.isclose(row["speed"], speed):
             continue
         joints = row["metric_joints"]
-        change: dict[str, Any] = {}
-        for name, key in (
-            ("vel", "mean_abs_vel"),
-            ("acc", "mean_abs_acc"),
-            ("jerk", "mean_abs_jerk"),
-        ):
-            ours = _per_episode(row, key, joints)
-            theirs = _per_episode(linear, key, joints)
-            change[name] = _mean(ours) / _mean(theirs) - 1
-            paired = [e["seed"] for e in row["per_episode"]] == [
-                e["seed"] for e in linear["per_episode"]
-            ]
-            change[f"{name}_ci95"] = bootstrap_ratio_interval(ours, theirs) if paired else None
+        paired = [e["seed"] for e in row["per_episode"]] == [
+            e["seed"] for e in linear["per_episode"]
+        ]
+        change: dict[str, Any] = _metric_changes(row, linear, joints, "per_joint", paired)
         if paired and all(
             "setpoint_per_joint" in e for e in [*row["per_episode"], *linear["per_episode"]]
         ):
-            setpoints: dict[str, Any] = {}
-            for name, key in (
-                ("vel", "mean_abs_vel"),
-                ("acc", "mean_abs_acc"),
-                ("jerk", "mean_abs_jerk"),
-            ):
-                ours = _per_episode(row, key, joints, "setpoint_per_joint")
-                theirs = _per_episode(linear, key, joints, "setpoint_per_joint")
-                setpoints[name] = _mean(ours) / _mean(theirs) - 1
-                setpoints[f"{name}_ci95"] = bootstrap_ratio_interval(ours, theirs)
-            change["setpoints"] = setpoints
+            change["setpoints"] = _metric_changes(row, linear, joints, "setpoint_per_joint", True)
         change["success_delta"] = row["success_rate"] - linear["success_rate"]
         if paired:
             change["success_test"] = paired_success_test(
@@ -650,6 +634,27 @@ def reductions(rows: Sequence[dict[str, Any]], speed: float) -> dict[str, Any]:
             )
         out[row["label"]] = change
     return out
+
+
+def _metric_changes(
+    row: dict[str, Any],
+    linear: dict[str, Any],
+    joints: Sequence[int],
+    source: str,
+    paired: bool,
+) -> dict[str, Any]:
+    """Relative change of mean |v|, |a|, |j| of ``row`` against ``linear`` on ``joints``.
+
+    With ``*_ci95`` paired bootstrap intervals when both rows ran the same seeds (else None);
+    ``source`` as in :func:`_per_episode`.
+    """
+    change: dict[str, Any] = {}
+    for name, key in (("vel", "mean_abs_vel"), ("acc", "mean_abs_acc"), ("jerk", "mean_abs_jerk")):
+        ours = _per_episode(row, key, joints, source)
+        theirs = _per_episode(linear, key, joints, source)
+        change[name] = _mean(ours) / _mean(theirs) - 1
+        change[f"{name}_ci95"] = bootstrap_ratio_interval(ours, theirs) if paired else None
+    return change
 
 
 def _per_episode(
