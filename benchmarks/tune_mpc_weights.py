@@ -32,7 +32,6 @@ from typing import Any
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env._registration import DEFAULT_ENV_ID
 from dpl_aug_env.rollout import NamedPolicy
-from dpl_aug_env.stats import wilson_interval
 from dpl_aug_env.table1 import Condition, reductions, run_condition
 
 DEFAULT_WEIGHTS = {"S": (3e3, 1.0), "Q": (3e3, 1.0), "R1": 3.0, "R2": 1e-4}
@@ -141,13 +140,12 @@ def main() -> None:
 
     eligible = [e for e in results if admissible(e)]
     chosen = min(eligible, key=lambda e: e["change"]["acc"]) if eligible else None
-    n = len(args.seeds)
     print("| S | Q | R1 | R2 | preview | |v| | |a| | |j| | success | tracking RMSE [rad] |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for entry in results:
         weights = {**DEFAULT_WEIGHTS, "preview": args.preview, **entry["options"]}
         change, row = entry["change"], entry["row"]
-        low, high = wilson_interval(round(row["success_rate"] * n), n)
+        low, high = row["success_ci95"]
         mark = " **chosen**" if entry is chosen else ""
         print(
             f"| {weights['S']} | {weights['Q']} | {weights['R1']} | {weights['R2']} | "
