@@ -31,7 +31,7 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -41,11 +41,18 @@ from dpl_aug_env._jsonio import json_ready, write_json
 from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
 from dpl_aug_env.data.store import DEMOS_DATASET_ID
 from dpl_aug_env.rollout import NamedPolicy, check_workers
+from dpl_aug_env.stats import format_rate
 from dpl_aug_env.validation import check_positive_int, check_speed
 
 DATA_MODES = ("new", "all")
 """What a round fine-tunes on: ``new`` (the round's augmented episodes only) or ``all`` (the
 demonstrations and every round's augmented episodes so far)."""
+
+EPISODE_METRICS = ("mean_abs_vel", "mean_abs_acc", "mean_abs_jerk")
+"""Per-episode motion metrics a round row keeps (for the paired comparisons)."""
+
+REJECT_MODES = ("slower", "stop")
+"""What follows a round whose success fell too far: retry slower, or stop."""
 
 ROUND_KEYS = (
     "round",
@@ -104,12 +111,26 @@ class ContinualConfig:
         evaluation seeds.
     max_steps : int or None
         Policy steps per episode at most, in collection and evaluation (None: the env's limit).
+    max_success_drop : float or None
+        A round whose native success is lower than round 0's by more than this (a fraction:
+        0.05 is 5 points) is not kept; None keeps every round.
+    on_reject : str
+        What follows a round that is not kept: ``"slower"`` (the next round starts again from
+        the last kept checkpoint at a speed halfway to 1x) or ``"stop"``.
+    min_speed : float
+        The loop stops instead of retrying a round slower than this (> 1; the first round
+        runs at ``speed`` whatever it is).
+    baseline : bool
+        After every kept round, also fine-tune the *starting* checkpoint on the demonstrations
+        downsampled by the round's target speed-up (the product of the kept rounds' speeds:
+        :func:`dpl_aug_env.data.downsample.downsample`) with the same fine-tune settings, and
+        evaluate it natively on the same seeds: the simpler alternative to MPC augmentation.
     """
 
     rounds: int = 2
     speed: float = 2.0
     smoother: str = "mpc"
-    preview: int = 5
+    preview: int = 3
     episodes: int = 20
     keep: str = "success"
     collect_seed: int = 2000
@@ -126,6 +147,10 @@ class ContinualConfig:
     eval_seed: int = 0
     compare_sped_up: bool = True
     max_steps: int | None = None
+    max_success_drop: float | None = 0.05
+    on_reject: str = "slower"
+    min_speed: float = 1.1
+    baseline: bool = False
 
     def __post_init__(self) -> None:
         from dpl_aug_env.smoothing import list_smoothers
@@ -139,6 +164,24 @@ class ContinualConfig:
             )
         if self.data not in DATA_MODES:
             raise ValueError(f"data must be one of {DATA_MODES}, got {self.data!r}")
+        if self.on_reject not in REJECT_MODES:
+            raise ValueError(f"on_reject must be one of {REJECT_MODES}, got {self.on_reject!r}")
+        if self.max_success_drop is not None and not (
+            isinstance(self.max_success_drop, int | float)
+            and not isinstance(self.max_success_drop, bool)
+            and 0.0 <= self.max_success_drop <= 1.0
+        ):
+            raise ValueError(
+                f"max_success_drop must be None or a fraction in [0, 1], got "
+                f"{self.max_success_drop!r}"
+            )
+        if not (
+            isinstance(self.min_speed, int | float)
+            and not isinstance(self.min_speed, bool)
+            and math.isfinite(self.min_speed)
+            and self.min_speed > 1.0
+        ):
+            raise ValueError(f"min_speed must be a number > 1, got {self.min_speed!r}")
         if self.keep not in ("success", "all"):
             raise ValueError(f"keep must be 'success' or 'all', got {self.keep!r}")
         if not 0.0 <= self.val_fraction < 1.0:
@@ -275,10 +318,135 @@ def _round_row(index: int, row: dict[str, Any], demos_time: float) -> dict[str, 
         "tracking_rmse": row["tracking_rmse"],
         "eval_episodes": row["episodes"],
         "per_episode": [
-            {"seed": e["seed"], "success": e["success"], "task_time_s": e["task_time_s"]}
+            {
+                "seed": e["seed"],
+                "success": e["success"],
+                "task_time_s": e["task_time_s"],
+                **{key: e["metrics"][key] for key in EPISODE_METRICS},
+            }
             for e in row["per_episode"]
         ],
     }
+
+
+def round_kept(success_rate: float, reference_rate: float, max_drop: float | None) -> bool:
+    """Whether a round's native success is within ``max_drop`` of round 0's (always, for None).
+
+    Parameters
+    ----------
+    success_rate, reference_rate : float
+        The round's and round 0's success rates, in [0, 1].
+    max_drop : float or None
+        Largest drop kept (a fraction: 0.05 is 5 points).
+    """
+    if max_drop is None:
+        return True
+    return success_rate >= reference_rate - max_drop - 1e-12
+
+
+@dataclass(frozen=True)
+class RoundPlan:
+    """Where the next round starts, from the rounds finished so far (:func:`plan_next_round`).
+
+    Attributes
+    ----------
+    checkpoint : str
+        The last kept checkpoint (the starting one if no round was kept).
+    speed : float or None
+        The next round's augmentation speed; None: the loop stops (``stop_reason`` says why).
+    target_speedup : float
+        Product of the kept rounds' speeds: how much faster than the starting policy the last
+        kept one was trained to move.
+    stop_reason : str or None
+    """
+
+    checkpoint: str
+    speed: float | None
+    target_speedup: float
+    stop_reason: str | None = None
+
+
+def plan_next_round(
+    rows: list[dict[str, Any]], config: ContinualConfig, initial: str | Path
+) -> RoundPlan:
+    """Decide the next round from the finished rounds >= 1, in order.
+
+    A kept round (``accepted``) moves the start to its checkpoint and multiplies the target
+    speed-up by its speed; the next round runs at the same speed. A round that was not kept
+    leaves the start where it was; with ``on_reject="slower"`` the next round runs at a speed
+    halfway between 1x and the rejected one, unless that is below ``min_speed``, and with
+    ``"stop"`` the loop ends. Rows without ``accepted`` (written before rounds could be
+    rejected) count as kept at ``config.speed``.
+    """
+    checkpoint, speed, target = str(initial), float(config.speed), 1.0
+    for row in rows:
+        row_speed = float(row.get("speed", config.speed))
+        if row.get("accepted", True):
+            checkpoint, speed, target = str(row["checkpoint"]), row_speed, target * row_speed
+            continue
+        if config.on_reject == "stop":
+            return RoundPlan(
+                checkpoint, None, target, f"round {row['round']} lowered success; on_reject=stop"
+            )
+        speed = 1.0 + (row_speed - 1.0) / 2.0
+        if speed < config.min_speed:
+            return RoundPlan(
+                checkpoint,
+                None,
+                target,
+                f"round {row['round']} at {row_speed:g}x lowered success and the next speed, "
+                f"{speed:g}x, is below min_speed {config.min_speed:g}x",
+            )
+    return RoundPlan(checkpoint, speed, target)
+
+
+def compare_rounds(first: dict[str, Any], second: dict[str, Any]) -> dict[str, Any]:
+    """Compare two rows evaluated on the same seeds (rounds, or a round and its baseline).
+
+    Returns
+    -------
+    dict
+        ``success_test`` (:func:`dpl_aug_env.stats.paired_success_test`; ``first_only``
+        counts the seeds only ``first`` succeeds on); for ``task_time`` (on the seeds both
+        succeed on), ``vel``, ``acc`` and ``jerk`` (mean |v|, |a|, |j| over all episodes), the
+        relative change ``mean(first) / mean(second) - 1`` and its paired bootstrap 95 %
+        interval (``*_ci95``, :func:`dpl_aug_env.stats.bootstrap_ratio_interval`; None when
+        too few pairs).
+
+    Raises
+    ------
+    ValueError
+        If the rows did not run the same seeds, or lack per-episode metrics.
+    """
+    from dpl_aug_env.stats import bootstrap_ratio_interval, paired_success_test
+
+    a, b = first["per_episode"], second["per_episode"]
+    if [e["seed"] for e in a] != [e["seed"] for e in b]:
+        raise ValueError("the two rows did not run the same seeds; they cannot be paired")
+    if not all(key in e for e in [*a, *b] for key in EPISODE_METRICS):
+        raise ValueError(f"the rows' per_episode entries lack {EPISODE_METRICS}")
+    out: dict[str, Any] = {
+        "success_test": paired_success_test([e["success"] for e in a], [e["success"] for e in b])
+    }
+    both = [x["success"] and y["success"] for x, y in zip(a, b, strict=True)]
+    series = {
+        "task_time": (
+            [x["task_time_s"] if ok else math.nan for x, ok in zip(a, both, strict=True)],
+            [y["task_time_s"] if ok else math.nan for y, ok in zip(b, both, strict=True)],
+        ),
+        **{
+            name: ([e[key] for e in a], [e[key] for e in b])
+            for name, key in (
+                ("vel", "mean_abs_vel"), ("acc", "mean_abs_acc"), ("jerk", "mean_abs_jerk")
+            )
+        },
+    }  # fmt: skip
+    for name, (ours, theirs) in series.items():
+        x, y = np.asarray(ours, dtype=float), np.asarray(theirs, dtype=float)
+        keep = np.isfinite(x) & np.isfinite(y)
+        out[name] = float(x[keep].mean() / y[keep].mean() - 1.0) if keep.any() else math.nan
+        out[f"{name}_ci95"] = bootstrap_ratio_interval(x, y)
+    return out
 
 
 def _plan(settings: Any) -> Any:
@@ -363,7 +531,7 @@ def run_continual(
     from dpl_aug_env.data import collect, load_training_episodes
     from dpl_aug_env.policies import load_checkpoint
     from dpl_aug_env.policies.checkpoint import default_checkpoint_path
-    from dpl_aug_env.policies.train import TrainConfig, train_sarnn
+    from dpl_aug_env.policies.train import train_sarnn
 
     check_workers(workers)
     evaluation = {"workers": workers, "env_id": env_id}
@@ -400,9 +568,11 @@ def run_continual(
     state["demos_episodes"] = demo_ids
     seeds = list(range(config.eval_seed, config.eval_seed + config.eval_episodes))
     done = {row["round"]: row for row in state["rounds"]}
+    baselines = {row["round"]: row for row in state.get("baseline") or []}
 
     def save() -> None:
         state["rounds"] = [done[r] for r in sorted(done) if r <= config.rounds]
+        state["baseline"] = [baselines[r] for r in sorted(baselines) if r <= config.rounds]
         state["wall_time_s"] = elapsed_before + time.perf_counter() - start
         write_json(state_path, state)
         if on_update is not None:
@@ -423,99 +593,188 @@ def run_continual(
         state["sped_up"] = {**_round_row(0, row, demos_time), "speed": config.speed}
         log(f"round 0 at {config.speed:g}x (linear): " + _round_line(state["sped_up"]))
         save()
-    current = initial_path
-    for index in range(1, config.rounds + 1):
-        ckpt_path = work / f"round{index}.pt"
-        if index in done and ckpt_path.exists():
-            current = ckpt_path
-            continue
-        dataset_id = round_dataset_id(index)
-        collection = collect(
-            str(current),
-            dataset_id,
-            root=datasets,
-            episodes=config.episodes,
-            first_seed=config.collect_seed + 1000 * (index - 1),
-            speed=config.speed,
-            smoother=config.smoother,
-            preview=config.preview,
-            keep=config.keep,
-            max_attempts=config.max_attempts,
-            max_steps=config.max_steps,
-            progress=progress,
-            overwrite=overwrite,
-            env_id=env_id,
-            description=f"continual-learning round {index}: {config.speed:g}x with "
-            f"{config.smoother}, policy {current}",
-        )
-        log(
-            f"round {index}: collected {collection.episodes} episodes at {config.speed:g}x "
-            f"({collection.successes}/{collection.attempts} rollouts succeeded)"
-        )
-        if collection.episodes == 0:
-            raise ValueError(
-                f"round {index}: no episode to train on ({collection.attempts} rollouts, "
-                f"none kept with keep={config.keep!r}); raise max_attempts or use keep='all'"
+    recipe = _fine_tune_recipe(initial_ckpt.metadata, config)
+    state["stopped"] = None
+
+    def fine_tune(
+        sources: list[tuple[list[str], Path | str | None]], init: str | Path, out: Path,
+        seed: int, metadata: dict[str, Any],
+    ) -> tuple[Any, dict[str, Any]]:  # fmt: skip
+        """Fine-tune ``init`` by the recipe on the datasets of ``sources`` ((ids, root) pairs)."""
+        train, val, summaries = [], [], []
+        for specs, root in sources:
+            part_train, part_val, part_summary = load_training_episodes(
+                specs, None if root is None else str(root), config.val_fraction, config.seed
             )
-        specs = [dataset_id]
-        if config.data == "all":
-            specs = [round_dataset_id(r) for r in range(1, index + 1)]
-        train, val, summary = load_training_episodes(
-            specs, str(datasets), config.val_fraction, config.seed
-        )
-        if config.data == "all":
-            demo_train, demo_val, demo_summary = load_training_episodes(
-                [demos], None if demos_root is None else str(demos_root), config.val_fraction,
-                config.seed,
-            )  # fmt: skip
-            train, val = demo_train + train, (demo_val or []) + (val or [])
-            summary = {"demos": demo_summary, "augmented": summary}
-        train_config = TrainConfig(
-            epochs=config.epochs,
-            lr=config.lr,
-            lr_final=min(config.lr_final, config.lr),
-            val_fraction=config.val_fraction,
-            seed=config.seed + index,
-            threads=config.threads,
-            time_limit_s=None if config.train_minutes is None else 60 * config.train_minutes,
-        )
+            train, val = train + part_train, val + (part_val or [])
+            summaries.append(part_summary)
+        summary = summaries[0] if len(summaries) == 1 else {"sources": summaries}
         result = train_sarnn(
             train,
-            train_config,
+            replace(recipe, seed=seed),
             val_episodes=val if val else None,
-            init=current,
-            out=ckpt_path,
+            init=init,
+            out=out,
             progress=progress,
-            metadata={"data": summary, "continual_round": index, "env_id": env_id},
+            metadata={"data": summary, "env_id": env_id, **metadata},
         )
+        return result, {
+            "epochs_run": result.metadata["epochs_run"],
+            "best_epoch": result.best_epoch,
+            "best_loss": result.best_loss,
+            "wall_time_s": result.wall_time_s,
+            "train_episodes": len(result.metadata["train_episodes"]),
+            "val_episodes": len(result.metadata["val_episodes"]),
+            "train_frames": result.metadata["train_frames"],
+            "threads": result.metadata["threads"],
+        }
+
+    def run_baseline(index: int) -> None:
+        """Fine-tune the starting policy on the demonstrations downsampled like round ``index``."""
+        from dpl_aug_env.data.downsample import downsample
+
+        factor = float(done[index]["target_speedup"])
+        ckpt_path = work / f"baseline{index}.pt"
+        sampled = downsample(
+            demos,
+            factor,
+            demos_root,
+            max_episodes=None if not demo_ids else max(demo_ids) + 1,
+            overwrite=overwrite and not ckpt_path.exists(),
+        )
+        result, training = fine_tune(
+            [([sampled.dataset_id], sampled.root)], initial_path, ckpt_path, config.seed + index,
+            {"continual_baseline_round": index, "downsample_factor": factor},
+        )  # fmt: skip
         log(
-            f"round {index}: fine-tuned {result.metadata['epochs_run']} epochs in "
-            f"{result.wall_time_s / 60:.1f} min (best epoch {result.best_epoch})"
+            f"baseline {index}: fine-tuned on {sampled.dataset_id} for {training['epochs_run']} "
+            f"epochs in {result.wall_time_s / 60:.1f} min"
         )
         row = evaluate_at_speed(
-            ckpt_path, seeds, 1.0, config.max_steps, progress, f"round {index}", **evaluation
+            ckpt_path, seeds, 1.0, config.max_steps, progress, f"baseline {index}", **evaluation
         )
-        done[index] = {
+        baseline = {
             **_round_row(index, row, demos_time),
+            "factor": factor,
             "checkpoint": str(ckpt_path),
-            "collection": collection.to_json(),
-            "training": {
-                "epochs_run": result.metadata["epochs_run"],
-                "best_epoch": result.best_epoch,
-                "best_loss": result.best_loss,
-                "wall_time_s": result.wall_time_s,
-                "train_episodes": len(result.metadata["train_episodes"]),
-                "val_episodes": len(result.metadata["val_episodes"]),
-                "train_frames": result.metadata["train_frames"],
-                "threads": result.metadata["threads"],
-                "data": specs if config.data == "new" else [demos, *specs],
-            },
+            "dataset": sampled.dataset_id,
+            "training": {**training, "data": [sampled.dataset_id]},
         }
-        log(_round_line(done[index]))
+        baseline["round_vs_baseline"] = compare_rounds(done[index], baseline)
+        baselines[index] = baseline
+        log(f"baseline {index} (demonstrations every {factor:g}): " + _round_line(baseline))
         save()
-        current = ckpt_path
+
+    for index in range(1, config.rounds + 1):
+        plan = plan_next_round(
+            [done[r] for r in sorted(done) if 1 <= r < index], config, initial_path
+        )
+        if plan.speed is None:
+            state["stopped"] = plan.stop_reason
+            log(f"stopped before round {index}: {plan.stop_reason}")
+            break
+        ckpt_path = work / f"round{index}.pt"
+        if not (index in done and ckpt_path.exists()):
+            dataset_id = round_dataset_id(index)
+            collection = collect(
+                str(plan.checkpoint),
+                dataset_id,
+                root=datasets,
+                episodes=config.episodes,
+                first_seed=config.collect_seed + 1000 * (index - 1),
+                speed=plan.speed,
+                smoother=config.smoother,
+                preview=config.preview,
+                keep=config.keep,
+                max_attempts=config.max_attempts,
+                max_steps=config.max_steps,
+                workers=workers,
+                progress=progress,
+                overwrite=overwrite,
+                env_id=env_id,
+                description=f"continual-learning round {index}: {plan.speed:g}x with "
+                f"{config.smoother}, policy {plan.checkpoint}",
+            )
+            log(
+                f"round {index}: collected {collection.episodes} episodes at {plan.speed:g}x "
+                f"({collection.successes}/{collection.attempts} rollouts succeeded)"
+            )
+            if collection.episodes == 0:
+                raise ValueError(
+                    f"round {index}: no episode to train on ({collection.attempts} rollouts, "
+                    f"none kept with keep={config.keep!r}); raise max_attempts or use keep='all'"
+                )
+            kept_rounds = [r for r in sorted(done) if r >= 1 and done[r].get("accepted", True)]
+            specs = [dataset_id]
+            sources: list[tuple[list[str], Path | str | None]] = [(specs, datasets)]
+            if config.data == "all":
+                specs = [round_dataset_id(r) for r in kept_rounds] + [dataset_id]
+                sources = [([demos], demos_root), (specs, datasets)]
+            result, training = fine_tune(
+                sources, plan.checkpoint, ckpt_path, config.seed + index,
+                {"continual_round": index, "speed": plan.speed},
+            )  # fmt: skip
+            log(
+                f"round {index}: fine-tuned {training['epochs_run']} epochs in "
+                f"{result.wall_time_s / 60:.1f} min (best epoch {training['best_epoch']})"
+            )
+            row = evaluate_at_speed(
+                ckpt_path, seeds, 1.0, config.max_steps, progress, f"round {index}",
+                **evaluation,
+            )  # fmt: skip
+            round_row = _round_row(index, row, demos_time)
+            accepted = round_kept(
+                round_row["success_rate"], done[0]["success_rate"], config.max_success_drop
+            )
+            done[index] = {
+                **round_row,
+                "checkpoint": str(ckpt_path),
+                "start_checkpoint": str(plan.checkpoint),
+                "speed": plan.speed,
+                "target_speedup": plan.target_speedup * plan.speed,
+                "accepted": accepted,
+                "vs_round0": compare_rounds(round_row, done[0]),
+                "collection": collection.to_json(),
+                "training": {
+                    **training,
+                    "data": specs if config.data == "new" else [demos, *specs],
+                },
+            }
+            log(
+                _round_line(done[index])
+                + ("" if accepted else f"; not kept: success fell more than "
+                   f"{config.max_success_drop:.0%} below round 0's")
+            )  # fmt: skip
+            save()
+        if config.baseline and done[index].get("accepted", True) and index not in baselines:
+            run_baseline(index)
     save()
     return json_ready(state)
+
+
+def _fine_tune_recipe(metadata: dict[str, Any], config: ContinualConfig) -> Any:
+    """Return the fine-tune's :class:`~dpl_aug_env.policies.train.TrainConfig`.
+
+    The starting checkpoint's own training recipe (its ``train_config``: convolution
+    precision, image-loss share, augmentation, frozen attention, loss weights ...), so that a
+    round trains the network the way it was trained, with the continual run's schedule: its
+    epochs, learning rates, held-out share, threads and time budget. A checkpoint without a
+    recorded recipe gets the defaults.
+    """
+    from dpl_aug_env.policies.train import TrainConfig
+
+    recorded = metadata.get("train_config")
+    base = TrainConfig.from_dict(recorded) if isinstance(recorded, dict) else TrainConfig()
+    return replace(
+        base,
+        epochs=config.epochs,
+        lr=config.lr,
+        lr_final=min(config.lr_final, config.lr),
+        val_fraction=config.val_fraction,
+        threads=config.threads,
+        time_limit_s=None if config.train_minutes is None else 60 * config.train_minutes,
+        point_ramp_epochs=None,
+    )
 
 
 def _round_line(row: dict[str, Any]) -> str:
@@ -535,33 +794,54 @@ def _fmt(value: Any, spec: str) -> str:
 
 
 def format_continual(result: dict[str, Any]) -> str:
-    """Return the rounds as a Markdown table (round 0 is the starting policy; all at 1x)."""
+    """Return the rounds as a Markdown table (round 0 is the starting policy; all at 1x).
+
+    Success carries its Wilson 95 % interval; rounds >= 1 name their augmentation speed and
+    whether they were kept; baseline rows (the starting policy fine-tuned on downsampled
+    demonstrations) follow their round, with the paired McNemar p of round against baseline.
+    """
     lines = [
-        "| round | success | task time [s] | speed-up vs demos | mean abs vel [rad/s] "
-        "| mean abs acc [rad/s^2] | mean abs jerk [rad/s^3] |",
-        "|---|---|---|---|---|---|---|",
+        "| round | augmented at | kept | success | task time [s] | speed-up vs demos "
+        "| mean abs vel [rad/s] | mean abs acc [rad/s^2] | mean abs jerk [rad/s^3] |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     rows = list(result["rounds"])
     sped_up = result.get("sped_up")
+    baselines = {row["round"]: row for row in result.get("baseline") or []}
 
-    def line(label: str, row: dict[str, Any]) -> str:
-        rate = row["success_rate"]
+    def line(label: str, speed: str, kept: str, row: dict[str, Any]) -> str:
+        rate, interval = row["success_rate"], row.get("success_ci95")
+        success = "n/a" if rate is None else format_rate(rate, interval)
         return (
-            f"| {label} | {_fmt(None if rate is None else 100 * rate, '.0f')} % "
+            f"| {label} | {speed} | {kept} | {success} "
             f"| {_fmt(row['mean_task_time_s'], '.2f')} | {_fmt(row['speedup_vs_demos'], '.2f')}x "
             f"| {_fmt(row['mean_abs_vel'], '.3f')} | {_fmt(row['mean_abs_acc'], '.3f')} "
             f"| {_fmt(row['mean_abs_jerk'], '.2f')} |"
         )
 
+    config = result["settings"]["config"]
     for row in rows:
-        lines.append(line(str(row["round"]), row))
+        if row["round"] == 0:
+            lines.append(line("0", "", "", row))
+            continue
+        kept = "yes" if row.get("accepted", True) else "no"
+        speed = f"{row.get('speed', config['speed']):g}x {config['smoother']}"
+        lines.append(line(str(row["round"]), speed, kept, row))
+        baseline = baselines.get(row["round"])
+        if baseline is not None:
+            test = baseline.get("round_vs_baseline", {}).get("success_test", {})
+            p_value = f", p = {test['p_value']:.2g}" if "p_value" in test else ""
+            label = f"baseline {row['round']}: demos every {baseline['factor']:g}{p_value}"
+            lines.append(line(label, "", "", baseline))
     if sped_up is not None:
-        lines.append(line(f"0 at {sped_up['speed']:g}x, linear", sped_up))
+        lines.append(line(f"0 at {sped_up['speed']:g}x, linear", "", "", sped_up))
     demos = result.get("demos_task_time_s")
     lines.append("")
     lines.append(
         f"Demonstrations' mean task time: {_fmt(demos, '.2f')} s. Rounds >= 1: fine-tuned on "
-        f"{result['settings']['config']['speed']:g}x {result['settings']['config']['smoother']} "
-        "rollouts of the previous round's policy, evaluated at 1x."
+        f"{config['smoother']} rollouts of the last kept round's policy at the speed named, "
+        "evaluated at 1x."
     )
+    if result.get("stopped"):
+        lines.append(f"Stopped: {result['stopped']}.")
     return "\n".join(lines)

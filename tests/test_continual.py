@@ -8,9 +8,20 @@ import pytest
 import torch
 
 from dpl_aug_env.cli import main
-from dpl_aug_env.continual import ROUND_KEYS, ContinualConfig, format_continual, run_continual
-from dpl_aug_env.data import collect
+from dpl_aug_env.continual import (
+    ROUND_KEYS,
+    ContinualConfig,
+    compare_rounds,
+    format_continual,
+    plan_next_round,
+    round_kept,
+    run_continual,
+)
+from dpl_aug_env.data import collect, episode_metadata, open_dataset
 from dpl_aug_env.policies import load_checkpoint
+from dpl_aug_env.policies.checkpoint import default_checkpoint_path
+from dpl_aug_env.policies.train import TrainConfig
+from dpl_aug_env.stats import paired_success_test
 
 
 @pytest.fixture(autouse=True)
@@ -47,7 +58,7 @@ def test_one_round_runs_end_to_end_and_resumes(demos, tmp_path, capsys):
          "--out", str(work), "--quiet", "--json", str(report)]
     )  # fmt: skip
     assert code == 0
-    assert "| round | success |" in capsys.readouterr().out
+    assert "| round | augmented at | kept | success |" in capsys.readouterr().out
     result = json.loads(report.read_text())
     assert [row["round"] for row in result["rounds"]] == [0, 1]
     for row in result["rounds"]:
@@ -58,9 +69,21 @@ def test_one_round_runs_end_to_end_and_resumes(demos, tmp_path, capsys):
     assert first["training"]["epochs_run"] == 1
     assert first["training"]["data"] == ["dpl_aug_env/continual-round1-v0"]
     assert result["sped_up"]["speed"] == 2.0
-    # The fine-tuned policy starts from the packaged one: same normalisation, new weights.
+    assert first["speed"] == 2.0 and first["target_speedup"] == 2.0
+    assert first["start_checkpoint"] == str(default_checkpoint_path())
+    assert first["accepted"] is round_kept(
+        first["success_rate"], result["rounds"][0]["success_rate"], 0.05
+    )
+    assert first["vs_round0"]["success_test"]["episodes"] == 1
+    assert result["stopped"] is None and result["baseline"] == []
+    # The fine-tuned policy starts from the packaged one: same normalisation, new weights,
+    # trained by the packaged one's recipe (its convolution precision, its frozen attention).
     tuned = load_checkpoint(work / "round1.pt")
     assert tuned.metadata["continual_round"] == 1
+    recipe = load_checkpoint(default_checkpoint_path()).metadata["train_config"]
+    for key in ("conv_precision", "freeze_attention", "image_loss_fraction"):
+        assert tuned.metadata["train_config"][key] == recipe[key]
+    assert tuned.metadata["train_config"]["lr"] == 1e-3  # the fine-tune's own schedule
     # Started again with the same settings, nothing runs again.
     stamp = (work / "round1.pt").stat().st_mtime_ns
     again = run_continual(
@@ -84,6 +107,9 @@ def test_one_round_runs_end_to_end_and_resumes(demos, tmp_path, capsys):
         ({"rounds": 0}, "rounds must be an int"),
         ({"keep": "some"}, "keep must be"),
         ({"val_fraction": 1.0}, "val_fraction"),
+        ({"max_success_drop": 1.5}, "max_success_drop must be None or a fraction"),
+        ({"on_reject": "retry"}, "on_reject must be one of"),
+        ({"min_speed": 1.0}, "min_speed must be a number > 1"),
     ],
 )
 def test_bad_settings_are_named(changes, message):
@@ -122,3 +148,94 @@ def test_data_all_fine_tunes_on_the_demonstrations_too(demos, tmp_path):
     assert training["data"] == ["test/demos-v0", "dpl_aug_env/continual-round1-v0"]
     assert training["train_episodes"] == 2  # one demonstration and one rollout
     assert result["sped_up"] is None
+
+
+def _row(index, speed, accepted, checkpoint=None):
+    return {"round": index, "speed": speed, "accepted": accepted,
+            "checkpoint": checkpoint or f"round{index}.pt"}  # fmt: skip
+
+
+def test_the_plan_moves_on_from_kept_rounds_and_slows_down_after_a_rejected_one():
+    config = tiny(rounds=5, speed=2.0, min_speed=1.3)
+    start = plan_next_round([], config, "init.pt")
+    assert (start.checkpoint, start.speed, start.target_speedup) == ("init.pt", 2.0, 1.0)
+    kept = [_row(1, 2.0, True)]
+    plan = plan_next_round(kept, config, "init.pt")
+    assert (plan.checkpoint, plan.speed, plan.target_speedup) == ("round1.pt", 2.0, 2.0)
+    # A rejected round leaves the start where it was and halves the speed's increment.
+    plan = plan_next_round([*kept, _row(2, 2.0, False)], config, "init.pt")
+    assert (plan.checkpoint, plan.speed, plan.target_speedup) == ("round1.pt", 1.5, 2.0)
+    plan = plan_next_round([*kept, _row(2, 2.0, False), _row(3, 1.5, True)], config, "init.pt")
+    assert (plan.checkpoint, plan.speed, plan.target_speedup) == ("round3.pt", 1.5, 3.0)
+    # Below min_speed, or with on_reject="stop", the loop ends and says why.
+    rows = [*kept, _row(2, 2.0, False), _row(3, 1.5, False)]
+    plan = plan_next_round(rows, config, "init.pt")
+    assert plan.speed is None and "below min_speed" in plan.stop_reason
+    plan = plan_next_round([_row(1, 2.0, False)], tiny(on_reject="stop"), "init.pt")
+    assert plan.speed is None and "on_reject=stop" in plan.stop_reason
+    assert plan.checkpoint == "init.pt"
+
+
+def test_a_round_is_kept_within_the_allowed_drop_only():
+    assert round_kept(0.50, 0.54, 0.05) and round_kept(0.49, 0.54, 0.05)
+    assert not round_kept(0.48, 0.54, 0.05)
+    assert round_kept(0.0, 1.0, None)
+
+
+def _episodes(successes, times, jerks):
+    return [
+        {"seed": seed, "success": ok, "task_time_s": t, "mean_abs_vel": j / 20,
+         "mean_abs_acc": 2.0 + 0.1 * t, "mean_abs_jerk": j}
+        for seed, (ok, t, j) in enumerate(zip(successes, times, jerks, strict=True))
+    ]  # fmt: skip
+
+
+def test_rounds_are_compared_on_their_seeds_and_their_common_successes():
+    ours, theirs = [1, 1, 0, 1, 0, 1, 1], [1, 0, 1, 1, 0, 1, 1]
+    first = {"per_episode": _episodes(ours, [5.0, 6.0, 30.0, 4.0, 30.0, 7.0, 5.5],
+                                      [10, 20, 30, 40, 50, 35, 25])}  # fmt: skip
+    second = {"per_episode": _episodes(theirs, [10.0, 30.0, 9.0, 8.0, 30.0, 12.0, 9.5],
+                                       [20, 22, 18, 21, 19, 24, 16])}  # fmt: skip
+    out = compare_rounds(first, second)
+    assert out["success_test"] == paired_success_test(ours, theirs)
+    # Task time on the seeds both succeed on (0, 3, 5, 6).
+    assert out["task_time"] == pytest.approx((5 + 4 + 7 + 5.5) / (10 + 8 + 12 + 9.5) - 1)
+    assert out["jerk"] == pytest.approx(210 / 140 - 1)
+    assert out["vel"] == pytest.approx(out["jerk"])
+    low, high = out["jerk_ci95"]
+    assert low <= out["jerk"] <= high
+    shifted = {"per_episode": [{**e, "seed": e["seed"] + 1} for e in second["per_episode"]]}
+    with pytest.raises(ValueError, match="same seeds"):
+        compare_rounds(first, shifted)
+    with pytest.raises(ValueError, match="lack"):
+        compare_rounds({"per_episode": [{"seed": 0, "success": True}]},
+                       {"per_episode": [{"seed": 0, "success": True}]})  # fmt: skip
+
+
+def test_a_checkpoints_recipe_reads_back_as_its_train_config():
+    recorded = load_checkpoint(default_checkpoint_path()).metadata["train_config"]
+    recipe = TrainConfig.from_dict({**recorded, "a_key_of_another_version": 1})
+    assert json.loads(json.dumps(recipe.to_dict())) == recorded
+    with pytest.raises(ValueError, match="conv_precision"):
+        TrainConfig.from_dict({**recorded, "conv_precision": "int4"})
+
+
+@pytest.mark.slow
+def test_the_baseline_fine_tunes_the_start_on_downsampled_demonstrations(demos, tmp_path):
+    result = run_continual(
+        tiny(compare_sped_up=False, baseline=True, max_success_drop=None), tmp_path / "work",
+        demos="test/demos-v0", demos_root=demos, progress=False, log=lambda s: None,
+    )  # fmt: skip
+    (baseline,) = result["baseline"]
+    assert baseline["round"] == 1 and baseline["factor"] == 2.0
+    assert baseline["dataset"] == "test/demos-v0-every2-v0"
+    assert baseline["training"]["data"] == ["test/demos-v0-every2-v0"]
+    assert set(ROUND_KEYS) <= set(baseline)
+    paired = baseline["round_vs_baseline"]
+    assert paired["success_test"]["episodes"] == 1 and "jerk" in paired
+    tuned = load_checkpoint(tmp_path / "work" / "baseline1.pt")
+    assert tuned.metadata["init"] == str(default_checkpoint_path())
+    assert tuned.metadata["downsample_factor"] == 2.0
+    sampled = episode_metadata(open_dataset("test/demos-v0-every2-v0", demos))
+    assert sampled[0]["downsample_factor"] == 2
+    assert "baseline 1: demos every 2" in format_continual(result)

@@ -1,6 +1,7 @@
 """Downsampled datasets: the kept frames, exactly; resuming; loading; errors."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -24,10 +25,38 @@ def source_root(tmp_path_factory):
 
 @pytest.mark.parametrize(
     ("steps", "factor", "frames"),
-    [(10, 2, [0, 2, 4, 6, 8, 10]), (9, 2, [0, 2, 4, 6, 8, 9]), (5, 10, [0, 5]), (3, 3, [0, 3])],
+    [
+        (10, 2, [0, 2, 4, 6, 8, 10]),
+        (9, 2, [0, 2, 4, 6, 8, 9]),
+        (5, 10, [0, 5]),
+        (3, 3, [0, 3]),
+        (10, 1.5, [0, 2, 3, 5, 6, 8, 9, 10]),
+        (9, 2.25, [0, 2, 5, 7, 9]),
+    ],
 )
 def test_every_kth_frame_and_always_the_last_is_kept(steps, factor, frames):
     assert kept_frames(steps, factor).tolist() == frames
+
+
+@pytest.mark.parametrize("factor", [1.5, 2.25, 3.375, 2, 3.0])
+def test_kept_frames_are_factor_steps_apart_on_average(factor):
+    frames = kept_frames(400, factor)
+    gaps = np.diff(frames[:-1])
+    assert set(gaps.tolist()) <= {math.floor(factor), math.ceil(factor)}
+    assert frames[-2] / (len(frames) - 2) == pytest.approx(factor, abs=1 / len(frames))
+
+
+def test_a_fractional_factor_names_its_dataset_with_a_p(source_root):
+    result = downsample(SOURCE, 1.5, source_root, command="test")
+    assert result.dataset_id == f"{SOURCE}-every1p5-v0" and result.factor == 1.5
+    first = next(open_dataset(result.dataset_id, source_root).iterate_episodes())
+    source = next(open_dataset(SOURCE, source_root).iterate_episodes())
+    frames = kept_frames(len(source.actions), 1.5)
+    pixels = source.observations["pixels"]
+    np.testing.assert_array_equal(first.observations["pixels"], pixels[frames])
+    assert episode_metadata(open_dataset(result.dataset_id, source_root))[0]["speed"] == 1.5
+    # A whole factor given as a float is the int's dataset, not another one.
+    assert downsample(SOURCE, 3.0, source_root, command="test").dataset_id == f"{SOURCE}-every3-v0"
 
 
 def test_the_downsampled_episodes_are_the_source_frames_actions_and_rewards(source_root):
@@ -72,8 +101,9 @@ def test_an_interrupted_downsampling_resumes_to_the_same_dataset(source_root, tm
 
 
 def test_bad_arguments_are_refused(source_root):
-    with pytest.raises(ValueError, match="factor"):
-        downsample(SOURCE, 1, source_root)
+    for factor in (1, 0.5, float("nan"), True, "2"):
+        with pytest.raises(ValueError, match="factor must be a real number > 1"):
+            downsample(SOURCE, factor, source_root)
     with pytest.raises(ValueError, match="max_episodes"):
         downsample(SOURCE, 2, source_root, max_episodes=0)
     with pytest.raises(DatasetError, match="fewer than"):

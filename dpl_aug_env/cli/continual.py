@@ -44,6 +44,10 @@ def _cmd_continual(args: argparse.Namespace) -> int:
         eval_seed=args.eval_seed,
         compare_sped_up=not args.no_compare,
         max_steps=args.max_steps,
+        max_success_drop=None if args.keep_every_round else args.max_success_drop,
+        on_reject=args.on_reject,
+        min_speed=args.min_speed,
+        baseline=args.baseline,
     )
     result = run_continual(
         config,
@@ -68,18 +72,22 @@ def register(sub: Any) -> None:
         "continual",
         formatter_class=HelpFormatter,
         help="continual learning: augment at SPEED with the smoother, fine-tune, evaluate at 1x",
-        description="Each round runs the current SARNN at --speed through the smoother, keeps "
+        description="Each round runs the last kept SARNN at --speed through the smoother, keeps "
         "the successful episodes (10 Hz), fine-tunes on them (--data new) or on the "
-        "demonstrations and every round's episodes (--data all), and evaluates the new policy "
-        "at 1x on unseen seeds. Round 0 is the starting policy. --json writes {rounds: [{round, "
-        "success_rate, mean_task_time_s, speedup_vs_demos, mean_abs_vel, mean_abs_acc, "
-        "mean_abs_jerk, ...}], sped_up, demos_task_time_s, settings}, after every step; "
-        "a rerun with the same --out goes on from where a stopped one ended.",
+        "demonstrations and every kept round's episodes (--data all), and evaluates the new "
+        "policy at 1x on unseen seeds; a round whose success falls more than "
+        "--max-success-drop below round 0's is not kept (--on-reject). Round 0 is the starting "
+        "policy. --json writes {rounds: [{round, speed, accepted, success_rate, success_ci95, "
+        "mean_task_time_s, speedup_vs_demos, mean_abs_vel, mean_abs_acc, mean_abs_jerk, "
+        "vs_round0, ...}], baseline, sped_up, stopped, demos_task_time_s, settings}, after "
+        "every step; a rerun with the same --out goes on from where a stopped one ended.",
     )
     p.add_argument("--rounds", type=positive_int, default=2, help="rounds of augmentation")
     p.add_argument("--speed", type=speed, default=2.0, help="speed of the rollouts")
     p.add_argument("--smoother", default="mpc", help="smoother of the rollouts (default mpc)")
-    p.add_argument("--preview", type=positive_int, default=5, help="waypoints per step")
+    p.add_argument(
+        "--preview", type=positive_int, default=3, help="waypoints per step (the MPC's reference)"
+    )
     p.add_argument("--episodes", type=positive_int, default=20, help="episodes kept per round")
     p.add_argument("--keep", choices=("success", "all"), default="success", help="rollouts kept")
     p.add_argument("--collect-seed", type=int, default=2000, help="first rollout seed")
@@ -97,6 +105,24 @@ def register(sub: Any) -> None:
     p.add_argument("--eval-seed", type=int, default=0, help="first evaluation seed")
     p.add_argument("--no-compare", action="store_true", help="skip round 0 at SPEED, linear")
     p.add_argument("--max-steps", type=positive_int, help="policy steps per episode at most")
+    p.add_argument(
+        "--max-success-drop", type=fraction, default=0.05,
+        help="a round whose 1x success is lower than round 0's by more than this is not kept",
+    )  # fmt: skip
+    p.add_argument("--keep-every-round", action="store_true", help="keep rounds whatever success")
+    p.add_argument(
+        "--on-reject", choices=("slower", "stop"), default="slower",
+        help="after a round not kept: retry from the last kept policy at a speed halfway to 1x, "
+        "or stop",
+    )  # fmt: skip
+    p.add_argument(
+        "--min-speed", type=positive_float, default=1.1, help="no retry slower than this"
+    )
+    p.add_argument(
+        "--baseline", action="store_true",
+        help="after each kept round, fine-tune the starting policy on the demonstrations "
+        "downsampled by the round's target speed-up and evaluate it on the same seeds",
+    )  # fmt: skip
     add_checkpoint(p, "--init")
     p.add_argument(
         "--demos", help="demonstrations dataset (default: the env's, dpl_aug_env/demos-v1 for v1)"

@@ -160,7 +160,7 @@ def _cmd_downsample(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
     )
     print(
-        f"{result.dataset_id}: {result.episodes} episodes (every {result.factor}-th frame of "
+        f"{result.dataset_id}: {result.episodes} episodes (every {result.factor:g}-th frame of "
         f"{result.source_id}), {result.dataset_steps} steps from {result.source_steps}"
         + (f"; resumed from {result.resumed_from}" if result.resumed_from else "")
     )
@@ -274,7 +274,12 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
         "source_id, root, factor, episodes, resumed_from, dataset_steps, source_steps}.",
     )
     _add_source(p)
-    p.add_argument("--factor", type=positive_int, default=2, help="keep every FACTOR-th frame")
+    p.add_argument(
+        "--factor",
+        type=positive_float,
+        default=2.0,
+        help="keep every FACTOR-th frame (> 1; 1.5: the nearest frame every 1.5 steps)",
+    )
     p.add_argument(
         "--dataset-id", help="dataset id to write; default: {source id}-every{FACTOR}-v0"
     )

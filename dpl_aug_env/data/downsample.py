@@ -4,12 +4,14 @@ The simpler alternative to MPC augmentation for a natively fast policy (DemoSpee
 same-lab result that trains on slow teaching and infers fast): keep every ``factor``-th frame of
 each episode and store the result at the source's dataset period, so a policy trained on it
 moves ``factor`` times as fast. Nothing is smoothed or re-simulated: the images jump and the
-joint stream is the recorded one, sub-sampled.
+joint stream is the recorded one, sub-sampled. A fractional factor (1.5, the pace of a
+continual-learning round at 1.5x) keeps the source frame nearest to every ``factor`` source
+steps, so its steps cover 1 or 2 source steps in turn (:func:`kept_frames`).
 
-What one downsampled step holds (source steps ``[i k, (i + 1) k)``, ``k = factor``):
+What one downsampled step holds (the source steps between two kept frames; ``k = factor``):
 
-* ``observations``: the source frames ``0, k, 2k, ...`` and always the source's last frame
-  (the last step then covers fewer than ``k`` source steps);
+* ``observations``: the kept source frames (``0, k, 2k, ...`` for a whole ``k``) and always
+  the source's last frame (the last step then covers fewer than ``k`` source steps);
 * ``actions``: the source action of the step's last source step (the setpoint at its end);
 * ``rewards``: the sum over the covered source steps; ``terminations`` / ``truncations``: the
   source's, on the last step;
@@ -23,6 +25,8 @@ with the same arguments resumes where an interruption left it.
 
 from __future__ import annotations
 
+import math
+import numbers
 import os
 import shlex
 import sys
@@ -47,22 +51,46 @@ PER_STEP_INFOS = ("waypoints", "ticks")
 """Infos logged per policy step or per control tick, not per frame: not carried over."""
 
 
-def kept_frames(steps: int, factor: int) -> np.ndarray:
-    """Source frame indices a downsampled episode keeps: ``0, k, 2k, ...`` and the last.
+def check_factor(factor: Any) -> int | float:
+    """Return a downsampling factor (a real number > 1), an int when it is a whole number.
+
+    Raises
+    ------
+    ValueError
+        If ``factor`` is not a finite real number > 1.
+    """
+    if (
+        isinstance(factor, bool)
+        or not isinstance(factor, numbers.Real)
+        or not math.isfinite(factor)
+        or not factor > 1
+    ):
+        raise ValueError(f"factor must be a real number > 1 (2: every 2nd frame), got {factor!r}")
+    return int(factor) if float(factor).is_integer() else float(factor)
+
+
+def kept_frames(steps: int, factor: float) -> np.ndarray:
+    """Source frame indices a downsampled episode keeps: ``round(i k)`` for ``i = 0, 1, ...``.
+
+    For a whole ``k`` these are ``0, k, 2k, ...``; for a fractional one the nearest source
+    frame to each instant ``i k`` (halves rounded up: 1.5 keeps ``0, 2, 3, 5, 6, ...``), so the
+    kept frames are ``k`` source steps apart on average. The source's last frame is always kept.
 
     Parameters
     ----------
     steps : int
         Source steps T (T + 1 frames), >= 1.
-    factor : int
-        Keep every ``factor``-th frame, >= 1.
+    factor : float
+        Source steps per kept step, > 1 (or exactly 1: every frame).
 
     Returns
     -------
     numpy.ndarray
-        Increasing int indices in ``[0, T]``, first 0 and last T.
+        Strictly increasing int indices in ``[0, T]``, first 0 and last T.
     """
-    frames = np.arange(0, steps + 1, factor)
+    count = math.floor(steps / factor + 1e-9) + 1
+    frames = np.unique(np.floor(np.arange(count) * factor + 0.5 + 1e-9).astype(np.int64))
+    frames = frames[frames <= steps]
     if frames[-1] != steps:
         frames = np.append(frames, steps)
     return frames
@@ -76,8 +104,8 @@ def downsample_episode(episode: Any, factor: int) -> dict[str, Any]:
     episode
         Has ``observations`` (dict of (T + 1, ...) arrays), ``actions`` (T, ...), ``rewards``,
         ``terminations``, ``truncations`` (T,) and ``infos`` (dict).
-    factor : int
-        >= 1.
+    factor : float
+        Source steps per kept step (:func:`kept_frames`).
 
     Returns
     -------
@@ -120,8 +148,8 @@ class DownsampleResult:
         The written dataset and its source.
     root : str
         The datasets directory.
-    factor : int
-        Every ``factor``-th frame kept.
+    factor : int or float
+        Source steps per kept step (every ``factor``-th frame for a whole number).
     episodes : int
         Episodes in the written dataset.
     resumed_from : int
@@ -133,7 +161,7 @@ class DownsampleResult:
     dataset_id: str
     source_id: str
     root: str
-    factor: int
+    factor: int | float
     episodes: int
     resumed_from: int
     dataset_steps: int
@@ -144,14 +172,18 @@ class DownsampleResult:
         return dict(self.__dict__)
 
 
-def default_downsampled_id(source_id: str, factor: int) -> str:
-    """``dpl_aug_env/demos-v1`` downsampled by 2 is ``dpl_aug_env/demos-v1-every2-v0``."""
-    return f"{source_id}-every{factor}-v0"
+def default_downsampled_id(source_id: str, factor: float) -> str:
+    """``dpl_aug_env/demos-v1`` downsampled by 2 is ``dpl_aug_env/demos-v1-every2-v0``.
+
+    A fractional factor writes its point as ``p`` (1.5: ``-every1p5-v0``), since a Minari id
+    has no dots.
+    """
+    return f"{source_id}-every{check_factor(factor):g}-v0".replace(".", "p")
 
 
 def downsample(
     source_id: str,
-    factor: int,
+    factor: float,
     root: str | os.PathLike | None = None,
     *,
     dataset_id: str | None = None,
@@ -165,8 +197,10 @@ def downsample(
     ----------
     source_id : str
         A dataset written by :mod:`dpl_aug_env.data` under ``root``.
-    factor : int
-        >= 2: keep every ``factor``-th frame (the policy trained on it runs ``factor`` x faster).
+    factor : float
+        > 1: keep every ``factor``-th frame (the policy trained on it runs ``factor`` x faster);
+        a fractional factor keeps the nearest frame to every ``factor`` source steps
+        (:func:`kept_frames`).
     root : path, optional
         The datasets directory of both datasets.
     dataset_id : str, optional
@@ -189,8 +223,7 @@ def downsample(
     DatasetError
         For a missing or foreign source, or an existing dataset written with other settings.
     """
-    if isinstance(factor, bool) or not isinstance(factor, int) or factor < 2:
-        raise ValueError(f"factor must be an int >= 2, got {factor!r}")
+    factor = check_factor(factor)
     if max_episodes is not None:
         check_positive_int(max_episodes, "max_episodes")
     import gymnasium as gym
@@ -218,7 +251,7 @@ def downsample(
         "downsample_factor": factor,
         "speed": source_speed * factor,
         "frames_per_dataset_period": None,
-        "recording": f"every {factor}-th frame of {source_id}",
+        "recording": f"every {factor:g}-th frame of {source_id}",
     }
     env = gym.make(str(ours["env_id"]), **dict(ours.get("env_kwargs") or {}))
     try:
@@ -235,8 +268,8 @@ def downsample(
             observation_space=source.observation_space,
             action_space=source.action_space,
             overwrite=overwrite,
-            description=f"{source_id}, every {factor}-th frame at the same dataset period",
-            algorithm_name=f"downsampled x{factor}",
+            description=f"{source_id}, every {factor:g}-th frame at the same dataset period",
+            algorithm_name=f"downsampled x{factor:g}",
         )
         writer.open(
             {

@@ -25,7 +25,7 @@ import math
 import os
 import time
 from collections.abc import Iterator, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -231,6 +231,30 @@ class TrainConfig:
     def to_dict(self) -> dict[str, Any]:
         """Plain values for checkpoint metadata."""
         return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> TrainConfig:
+        """Return the config of :meth:`to_dict`'s values (a checkpoint's ``train_config``).
+
+        Keys this version does not know are ignored (a checkpoint of an older or newer
+        version), missing ones take their defaults.
+
+        Raises
+        ------
+        ValueError
+            If a value is out of range (as the constructor).
+        """
+        known = {f.name for f in fields(cls)}
+        kwargs = {key: value for key, value in values.items() if key in known}
+        augmentation = kwargs.get("image_augmentation")
+        if isinstance(augmentation, dict):
+            kwargs["image_augmentation"] = ImageAugmentation(
+                **{
+                    key: tuple(value) if isinstance(value, list) else value
+                    for key, value in augmentation.items()
+                }
+            )
+        return cls(**kwargs)
 
 
 @dataclass
