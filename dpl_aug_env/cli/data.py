@@ -145,6 +145,7 @@ def _cmd_augment(args: argparse.Namespace) -> int:
         smoother=args.smoother,
         smoother_options=options,
         preview=args.preview,
+        governor=dict(args.governor) if args.governor else None,
     )
 
 
@@ -257,6 +258,14 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
         help="smoother option (VALUE parsed as JSON if it can be), repeatable",
     )
     p.add_argument("--preview", type=positive_int, default=1, help="waypoints per action")
+    p.add_argument(
+        "--governor",
+        type=key_value,
+        action="append",
+        metavar="KEY=VALUE",
+        help="a speed per step instead of --speed (SpeedGovernor: max_speed=3, "
+        "velocity_fraction=0.5, min_speed, gripper_speed, gripper_tolerance), repeatable",
+    )
     p.add_argument(
         "--dataset-id",
         help="dataset id; default: dpl_aug_env/augmented-{speed}x-{smoother}-v0 (1.5x: 1p5x)",

@@ -166,6 +166,7 @@ def collect(
     keep: str = "success",
     max_attempts: int | None = None,
     max_steps: int | None = None,
+    governor: Mapping[str, Any] | None = None,
     workers: int = 1,
     backend: str = "process",
     overwrite: bool = False,
@@ -204,6 +205,11 @@ def collect(
         ``3 * episodes`` with ``keep="success"``.
     max_steps : int, optional
         Cap on policy steps per episode.
+    governor : mapping, optional
+        A speed per step instead of ``speed``
+        (:class:`~dpl_aug_env.wrappers.SpeedGovernor` settings: ``max_speed``,
+        ``velocity_fraction``, ...); needs a smoother. Each frame's ``speed`` info is the
+        speed of the step it fell in.
     workers : int
         Parallel rollouts (1: in this process).
     backend : {"process", "ray"}
@@ -243,6 +249,7 @@ def collect(
         keep=keep,
         first_seed=first_seed,
         max_steps=max_steps,
+        governor=None if governor is None else dict(governor),
     )
     check_positive_int(episodes, "episodes")
     check_positive_int(workers, "workers")
@@ -263,6 +270,8 @@ def collect(
             config.speed,
             base.config.control_period,
         )
+        if config.governor is not None:
+            frames = None  # the speed varies: the frames are the captures
         metadata = {
             "package_version": dpl_aug_env.__version__,
             "env_id": config.env_id,
@@ -273,6 +282,7 @@ def collect(
             "policy_period": base.config.policy_period,
             "control_period": base.config.control_period,
             "requirements": _requirements(),
+            **({} if config.governor is None else {"governor": dict(config.governor)}),
         }
         from dpl_aug_env.rollout import env_task_fingerprint
 

@@ -118,6 +118,10 @@ class CollectionConfig:
         Seed of attempt 0.
     max_steps : int, optional
         Cap on policy steps per episode (below the env's time limit); default: the limit.
+    governor : dict, optional
+        A speed per step (:class:`~dpl_aug_env.wrappers.SpeedGovernor` settings, JSON-ready);
+        needs a smoother. The frames are then the wrapper's captures on the dataset grid, and
+        ``speed`` is only the first step's.
     """
 
     policy: Any
@@ -131,6 +135,7 @@ class CollectionConfig:
     keep: str = "success"
     first_seed: int = 0
     max_steps: int | None = None
+    governor: Mapping[str, Any] | None = None
     policy_id: Any = field(init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -148,11 +153,16 @@ class CollectionConfig:
                     f"speed {self.speed} needs a smoother (e.g. 'mpc', or 'linear' for the "
                     "paper's baseline): the env alone plays waypoints at speed 1"
                 )
-            if options or self.preview != 1:
-                raise ValueError("smoother_options and preview need a smoother")
+            if options or self.preview != 1 or self.governor is not None:
+                raise ValueError("smoother_options, preview and governor need a smoother")
         elif not isinstance(self.smoother, str):
             raise ValueError(f"smoother must be a name (str), got {self.smoother!r}")
         check_positive_int(self.preview, "preview")
+        if self.governor is not None:
+            from dpl_aug_env.wrappers.governor import SpeedGovernor
+
+            governor = SpeedGovernor.coerce(self.governor).to_dict()
+            object.__setattr__(self, "governor", governor)
         if not (_is_real(self.dataset_period) and self.dataset_period > 0):
             raise ValueError(f"dataset_period must be a positive number, got {self.dataset_period}")
         object.__setattr__(self, "dataset_period", float(self.dataset_period))
@@ -186,6 +196,7 @@ class CollectionConfig:
             "keep": self.keep,
             "first_seed": self.first_seed,
             "max_steps": self.max_steps,
+            **({} if self.governor is None else {"governor": dict(self.governor)}),
         }
 
     def env_key(self) -> str:
@@ -198,6 +209,7 @@ class CollectionConfig:
                 self.smoother,
                 self.smoother_options,
                 self.preview,
+                self.governor,
             ],
             sort_keys=True,
         )
@@ -208,7 +220,8 @@ def make_env(config: CollectionConfig) -> gym.Env:
 
     The wrapper captures observations on the dataset's grid (``capture_period``) when the
     speed puts the grid instants inside its steps
-    (:func:`~dpl_aug_env.data.resample.observations_per_dataset_period` is None).
+    (:func:`~dpl_aug_env.data.resample.observations_per_dataset_period` is None) or when a
+    governor varies it.
 
     Raises
     ------
@@ -241,7 +254,12 @@ def make_env(config: CollectionConfig) -> gym.Env:
                 speed=config.speed,
                 smoother=config.smoother,
                 preview=config.preview,
-                capture_period=config.dataset_period if per_period is None else None,
+                capture_period=(
+                    config.dataset_period
+                    if per_period is None or config.governor is not None
+                    else None
+                ),
+                governor=config.governor,
                 **config.smoother_options,
             )
         except Exception:

@@ -216,6 +216,10 @@ def resample(
         "dataset_period": config.dataset_period,
         "dropped_tail_s": final_time - float(times[frames[-1]]),
     }
+    if config.governor is not None:
+        # The pace the motion ran at: waypoints played per waypoint period of simulated time.
+        metadata["governor"] = dict(config.governor)
+        metadata["mean_speed"] = len(rewards) * base.config.policy_period / final_time
     joints = obs_out.get("agent_pos")
     task_time = final_time if success else None
     if joints is not None:

@@ -1,7 +1,8 @@
 """Wrappers that join the environment to a smoother.
 
 :class:`SpeedSmoothingWrapper` plays waypoints at a speed multiplier and smooths them tick by tick
-(the paper's MPC or any other smoother of :mod:`dpl_aug_env.smoothing`).
+(the paper's MPC or any other smoother of :mod:`dpl_aug_env.smoothing`); a
+:class:`SpeedGovernor` gives it a speed per step instead (per-segment time scaling).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from dpl_aug_env.validation import SPEED_RANGE
+from dpl_aug_env.wrappers.governor import SpeedGovernor
 from dpl_aug_env.wrappers.speed_smoothing import (
     TICK_LOG_KEYS,
     SpeedSmoothingWrapper,
@@ -48,6 +50,7 @@ def stack_tick_logs(logs: Sequence[dict[str, np.ndarray]]) -> dict[str, np.ndarr
 __all__ = [
     "SPEED_RANGE",
     "TICK_LOG_KEYS",
+    "SpeedGovernor",
     "SpeedSmoothingWrapper",
     "make_smoothed_env",
     "stack_tick_logs",

@@ -29,6 +29,7 @@ from dpl_aug_env.envs.garment_pick_place import GarmentPickPlaceEnv
 from dpl_aug_env.robot import N_ARM_JOINTS
 from dpl_aug_env.smoothing import JointBounds, Smoother, list_smoothers, make_smoother
 from dpl_aug_env.validation import check_speed
+from dpl_aug_env.wrappers.governor import SpeedGovernor
 
 """Speeds s accepted by :class:`SpeedSmoothingWrapper` (inclusive) [-]."""
 
@@ -111,6 +112,11 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         float32, the arm setpoint [rad] and the gripper target [m] sent for that tick. The
         reset's observation is the capture at t = 0 and is not repeated. A dataset at 10 Hz is
         recorded this way at any speed (1.5x: a step every 66.7 ms, a capture every 100 ms).
+    governor : SpeedGovernor or mapping, optional
+        Choose each step's speed from its waypoint
+        (:class:`~dpl_aug_env.wrappers.governor.SpeedGovernor`: fast in free motion, slower
+        where a joint would move fast or the gripper moves); it overrides ``speed`` from the
+        first step on, and ``info["speed"]`` reports the speed each step ran at.
     **smoother_options
         Passed to :func:`~dpl_aug_env.smoothing.make_smoother` (e.g. ``solver="osqp"``,
         ``R1=0.5``, ``mpc_joints=range(5)``); not allowed with a ready smoother.
@@ -146,6 +152,7 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         preview: int = 1,
         record_ticks: bool = True,
         capture_period: float | None = None,
+        governor: SpeedGovernor | Mapping[str, Any] | None = None,
         **smoother_options: Any,
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
@@ -155,6 +162,7 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             preview=preview,
             record_ticks=record_ticks,
             capture_period=capture_period,
+            governor=None if governor is None else SpeedGovernor.coerce(governor).to_dict(),
             **smoother_options,
         )
         gym.Wrapper.__init__(self, env)
@@ -174,6 +182,8 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._segment_start_s = 0.0
         self._segment_steps = 0
         self.capture_period, self._capture_ticks = self._check_capture_period(capture_period)
+        self.governor = None if governor is None else SpeedGovernor.coerce(governor)
+        self._previous_waypoint = np.zeros(N_ARM_JOINTS + 1)
         self.smoother = self._build_smoother(smoother, smoother_options)
         self.smoother_name = self.smoother.name
         self.smoother_options: Mapping[str, Any] = dict(smoother_options)
@@ -246,6 +256,8 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._needs_reset = False
         self._segment_start_s, self._segment_steps = 0.0, 0
         self._set_speed(self._initial_speed)
+        self._previous_waypoint[:N_ARM_JOINTS] = position
+        self._previous_waypoint[N_ARM_JOINTS] = self.base_env.gripper_target
         info = dict(info)
         info["speed"] = self.speed
         info["waypoint_period"] = self.waypoint_period
@@ -265,6 +277,16 @@ class SpeedSmoothingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise RuntimeError("call reset() before step()")
         waypoints = self._validate(action)
         base = self.base_env
+        if self.governor is not None:
+            speed = self.governor.speed(
+                self._previous_waypoint,
+                waypoints[0],
+                base.arm_limits.velocity_max,
+                base.config.policy_period,
+            )
+            if speed != self.speed:
+                self._set_speed(speed)
+            self._previous_waypoint[:] = waypoints[0]
         smoother = self.smoother
         smoother.set_reference(waypoints[:, :N_ARM_JOINTS], self.waypoint_period)
         gripper = float(waypoints[0, N_ARM_JOINTS])
@@ -396,6 +418,7 @@ def make_smoothed_env(
     smoother: str = "mpc",
     preview: int = 1,
     smoother_options: Mapping[str, Any] | None = None,
+    governor: SpeedGovernor | Mapping[str, Any] | None = None,
     **env_kwargs: Any,
 ) -> SpeedSmoothingWrapper:
     """Build a ``GarmentPickPlaceEnv`` wrapped in a :class:`SpeedSmoothingWrapper`.
@@ -406,7 +429,7 @@ def make_smoothed_env(
 
     Parameters
     ----------
-    speed, smoother, preview
+    speed, smoother, preview, governor
         See :class:`SpeedSmoothingWrapper`.
     smoother_options : mapping, optional
         Smoother options (e.g. ``{"solver": "osqp", "R1": 1.0}``).
@@ -416,5 +439,10 @@ def make_smoothed_env(
     """
     env = GarmentPickPlaceEnv(**env_kwargs)
     return SpeedSmoothingWrapper(
-        env, speed=speed, smoother=smoother, preview=preview, **dict(smoother_options or {})
+        env,
+        speed=speed,
+        smoother=smoother,
+        preview=preview,
+        governor=governor,
+        **dict(smoother_options or {}),
     )
