@@ -2,27 +2,34 @@
 
 One round (:func:`run_continual`):
 
-1. **Augment.** The current SARNN runs at ``speed`` x through
+1. **Augment.** The last kept SARNN runs at the round's speed through
    :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper` with the smoother (MPC: its reference is
    the policy's recursive prediction over ``preview`` waypoints); the successful episodes are
    recorded, resampled to the 10 Hz policy period (:func:`dpl_aug_env.data.collect`). Each round
    rolls out on its own seeds, disjoint from the evaluation seeds.
-2. **Fine-tune.** The current checkpoint is trained further on the round's episodes
-   (``data="new"``), or on the demonstrations plus every round's episodes so far (``data="all"``),
-   with a held-out split by episode and the best weights kept.
+2. **Fine-tune.** That checkpoint is trained further, by its own recorded recipe, on the round's
+   episodes (``data="new"``), or on the demonstrations plus every kept round's episodes so far
+   (``data="all"``), with a held-out split by episode and the best weights kept.
 3. **Evaluate natively.** The new policy runs at 1x, by linear interpolation (the env's own
    timing), on the evaluation seeds; success, task time and the motion's mean |v|, |a|, |j| are
    measured by the Table I protocol (:func:`dpl_aug_env.table1.run_condition`: the measured joints
    at 5 ms, from the start to the step that succeeds).
+4. **Keep or not.** A round whose success is more than ``max_success_drop`` below round 0's is
+   not kept: the next round starts again from the last kept checkpoint, slower
+   (:func:`plan_next_round`).
+
+With ``baseline``, each kept round is followed by the simpler alternative on the same seeds: the
+starting checkpoint fine-tuned on the demonstrations downsampled by the round's target speed-up.
 
 Round 0 is the starting policy evaluated the same way. ``speedup_vs_demos`` is the mean task time
 of the demonstrations over the round's mean task time. With ``compare_sped_up`` the starting
 policy is also run at ``speed`` x by linear interpolation on the evaluation seeds: the sped-up
 motion that the natively fast policy should beat in smoothness.
 
-Everything a run produces lives in its work directory (datasets, one checkpoint per round, the
-state file); a stopped run started again with the same settings goes on from the last finished
-step: collections resume by themselves, finished fine-tunes and evaluations are reused.
+Everything a run produces lives in its work directory (datasets, the downsampled demonstrations
+of the baseline, one checkpoint per round and per baseline, the state file); a stopped run
+started again with the same settings goes on from the last finished step: collections resume
+by themselves, finished fine-tunes and evaluations are reused.
 """
 
 from __future__ import annotations
@@ -182,6 +189,11 @@ class ContinualConfig:
             and self.min_speed > 1.0
         ):
             raise ValueError(f"min_speed must be a number > 1, got {self.min_speed!r}")
+        if self.baseline and self.speed <= 1.0:
+            raise ValueError(
+                f"baseline needs speed > 1 (the demonstrations are downsampled by the rounds' "
+                f"speed-up), got speed {self.speed:g}"
+            )
         if self.keep not in ("success", "all"):
             raise ValueError(f"keep must be 'success' or 'all', got {self.keep!r}")
         if not 0.0 <= self.val_fraction < 1.0:
@@ -204,6 +216,11 @@ class ContinualConfig:
 def round_dataset_id(round_index: int) -> str:
     """Minari id of round ``round_index``'s augmented dataset."""
     return f"dpl_aug_env/continual-round{round_index}-v0"
+
+
+def baseline_dataset_id(round_index: int) -> str:
+    """Minari id of the downsampled demonstrations paired with round ``round_index``."""
+    return f"dpl_aug_env/continual-baseline{round_index}-v0"
 
 
 def demos_task_time(
@@ -449,11 +466,23 @@ def compare_rounds(first: dict[str, Any], second: dict[str, Any]) -> dict[str, A
     return out
 
 
+EXTENDABLE = ("rounds", "baseline")
+"""Settings a run may change when it is started again: more rounds, the baseline switched on."""
+
+_WRITTEN_BEFORE = {"max_success_drop": None, "on_reject": "slower", "min_speed": 1.1}
+"""What a state file written before these settings existed ran with (every round kept)."""
+
+
 def _plan(settings: Any) -> Any:
-    """Drop the number of rounds from the settings (a run can be extended by more rounds)."""
+    """Return the settings a restarted run must share with the state file's.
+
+    The number of rounds and the baseline may change (a run can be extended); settings a state
+    file predates count as the behaviour it was written with (:data:`_WRITTEN_BEFORE`).
+    """
     if not isinstance(settings, dict) or not isinstance(settings.get("config"), dict):
         return settings
-    return {**settings, "config": {k: v for k, v in settings["config"].items() if k != "rounds"}}
+    config = {**_WRITTEN_BEFORE, **settings["config"]}
+    return {**settings, "config": {k: v for k, v in config.items() if k not in EXTENDABLE}}
 
 
 def _read_state(path: Path) -> dict[str, Any] | None:
@@ -488,8 +517,10 @@ def run_continual(
     ----------
     config : ContinualConfig
     work_dir : path
-        Holds ``datasets/`` (the rounds' Minari datasets), ``round{r}.pt`` (round r's
-        checkpoint, with its loss curves) and ``state.json`` (the result so far).
+        Holds ``datasets/`` (the rounds' Minari datasets and the baseline's downsampled
+        demonstrations), ``round{r}.pt`` (round r's checkpoint, with its loss curves),
+        ``baseline{r}.pt`` (the baseline paired with round r) and ``state.json`` (the result
+        so far).
     initial : path, optional
         Starting checkpoint (default: the packaged SARNN, trained on the demonstrations).
     demos : str
@@ -508,7 +539,7 @@ def run_continual(
     log : callable
         Receives one line per finished step.
     workers : int
-        Processes running the evaluations (the results do not depend on it).
+        Processes running the collections and evaluations (the results do not depend on it).
     env_id : str
         Registered env id of the rollouts and evaluations.
 
@@ -517,10 +548,12 @@ def run_continual(
     dict
         JSON-ready: ``settings``, ``demos_task_time_s`` [s], ``demos_episodes``, ``rounds``
         (one row per round, round 0 the starting policy: :data:`ROUND_KEYS`,
-        ``tracking_rmse``, ``eval_episodes``, ``per_episode``, and for rounds >= 1
-        ``collection`` and ``training``), ``sped_up``
-        (the starting policy at ``speed`` x by linear interpolation, if ``compare_sped_up``),
-        ``wall_time_s``.
+        ``tracking_rmse``, ``eval_episodes``, ``per_episode``, and for rounds >= 1 ``speed``,
+        ``target_speedup``, ``accepted``, ``start_checkpoint``, ``vs_round0``, ``collection``
+        and ``training``), ``baseline`` (rows of the same keys with ``factor``, ``dataset`` and
+        ``round_vs_baseline``, for the kept rounds, if ``baseline``), ``sped_up`` (the starting
+        policy at ``speed`` x by linear interpolation, if ``compare_sped_up``), ``stopped`` (why
+        the loop ended before its last round, or None) and ``wall_time_s``.
 
     Raises
     ------
@@ -635,13 +668,20 @@ def run_continual(
 
         factor = float(done[index]["target_speedup"])
         ckpt_path = work / f"baseline{index}.pt"
+        count = None if not demo_ids else max(demo_ids) + 1
         sampled = downsample(
             demos,
             factor,
             demos_root,
-            max_episodes=None if not demo_ids else max(demo_ids) + 1,
-            overwrite=overwrite and not ckpt_path.exists(),
+            out_root=datasets,
+            dataset_id=baseline_dataset_id(index),
+            max_episodes=count,
         )
+        if count is not None and sampled.episodes != count:
+            raise ValueError(
+                f"{sampled.dataset_id} in {datasets} holds {sampled.episodes} episodes, not the "
+                f"{count} demonstrations of the starting checkpoint: remove it to start again"
+            )
         result, training = fine_tune(
             [([sampled.dataset_id], sampled.root)], initial_path, ckpt_path, config.seed + index,
             {"continual_baseline_round": index, "downsample_factor": factor},
@@ -660,7 +700,7 @@ def run_continual(
             "dataset": sampled.dataset_id,
             "training": {**training, "data": [sampled.dataset_id]},
         }
-        baseline["round_vs_baseline"] = compare_rounds(done[index], baseline)
+        baseline["round_vs_baseline"] = _compare_or_none(done[index], baseline)
         baselines[index] = baseline
         log(f"baseline {index} (demonstrations every {factor:g}): " + _round_line(baseline))
         save()
@@ -675,6 +715,7 @@ def run_continual(
             break
         ckpt_path = work / f"round{index}.pt"
         if not (index in done and ckpt_path.exists()):
+            baselines.pop(index, None)  # paired with the round this one replaces
             dataset_id = round_dataset_id(index)
             collection = collect(
                 str(plan.checkpoint),
@@ -704,7 +745,9 @@ def run_continual(
                     f"round {index}: no episode to train on ({collection.attempts} rollouts, "
                     f"none kept with keep={config.keep!r}); raise max_attempts or use keep='all'"
                 )
-            kept_rounds = [r for r in sorted(done) if r >= 1 and done[r].get("accepted", True)]
+            kept_rounds = [
+                r for r in sorted(done) if 1 <= r < index and done[r].get("accepted", True)
+            ]
             specs = [dataset_id]
             sources: list[tuple[list[str], Path | str | None]] = [(specs, datasets)]
             if config.data == "all":
@@ -733,7 +776,7 @@ def run_continual(
                 "speed": plan.speed,
                 "target_speedup": plan.target_speedup * plan.speed,
                 "accepted": accepted,
-                "vs_round0": compare_rounds(round_row, done[0]),
+                "vs_round0": _compare_or_none(round_row, done[0]),
                 "collection": collection.to_json(),
                 "training": {
                     **training,
@@ -750,6 +793,14 @@ def run_continual(
             run_baseline(index)
     save()
     return json_ready(state)
+
+
+def _compare_or_none(first: dict[str, Any], second: dict[str, Any]) -> dict[str, Any] | None:
+    """:func:`compare_rounds`, or None for rows that cannot be paired (a row of an older run)."""
+    try:
+        return compare_rounds(first, second)
+    except ValueError:
+        return None
 
 
 def _fine_tune_recipe(metadata: dict[str, Any], config: ContinualConfig) -> Any:

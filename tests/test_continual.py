@@ -71,8 +71,8 @@ def test_one_round_runs_end_to_end_and_resumes(demos, tmp_path, capsys):
     assert result["sped_up"]["speed"] == 2.0
     assert first["speed"] == 2.0 and first["target_speedup"] == 2.0
     assert first["start_checkpoint"] == str(default_checkpoint_path())
-    assert first["accepted"] is round_kept(
-        first["success_rate"], result["rounds"][0]["success_rate"], 0.05
+    assert first["accepted"] is (
+        first["success_rate"] >= result["rounds"][0]["success_rate"] - 0.05
     )
     assert first["vs_round0"]["success_test"]["episodes"] == 1
     assert result["stopped"] is None and result["baseline"] == []
@@ -110,6 +110,7 @@ def test_one_round_runs_end_to_end_and_resumes(demos, tmp_path, capsys):
         ({"max_success_drop": 1.5}, "max_success_drop must be None or a fraction"),
         ({"on_reject": "retry"}, "on_reject must be one of"),
         ({"min_speed": 1.0}, "min_speed must be a number > 1"),
+        ({"speed": 1.0, "baseline": True}, "baseline needs speed > 1"),
     ],
 )
 def test_bad_settings_are_named(changes, message):
@@ -228,14 +229,61 @@ def test_the_baseline_fine_tunes_the_start_on_downsampled_demonstrations(demos, 
     )  # fmt: skip
     (baseline,) = result["baseline"]
     assert baseline["round"] == 1 and baseline["factor"] == 2.0
-    assert baseline["dataset"] == "test/demos-v0-every2-v0"
-    assert baseline["training"]["data"] == ["test/demos-v0-every2-v0"]
+    assert baseline["dataset"] == "dpl_aug_env/continual-baseline1-v0"
+    assert baseline["training"]["data"] == ["dpl_aug_env/continual-baseline1-v0"]
     assert set(ROUND_KEYS) <= set(baseline)
     paired = baseline["round_vs_baseline"]
     assert paired["success_test"]["episodes"] == 1 and "jerk" in paired
     tuned = load_checkpoint(tmp_path / "work" / "baseline1.pt")
     assert tuned.metadata["init"] == str(default_checkpoint_path())
     assert tuned.metadata["downsample_factor"] == 2.0
-    sampled = episode_metadata(open_dataset("test/demos-v0-every2-v0", demos))
-    assert sampled[0]["downsample_factor"] == 2
+    # The downsampled demonstrations live in the run's directory, not beside the source.
+    datasets = tmp_path / "work" / "datasets"
+    sampled = episode_metadata(open_dataset("dpl_aug_env/continual-baseline1-v0", datasets))
+    assert sampled[0]["downsample_factor"] == 2 and len(sampled) == 1
+    assert not (demos / "dpl_aug_env" / "continual-baseline1-v0").exists()
     assert "baseline 1: demos every 2" in format_continual(result)
+
+
+@pytest.mark.slow
+def test_a_rejected_round_is_retried_slower_from_the_last_kept_policy(demos, tmp_path):
+    work = tmp_path / "work"
+    run = dict(demos="test/demos-v0", demos_root=demos, progress=False, log=lambda s: None)
+    run_continual(tiny(compare_sped_up=False), work, **run)
+    # Round 1 as if its success had fallen too far: the state file says it was not kept.
+    state = json.loads((work / "state.json").read_text())
+    state["rounds"][1]["accepted"] = False
+    (work / "state.json").write_text(json.dumps(state))
+    result = run_continual(tiny(compare_sped_up=False, rounds=2), work, **run)
+    second = result["rounds"][2]
+    assert second["speed"] == 1.5  # halfway from 2x to 1x
+    assert second["start_checkpoint"] == str(default_checkpoint_path())  # not round 1's
+    assert second["target_speedup"] == 1.5
+    assert load_checkpoint(work / "round2.pt").metadata["init"] == str(default_checkpoint_path())
+    assert result["stopped"] is None
+    # One more rejection would go below min_speed (1.25 < 1.3): the loop stops and says why.
+    state = json.loads((work / "state.json").read_text())
+    state["rounds"][2]["accepted"] = False
+    state["settings"]["config"]["min_speed"] = 1.3
+    (work / "state.json").write_text(json.dumps(state))
+    stopped = run_continual(tiny(compare_sped_up=False, rounds=3, min_speed=1.3), work, **run)
+    assert [row["round"] for row in stopped["rounds"]] == [0, 1, 2]
+    assert "below min_speed" in stopped["stopped"]
+    assert "Stopped: round 2" in format_continual(stopped)
+
+
+def test_a_run_written_before_rounds_could_be_rejected_resumes_as_it_ran(demos, tmp_path):
+    work = tmp_path / "work"
+    run = dict(demos="test/demos-v0", demos_root=demos, progress=False, log=lambda s: None)
+    config = tiny(compare_sped_up=False, rounds=1, max_steps=4, max_success_drop=None)
+    run_continual(config, work, **run)
+    state = json.loads((work / "state.json").read_text())
+    for key in ("max_success_drop", "on_reject", "min_speed", "baseline"):
+        del state["settings"]["config"][key]
+    (work / "state.json").write_text(json.dumps(state))
+    stamp = (work / "round1.pt").stat().st_mtime_ns
+    again = run_continual(config, work, **run)  # it kept every round: the same settings
+    assert (work / "round1.pt").stat().st_mtime_ns == stamp
+    assert [row["round"] for row in again["rounds"]] == [0, 1]
+    with pytest.raises(ValueError, match="--overwrite"):  # a drop limit it did not run with
+        run_continual(tiny(compare_sped_up=False, rounds=1, max_steps=4), work, **run)

@@ -100,6 +100,16 @@ def test_an_interrupted_downsampling_resumes_to_the_same_dataset(source_root, tm
         downsample(SOURCE, 3, source_root, dataset_id="dpl_aug_env/part-v0", command="t")
 
 
+def test_the_downsampled_dataset_can_be_written_to_another_directory(source_root, tmp_path):
+    result = downsample(SOURCE, 2, source_root, out_root=tmp_path, dataset_id=SOURCE, command="t")
+    assert result.root == str(tmp_path) and result.episodes == 3
+    beside = downsample(SOURCE, 2, source_root, command="t")  # the same frames beside the source
+    a = open_dataset(SOURCE, tmp_path).iterate_episodes()
+    b = open_dataset(beside.dataset_id, source_root).iterate_episodes()
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x.observations["pixels"], y.observations["pixels"])
+
+
 def test_bad_arguments_are_refused(source_root):
     for factor in (1, 0.5, float("nan"), True, "2"):
         with pytest.raises(ValueError, match="factor must be a real number > 1"):

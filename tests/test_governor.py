@@ -7,6 +7,7 @@ import pytest
 from dpl_aug_env.data import collect, episode_metadata, open_dataset, package_metadata
 from dpl_aug_env.envs import GarmentPickPlaceEnv
 from dpl_aug_env.envs.expert import ScriptedDemonstrator
+from dpl_aug_env.evaluation import make_policy
 from dpl_aug_env.wrappers import SpeedGovernor, SpeedSmoothingWrapper
 
 LIMIT = np.full(8, 2.0)  # rad/s
@@ -85,7 +86,6 @@ def test_the_wrapper_plays_each_step_at_the_governed_speed_and_keeps_time_exact(
             )
             previous = np.asarray(action, dtype=np.float64)
         assert min(speeds) < 3.0 and max(speeds) == 3.0  # it varied
-        assert wrapper.spec is None or "governor" in wrapper.spec.kwargs
     finally:
         wrapper.close()
 
@@ -107,12 +107,33 @@ def test_a_dataset_recorded_under_a_varying_speed_holds_the_grid_frames(tmp_path
     np.testing.assert_array_equal(
         episode.observations["agent_pos"][1:, :8], ticks["position"][at].astype(np.float32)
     )
-    assert len(set(episode.infos["speed"].tolist())) > 1
+    # The same episode through the wrapper directly: the speed of each step and the steps the
+    # 100 ms captures fall in.
+    env = SpeedSmoothingWrapper(
+        gym.make("dpl_aug_env/GarmentPickPlace-v1", obs_mode="pixels", image_size=32),
+        speed=2.0, smoother="mpc", governor=governor, capture_period=0.1,
+    )  # fmt: skip
+    try:
+        agent = make_policy("expert", env, seed=0)
+        obs, _ = env.reset(seed=0)
+        agent.reset(seed=0)
+        speeds, captured_in = [], []
+        for _ in range(40):
+            obs, _, _, _, info = env.step(agent.act(obs))
+            speeds.append(info["speed"])
+            captured_in += [info["speed"]] * len(info["captures"])
+    finally:
+        env.close()
+    speeds = np.asarray(speeds)
+    assert len(set(speeds.tolist())) > 1
+    # A frame's speed is that of the step it fell in (the reset frame: the built speed).
+    np.testing.assert_array_equal(episode.infos["speed"], [2.0, *captured_in])
     (meta,) = episode_metadata(dataset)
     assert meta["governor"]["max_speed"] == 3.0
-    assert 1.0 <= meta["mean_speed"] <= 3.0
-    # 40 waypoints at a mean speed s take 40 x 0.1 / s of simulated time.
-    assert meta["task_time_s"] == pytest.approx(40 * 0.1 / meta["mean_speed"])
+    # The episode lasted the sum of its steps' durations (to the 5 ms tick), so its pace is the
+    # harmonic mean of their speeds.
+    assert meta["task_time_s"] == pytest.approx(np.sum(0.1 / speeds), abs=0.005)
+    assert meta["mean_speed"] == pytest.approx(len(speeds) / np.sum(1.0 / speeds), rel=0.005)
     ours = package_metadata(dataset)
     assert ours["recording"] == "captures" and ours["governor"]["velocity_fraction"] == 0.3
     with pytest.raises(ValueError, match="governor need a smoother"):

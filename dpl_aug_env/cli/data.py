@@ -124,20 +124,23 @@ def _cmd_demos(args: argparse.Namespace) -> int:
     return _collect(args, policy=args.policy)
 
 
-def default_augmented_id(speed: float, smoother: str) -> str:
+def default_augmented_id(speed: float, smoother: str, governed: bool = False) -> str:
     """Return the dataset id ``augment`` writes by default (``dpl_aug_env/augmented-1p5x-mpc-v0``).
 
-    A decimal point in the speed becomes ``p`` (Minari ids have no dots in their names).
+    A decimal point in the speed becomes ``p`` (Minari ids have no dots in their names); a
+    governed collection is ``...-mpc-governed-v0``, so that it never meets the uniform one's.
     """
-    return f"dpl_aug_env/augmented-{speed:g}x-{smoother}-v0".replace(".", "p")
+    suffix = "-governed" if governed else ""
+    return f"dpl_aug_env/augmented-{speed:g}x-{smoother}{suffix}-v0".replace(".", "p")
 
 
 def _cmd_augment(args: argparse.Namespace) -> int:
     options = dict(args.option or [])
     if args.solver is not None:
         options["solver"] = args.solver
+    governor = dict(args.governor) if args.governor else None
     if args.dataset_id is None:
-        args.dataset_id = default_augmented_id(args.speed, args.smoother)
+        args.dataset_id = default_augmented_id(args.speed, args.smoother, governor is not None)
     return _collect(
         args,
         policy=args.policy,
@@ -145,7 +148,7 @@ def _cmd_augment(args: argparse.Namespace) -> int:
         smoother=args.smoother,
         smoother_options=options,
         preview=args.preview,
-        governor=dict(args.governor) if args.governor else None,
+        governor=governor,
     )
 
 

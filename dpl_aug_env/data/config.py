@@ -120,8 +120,9 @@ class CollectionConfig:
         Cap on policy steps per episode (below the env's time limit); default: the limit.
     governor : dict, optional
         A speed per step (:class:`~dpl_aug_env.wrappers.SpeedGovernor` settings, JSON-ready);
-        needs a smoother. The frames are then the wrapper's captures on the dataset grid, and
-        ``speed`` is only the first step's.
+        needs a smoother. It sets the speed of every step, so ``speed`` then only labels the
+        reset frame and the metadata (each episode's ``mean_speed`` is the pace it ran at); the
+        frames are the wrapper's captures on the dataset grid.
     """
 
     policy: Any

@@ -147,7 +147,7 @@ class DownsampleResult:
     dataset_id, source_id : str
         The written dataset and its source.
     root : str
-        The datasets directory.
+        The datasets directory it was written to.
     factor : int or float
         Source steps per kept step (every ``factor``-th frame for a whole number).
     episodes : int
@@ -186,6 +186,7 @@ def downsample(
     factor: float,
     root: str | os.PathLike | None = None,
     *,
+    out_root: str | os.PathLike | None = None,
     dataset_id: str | None = None,
     max_episodes: int | None = None,
     overwrite: bool = False,
@@ -202,7 +203,9 @@ def downsample(
         a fractional factor keeps the nearest frame to every ``factor`` source steps
         (:func:`kept_frames`).
     root : path, optional
-        The datasets directory of both datasets.
+        The datasets directory of the source (and of the written dataset, by default).
+    out_root : path, optional
+        Where to write the downsampled dataset instead.
     dataset_id : str, optional
         The written dataset (default :func:`default_downsampled_id`).
     max_episodes : int, optional
@@ -231,10 +234,11 @@ def downsample(
     import dpl_aug_env  # noqa: F401  (registers the envs)
 
     root_path = resolve_root(root)
+    out_path = root_path if out_root is None else resolve_root(out_root)
     source = open_dataset(source_id, root_path)
     ours = package_metadata(source)
     dataset_id = dataset_id or default_downsampled_id(source_id, factor)
-    if dataset_id == source_id:
+    if dataset_id == source_id and out_path == root_path:
         raise ValueError("dataset_id must differ from source_id")
     metas = episode_metadata(source)
     count = len(metas) if max_episodes is None else max_episodes
@@ -256,7 +260,7 @@ def downsample(
     env = gym.make(str(ours["env_id"]), **dict(ours.get("env_kwargs") or {}))
     try:
         writer = DatasetWriter(
-            root_path,
+            out_path,
             dataset_id,
             fingerprint={
                 "downsampled_from": source_id,
@@ -315,7 +319,7 @@ def downsample(
         result = DownsampleResult(
             dataset_id=dataset_id,
             source_id=source_id,
-            root=str(root_path),
+            root=str(out_path),
             factor=factor,
             episodes=writer.kept,
             resumed_from=resumed,

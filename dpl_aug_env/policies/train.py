@@ -236,8 +236,8 @@ class TrainConfig:
     def from_dict(cls, values: dict[str, Any]) -> TrainConfig:
         """Return the config of :meth:`to_dict`'s values (a checkpoint's ``train_config``).
 
-        Keys this version does not know are ignored (a checkpoint of an older or newer
-        version), missing ones take their defaults.
+        Keys this version does not know are ignored, in the augmentation settings too (a
+        checkpoint of an older or newer version); missing ones take their defaults.
 
         Raises
         ------
@@ -248,10 +248,12 @@ class TrainConfig:
         kwargs = {key: value for key, value in values.items() if key in known}
         augmentation = kwargs.get("image_augmentation")
         if isinstance(augmentation, dict):
+            names = {f.name for f in fields(ImageAugmentation)}
             kwargs["image_augmentation"] = ImageAugmentation(
                 **{
                     key: tuple(value) if isinstance(value, list) else value
                     for key, value in augmentation.items()
+                    if key in names
                 }
             )
         return cls(**kwargs)
