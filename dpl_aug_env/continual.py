@@ -127,6 +127,13 @@ class ContinualConfig:
     min_speed : float
         The loop stops instead of retrying a round slower than this (> 1; the first round
         runs at ``speed`` whatever it is).
+    governor : dict or None
+        Per-segment time scaling of the augmentation runs: the
+        :class:`~dpl_aug_env.wrappers.SpeedGovernor` settings (``velocity_fraction``,
+        ``min_speed``, ``gripper_speed``, ...) with the round's speed as its ``max_speed``; each
+        step then runs as fast as that allows. A round's pace is then what its kept rollouts
+        ran at (``achieved_speed``, the mean of their ``mean_speed``), not its top speed.
+        None: every step at the round's speed.
     baseline : bool
         After every kept round, also fine-tune the *starting* checkpoint on the demonstrations
         downsampled by the round's target speed-up (the product of the kept rounds' speeds:
@@ -157,6 +164,7 @@ class ContinualConfig:
     max_success_drop: float | None = 0.05
     on_reject: str = "slower"
     min_speed: float = 1.1
+    governor: dict[str, Any] | None = None
     baseline: bool = False
 
     def __post_init__(self) -> None:
@@ -189,6 +197,17 @@ class ContinualConfig:
             and self.min_speed > 1.0
         ):
             raise ValueError(f"min_speed must be a number > 1, got {self.min_speed!r}")
+        if self.governor is not None:
+            from dpl_aug_env.wrappers.governor import SpeedGovernor
+
+            if "max_speed" in self.governor:
+                raise ValueError(
+                    "governor takes its max_speed from the round's speed: leave it out "
+                    f"(got {self.governor!r})"
+                )
+            settings = SpeedGovernor.coerce({**self.governor, "max_speed": self.speed}).to_dict()
+            del settings["max_speed"]
+            object.__setattr__(self, "governor", settings)
         if self.baseline and self.speed <= 1.0:
             raise ValueError(
                 f"baseline needs speed > 1 (the demonstrations are downsampled by the rounds' "
@@ -389,17 +408,19 @@ def plan_next_round(
     """Decide the next round from the finished rounds >= 1, in order.
 
     A kept round (``accepted``) moves the start to its checkpoint and multiplies the target
-    speed-up by its speed; the next round runs at the same speed. A round that was not kept
-    leaves the start where it was; with ``on_reject="slower"`` the next round runs at a speed
-    halfway between 1x and the rejected one, unless that is below ``min_speed``, and with
-    ``"stop"`` the loop ends. Rows without ``accepted`` (written before rounds could be
+    speed-up by the pace its rollouts ran at (``achieved_speed``: its speed, or under a governor
+    the mean pace of its kept rollouts); the next round runs at the same speed. A round that
+    was not kept leaves the start where it was; with ``on_reject="slower"`` the next round runs
+    at a speed halfway between 1x and the rejected one, unless that is below ``min_speed``, and
+    with ``"stop"`` the loop ends. Rows without ``accepted`` (written before rounds could be
     rejected) count as kept at ``config.speed``.
     """
     checkpoint, speed, target = str(initial), float(config.speed), 1.0
     for row in rows:
         row_speed = float(row.get("speed", config.speed))
         if row.get("accepted", True):
-            checkpoint, speed, target = str(row["checkpoint"]), row_speed, target * row_speed
+            achieved = float(row.get("achieved_speed", row_speed))
+            checkpoint, speed, target = str(row["checkpoint"]), row_speed, target * achieved
             continue
         if config.on_reject == "stop":
             return RoundPlan(
@@ -469,7 +490,12 @@ def compare_rounds(first: dict[str, Any], second: dict[str, Any]) -> dict[str, A
 EXTENDABLE = ("rounds", "baseline")
 """Settings a run may change when it is started again: more rounds, the baseline switched on."""
 
-_WRITTEN_BEFORE = {"max_success_drop": None, "on_reject": "slower", "min_speed": 1.1}
+_WRITTEN_BEFORE = {
+    "max_success_drop": None,
+    "on_reject": "slower",
+    "min_speed": 1.1,
+    "governor": None,
+}
 """What a state file written before these settings existed ran with (every round kept)."""
 
 
@@ -561,7 +587,7 @@ def run_continual(
         Bad settings, a work directory holding a run with other settings (without
         ``overwrite``), missing demonstrations or an unreadable checkpoint.
     """
-    from dpl_aug_env.data import collect, load_training_episodes
+    from dpl_aug_env.data import collect, episode_metadata, load_training_episodes, open_dataset
     from dpl_aug_env.policies import load_checkpoint
     from dpl_aug_env.policies.checkpoint import default_checkpoint_path
     from dpl_aug_env.policies.train import train_sarnn
@@ -726,6 +752,11 @@ def run_continual(
                 speed=plan.speed,
                 smoother=config.smoother,
                 preview=config.preview,
+                governor=(
+                    None
+                    if config.governor is None
+                    else {**config.governor, "max_speed": plan.speed}
+                ),
                 keep=config.keep,
                 max_attempts=config.max_attempts,
                 max_steps=config.max_steps,
@@ -766,6 +797,16 @@ def run_continual(
                 **evaluation,
             )  # fmt: skip
             round_row = _round_row(index, row, demos_time)
+            achieved = plan.speed
+            if config.governor is not None:
+                achieved = float(
+                    np.mean(
+                        [
+                            m["mean_speed"]
+                            for m in episode_metadata(open_dataset(dataset_id, datasets))
+                        ]
+                    )
+                )
             accepted = round_kept(
                 round_row["success_rate"], done[0]["success_rate"], config.max_success_drop
             )
@@ -774,7 +815,8 @@ def run_continual(
                 "checkpoint": str(ckpt_path),
                 "start_checkpoint": str(plan.checkpoint),
                 "speed": plan.speed,
-                "target_speedup": plan.target_speedup * plan.speed,
+                "achieved_speed": achieved,
+                "target_speedup": plan.target_speedup * achieved,
                 "accepted": accepted,
                 "vs_round0": _compare_or_none(round_row, done[0]),
                 "collection": collection.to_json(),
@@ -877,6 +919,8 @@ def format_continual(result: dict[str, Any]) -> str:
             continue
         kept = "yes" if row.get("accepted", True) else "no"
         speed = f"{row.get('speed', config['speed']):g}x {config['smoother']}"
+        if config.get("governor") is not None:
+            speed += f", governed (ran at {row['achieved_speed']:.2f}x)"
         lines.append(line(str(row["round"]), speed, kept, row))
         baseline = baselines.get(row["round"])
         if baseline is not None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 import torch
 
@@ -111,6 +112,8 @@ def test_one_round_runs_end_to_end_and_resumes(demos, tmp_path, capsys):
         ({"on_reject": "retry"}, "on_reject must be one of"),
         ({"min_speed": 1.0}, "min_speed must be a number > 1"),
         ({"speed": 1.0, "baseline": True}, "baseline needs speed > 1"),
+        ({"governor": {"max_speed": 3.0}}, "max_speed from the round's speed"),
+        ({"governor": {"velocity_fraction": 2.0}}, "velocity_fraction"),
     ],
 )
 def test_bad_settings_are_named(changes, message):
@@ -278,7 +281,7 @@ def test_a_run_written_before_rounds_could_be_rejected_resumes_as_it_ran(demos, 
     config = tiny(compare_sped_up=False, rounds=1, max_steps=4, max_success_drop=None)
     run_continual(config, work, **run)
     state = json.loads((work / "state.json").read_text())
-    for key in ("max_success_drop", "on_reject", "min_speed", "baseline"):
+    for key in ("max_success_drop", "on_reject", "min_speed", "governor", "baseline"):
         del state["settings"]["config"][key]
     (work / "state.json").write_text(json.dumps(state))
     stamp = (work / "round1.pt").stat().st_mtime_ns
@@ -287,3 +290,21 @@ def test_a_run_written_before_rounds_could_be_rejected_resumes_as_it_ran(demos, 
     assert [row["round"] for row in again["rounds"]] == [0, 1]
     with pytest.raises(ValueError, match="--overwrite"):  # a drop limit it did not run with
         run_continual(tiny(compare_sped_up=False, rounds=1, max_steps=4), work, **run)
+
+
+@pytest.mark.slow
+def test_a_governed_round_counts_the_pace_its_rollouts_ran_at(demos, tmp_path):
+    config = tiny(compare_sped_up=False, governor={"velocity_fraction": 0.2}, max_steps=12)
+    result = run_continual(
+        config, tmp_path / "work", demos="test/demos-v0", demos_root=demos, progress=False,
+        log=lambda s: None,
+    )  # fmt: skip
+    first = result["rounds"][1]
+    metas = episode_metadata(
+        open_dataset("dpl_aug_env/continual-round1-v0", tmp_path / "work" / "datasets")
+    )
+    assert metas[0]["governor"] == {**config.governor, "max_speed": 2.0}
+    assert first["achieved_speed"] == pytest.approx(np.mean([m["mean_speed"] for m in metas]))
+    assert 1.0 <= first["achieved_speed"] <= 2.0
+    assert first["target_speedup"] == first["achieved_speed"] and first["speed"] == 2.0
+    assert "governed (ran at" in format_continual(result)

@@ -13,6 +13,7 @@ from dpl_aug_env.cli.args import (
     add_seed,
     add_workers,
     fraction,
+    key_value,
     positive_float,
     positive_int,
     speed,
@@ -47,6 +48,7 @@ def _cmd_continual(args: argparse.Namespace) -> int:
         max_success_drop=None if args.keep_every_round else args.max_success_drop,
         on_reject=args.on_reject,
         min_speed=args.min_speed,
+        governor=dict(args.governor) if args.governor else None,
         baseline=args.baseline,
     )
     result = run_continual(
@@ -118,6 +120,12 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--min-speed", type=positive_float, default=1.1, help="no retry slower than this"
     )
+    p.add_argument(
+        "--governor", type=key_value, action="append", metavar="KEY=VALUE",
+        help="per-segment time scaling of the rollouts (SpeedGovernor settings but max_speed, "
+        "which is the round's speed: velocity_fraction=0.5, min_speed=1, gripper_speed=1), "
+        "repeatable",
+    )  # fmt: skip
     p.add_argument(
         "--baseline", action="store_true",
         help="after each kept round, fine-tune the starting policy on the demonstrations "
