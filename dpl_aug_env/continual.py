@@ -650,7 +650,7 @@ def run_continual(
             f"round 0 at {config.speed:g}x", **evaluation,
         )  # fmt: skip
         state["sped_up"] = {**_round_row(0, row, demos_time), "speed": config.speed}
-        log(f"round 0 at {config.speed:g}x (linear): " + _round_line(state["sped_up"]))
+        log(_round_line(state["sped_up"], f"round 0 at {config.speed:g}x (linear)"))
         save()
     recipe = _fine_tune_recipe(initial_ckpt.metadata, config)
     state["stopped"] = None
@@ -692,7 +692,10 @@ def run_continual(
         """Fine-tune the starting policy on the demonstrations downsampled like round ``index``."""
         from dpl_aug_env.data.downsample import downsample
 
-        factor = float(done[index]["target_speedup"])
+        # The kept rounds' pace up to this one (also for rows written before they stored it).
+        factor = plan_next_round(
+            [done[r] for r in sorted(done) if 1 <= r <= index], config, initial_path
+        ).target_speedup
         ckpt_path = work / f"baseline{index}.pt"
         count = None if not demo_ids else max(demo_ids) + 1
         sampled = downsample(
@@ -728,7 +731,7 @@ def run_continual(
         }
         baseline["round_vs_baseline"] = _compare_or_none(done[index], baseline)
         baselines[index] = baseline
-        log(f"baseline {index} (demonstrations every {factor:g}): " + _round_line(baseline))
+        log(_round_line(baseline, f"baseline {index} (demonstrations every {factor:g})"))
         save()
 
     for index in range(1, config.rounds + 1):
@@ -870,9 +873,9 @@ def _fine_tune_recipe(metadata: dict[str, Any], config: ContinualConfig) -> Any:
     )
 
 
-def _round_line(row: dict[str, Any]) -> str:
+def _round_line(row: dict[str, Any], label: str | None = None) -> str:
     return (
-        f"round {row['round']}: success {row['success_rate']:.0%}, task time "
+        f"{label or 'round ' + str(row['round'])}: success {row['success_rate']:.0%}, task time "
         f"{_fmt(row['mean_task_time_s'], '.2f')} s, "
         f"speed-up {_fmt(row['speedup_vs_demos'], '.2f')}x, "
         f"mean |a| {_fmt(row['mean_abs_acc'], '.3f')}, "
