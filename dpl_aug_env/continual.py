@@ -18,8 +18,10 @@ One round (:func:`run_continual`):
    not kept: the next round starts again from the last kept checkpoint, slower
    (:func:`plan_next_round`).
 
-With ``baseline``, each kept round is followed by the simpler alternative on the same seeds: the
-starting checkpoint fine-tuned on the demonstrations downsampled by the round's target speed-up.
+With ``baseline``, the kept rounds (or those of ``baseline_rounds``) are each paired with the
+simpler alternative on the same seeds: the starting checkpoint fine-tuned on the demonstrations
+downsampled by the round's target speed-up. The baselines run once the rounds are done, the
+last round's first, so that a run cut short has its furthest comparison.
 
 Round 0 is the starting policy evaluated the same way. ``speedup_vs_demos`` is the mean task time
 of the demonstrations over the round's mean task time. With ``compare_sped_up`` the starting
@@ -139,6 +141,9 @@ class ContinualConfig:
         downsampled by the round's target speed-up (the product of the kept rounds' speeds:
         :func:`dpl_aug_env.data.downsample.downsample`) with the same fine-tune settings, and
         evaluate it natively on the same seeds: the simpler alternative to MPC augmentation.
+    baseline_rounds : tuple of int or None
+        With ``baseline``, the rounds paired with a baseline (those of them that are kept);
+        None: every kept round.
     """
 
     rounds: int = 2
@@ -166,6 +171,7 @@ class ContinualConfig:
     min_speed: float = 1.1
     governor: dict[str, Any] | None = None
     baseline: bool = False
+    baseline_rounds: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         from dpl_aug_env.smoothing import list_smoothers
@@ -213,6 +219,16 @@ class ContinualConfig:
                 f"baseline needs speed > 1 (the demonstrations are downsampled by the rounds' "
                 f"speed-up), got speed {self.speed:g}"
             )
+        if self.baseline_rounds is not None:
+            rounds = tuple(self.baseline_rounds)
+            if not rounds or any(
+                isinstance(r, bool) or not isinstance(r, int) or r < 1 for r in rounds
+            ):
+                raise ValueError(
+                    f"baseline_rounds must be None or round numbers >= 1, got "
+                    f"{self.baseline_rounds!r}"
+                )
+            object.__setattr__(self, "baseline_rounds", tuple(sorted(set(rounds))))
         if self.keep not in ("success", "all"):
             raise ValueError(f"keep must be 'success' or 'all', got {self.keep!r}")
         if not 0.0 <= self.val_fraction < 1.0:
@@ -487,8 +503,8 @@ def compare_rounds(first: dict[str, Any], second: dict[str, Any]) -> dict[str, A
     return out
 
 
-EXTENDABLE = ("rounds", "baseline")
-"""Settings a run may change when it is started again: more rounds, the baseline switched on."""
+EXTENDABLE = ("rounds", "baseline", "baseline_rounds")
+"""Settings a run may change when it is started again: more rounds, baselines added."""
 
 _WRITTEN_BEFORE = {
     "max_success_drop": None,
@@ -834,8 +850,17 @@ def run_continual(
                    f"{config.max_success_drop:.0%} below round 0's")
             )  # fmt: skip
             save()
-        if config.baseline and done[index].get("accepted", True) and index not in baselines:
-            run_baseline(index)
+    if config.baseline:
+        paired = [
+            r
+            for r in sorted(done, reverse=True)
+            if 1 <= r <= config.rounds
+            and done[r].get("accepted", True)
+            and (config.baseline_rounds is None or r in config.baseline_rounds)
+        ]
+        for index in paired:
+            if index not in baselines:
+                run_baseline(index)
     save()
     return json_ready(state)
 

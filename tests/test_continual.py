@@ -112,6 +112,8 @@ def test_one_round_runs_end_to_end_and_resumes(demos, tmp_path, capsys):
         ({"on_reject": "retry"}, "on_reject must be one of"),
         ({"min_speed": 1.0}, "min_speed must be a number > 1"),
         ({"speed": 1.0, "baseline": True}, "baseline needs speed > 1"),
+        ({"baseline": True, "baseline_rounds": (0,)}, "baseline_rounds must be None or round"),
+        ({"baseline": True, "baseline_rounds": ()}, "baseline_rounds must be None or round"),
         ({"governor": {"max_speed": 3.0}}, "max_speed from the round's speed"),
         ({"governor": {"velocity_fraction": 2.0}}, "velocity_fraction"),
     ],
@@ -246,6 +248,28 @@ def test_the_baseline_fine_tunes_the_start_on_downsampled_demonstrations(demos, 
     assert sampled[0]["downsample_factor"] == 2 and len(sampled) == 1
     assert not (demos / "dpl_aug_env" / "continual-baseline1-v0").exists()
     assert "baseline 1: demos every 2" in format_continual(result)
+
+
+@pytest.mark.slow
+def test_baselines_run_for_the_chosen_rounds_and_a_rerun_adds_the_others(demos, tmp_path):
+    work, order = tmp_path / "work", []
+    run = dict(demos="test/demos-v0", demos_root=demos, progress=False)
+    config = dict(compare_sped_up=False, rounds=2, max_success_drop=None, baseline=True)
+    first = run_continual(
+        tiny(**config, baseline_rounds=(2,)), work, **run, log=order.append
+    )  # fmt: skip
+    assert [row["round"] for row in first["baseline"]] == [2]
+    assert first["baseline"][0]["factor"] == 4.0  # two rounds at 2x
+    assert not (work / "baseline1.pt").exists()
+    # Every round is evaluated before the first baseline is trained.
+    lines = [line.split(":")[0] for line in order]
+    assert lines.index("baseline 2 (demonstrations every 4)") > max(
+        i for i, line in enumerate(lines) if line.startswith("round 2")
+    )
+    stamp = (work / "baseline2.pt").stat().st_mtime_ns
+    both = run_continual(tiny(**config), work, **run, log=lambda s: None)
+    assert [(row["round"], row["factor"]) for row in both["baseline"]] == [(1, 2.0), (2, 4.0)]
+    assert (work / "baseline2.pt").stat().st_mtime_ns == stamp
 
 
 @pytest.mark.slow

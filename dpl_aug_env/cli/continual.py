@@ -49,7 +49,8 @@ def _cmd_continual(args: argparse.Namespace) -> int:
         on_reject=args.on_reject,
         min_speed=args.min_speed,
         governor=dict(args.governor) if args.governor else None,
-        baseline=args.baseline,
+        baseline=args.baseline or args.baseline_rounds is not None,
+        baseline_rounds=None if args.baseline_rounds is None else tuple(args.baseline_rounds),
     )
     result = run_continual(
         config,
@@ -128,8 +129,13 @@ def register(sub: Any) -> None:
     )  # fmt: skip
     p.add_argument(
         "--baseline", action="store_true",
-        help="after each kept round, fine-tune the starting policy on the demonstrations "
-        "downsampled by the round's target speed-up and evaluate it on the same seeds",
+        help="pair each kept round with the starting policy fine-tuned on the demonstrations "
+        "downsampled by the round's target speed-up, evaluated on the same seeds (run after "
+        "the rounds, the last round's first)",
+    )  # fmt: skip
+    p.add_argument(
+        "--baseline-rounds", type=positive_int, nargs="+", metavar="ROUND",
+        help="--baseline for these rounds only (a later run with --baseline adds the others)",
     )  # fmt: skip
     add_checkpoint(p, "--init")
     p.add_argument(
