@@ -100,7 +100,10 @@ class ContinualConfig:
     data : str
         One of :data:`DATA_MODES`.
     epochs : int
-        Fine-tuning epochs per round (at most; see ``train_minutes``).
+        Fine-tuning epochs per round (at most; see ``train_minutes``); the learning rate falls
+        along a cosine from ``lr`` to ``lr_final`` over them. The default fits v1's rounds in
+        the budget: a fine-tune the budget stops while its learning rate is still high ends
+        on noisy weights (batch size 1), and the loop says so.
     lr, lr_final : float
         Fine-tuning learning rate, decayed along a cosine to ``lr_final``.
     train_minutes : float or None
@@ -155,7 +158,7 @@ class ContinualConfig:
     collect_seed: int = 2000
     max_attempts: int | None = None
     data: str = "new"
-    epochs: int = 150
+    epochs: int = 12
     lr: float = 1e-3
     lr_final: float = 1e-4
     train_minutes: float | None = 20.0
@@ -606,7 +609,7 @@ def run_continual(
     from dpl_aug_env.data import collect, episode_metadata, load_training_episodes, open_dataset
     from dpl_aug_env.policies import load_checkpoint
     from dpl_aug_env.policies.checkpoint import default_checkpoint_path
-    from dpl_aug_env.policies.train import train_sarnn
+    from dpl_aug_env.policies.train import cosine_lr, train_sarnn
 
     check_workers(workers)
     evaluation = {"workers": workers, "env_id": env_id}
@@ -693,8 +696,18 @@ def run_continual(
             progress=progress,
             metadata={"data": summary, "env_id": env_id, **metadata},
         )
+        epochs_run = result.metadata["epochs_run"]
+        final_lr = cosine_lr(epochs_run - 1, config.epochs, config.lr, config.lr_final)
+        if epochs_run < config.epochs:
+            log(
+                f"{out.stem}: the {config.train_minutes:g}-minute budget ended the fine-tune at "
+                f"epoch {epochs_run} of {config.epochs}, its learning rate still "
+                f"{final_lr:.2g} (not annealed to {config.lr_final:g}): fewer --epochs let the "
+                "schedule finish within the budget"
+            )
         return result, {
-            "epochs_run": result.metadata["epochs_run"],
+            "epochs_run": epochs_run,
+            "final_lr": final_lr,
             "best_epoch": result.best_epoch,
             "best_loss": result.best_loss,
             "wall_time_s": result.wall_time_s,

@@ -272,6 +272,23 @@ def test_baselines_run_for_the_chosen_rounds_and_a_rerun_adds_the_others(demos, 
     assert (work / "baseline2.pt").stat().st_mtime_ns == stamp
 
 
+def test_a_budget_that_cuts_the_schedule_is_reported_with_the_learning_rate_left(
+    demos, tmp_path
+):
+    lines = []
+    config = tiny(compare_sped_up=False, epochs=4, train_minutes=1e-6, max_success_drop=None)
+    result = run_continual(
+        config, tmp_path / "work", demos="test/demos-v0", demos_root=demos, progress=False,
+        log=lines.append,
+    )  # fmt: skip
+    training = result["rounds"][1]["training"]
+    assert training["epochs_run"] == 1
+    assert training["final_lr"] == pytest.approx(config.lr)  # epoch 0 of the cosine
+    (warning,) = [line for line in lines if "budget ended" in line]
+    assert warning.startswith("round1: the ") and "epoch 1 of 4" in warning
+    assert f"{config.lr:.2g}" in warning and "--epochs" in warning
+
+
 @pytest.mark.slow
 def test_a_rejected_round_is_retried_slower_from_the_last_kept_policy(demos, tmp_path):
     work = tmp_path / "work"

@@ -96,7 +96,10 @@ def register(sub: Any) -> None:
     p.add_argument("--collect-seed", type=int, default=2000, help="first rollout seed")
     p.add_argument("--max-attempts", type=positive_int, help="rollouts per round at most")
     p.add_argument("--data", choices=("new", "all"), default="new", help="fine-tuning data")
-    p.add_argument("--epochs", type=positive_int, default=150, help="fine-tuning epochs")
+    p.add_argument(
+        "--epochs", type=positive_int, default=12,
+        help="fine-tuning epochs (the learning rate anneals over them: fit them in the budget)",
+    )  # fmt: skip
     p.add_argument("--lr", type=positive_float, default=1e-3, help="fine-tuning learning rate")
     p.add_argument("--train-minutes", type=positive_float, default=20.0, help="per fine-tune")
     p.add_argument("--val-fraction", type=fraction, default=0.2, help="episodes held out")
