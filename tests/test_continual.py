@@ -272,9 +272,7 @@ def test_baselines_run_for_the_chosen_rounds_and_a_rerun_adds_the_others(demos, 
     assert (work / "baseline2.pt").stat().st_mtime_ns == stamp
 
 
-def test_a_budget_that_cuts_the_schedule_is_reported_with_the_learning_rate_left(
-    demos, tmp_path
-):
+def test_a_budget_that_cuts_the_schedule_is_reported_with_the_learning_rate_left(demos, tmp_path):
     lines = []
     config = tiny(compare_sped_up=False, epochs=4, train_minutes=1e-6, max_success_drop=None)
     result = run_continual(
