@@ -142,8 +142,10 @@ class ContinualConfig:
     baseline : bool
         After every kept round, also fine-tune the *starting* checkpoint on the demonstrations
         downsampled by the round's target speed-up (the product of the kept rounds' speeds:
-        :func:`dpl_aug_env.data.downsample.downsample`) with the same fine-tune settings, and
-        evaluate it natively on the same seeds: the simpler alternative to MPC augmentation.
+        :func:`dpl_aug_env.data.downsample.downsample`) by the same recipe, with as many
+        optimizer updates as the round's fine-tune (its learning rate annealing over its own
+        epochs), and evaluate it natively on the same seeds: the simpler alternative to MPC
+        augmentation.
     baseline_rounds : tuple of int or None
         With ``baseline``, the rounds paired with a baseline (those of them that are kept);
         None: every kept round.
@@ -676,9 +678,13 @@ def run_continual(
 
     def fine_tune(
         sources: list[tuple[list[str], Path | str | None]], init: str | Path, out: Path,
-        seed: int, metadata: dict[str, Any],
+        seed: int, metadata: dict[str, Any], updates: int | None = None,
     ) -> tuple[Any, dict[str, Any]]:  # fmt: skip
-        """Fine-tune ``init`` by the recipe on the datasets of ``sources`` ((ids, root) pairs)."""
+        """Fine-tune ``init`` by the recipe on the datasets of ``sources`` ((ids, root) pairs).
+
+        With ``updates``, the epochs are as many as make that number of optimizer updates on
+        these episodes (at least one), and the learning rate anneals over them.
+        """
         train, val, summaries = [], [], []
         for specs, root in sources:
             part_train, part_val, part_summary = load_training_episodes(
@@ -687,9 +693,11 @@ def run_continual(
             train, val = train + part_train, val + (part_val or [])
             summaries.append(part_summary)
         summary = summaries[0] if len(summaries) == 1 else {"sources": summaries}
+        per_epoch = math.ceil(len(train) / recipe.batch_size)
+        epochs = config.epochs if updates is None else max(1, round(updates / per_epoch))
         result = train_sarnn(
             train,
-            replace(recipe, seed=seed),
+            replace(recipe, seed=seed, epochs=epochs),
             val_episodes=val if val else None,
             init=init,
             out=out,
@@ -697,16 +705,17 @@ def run_continual(
             metadata={"data": summary, "env_id": env_id, **metadata},
         )
         epochs_run = result.metadata["epochs_run"]
-        final_lr = cosine_lr(epochs_run - 1, config.epochs, config.lr, config.lr_final)
-        if epochs_run < config.epochs:
+        final_lr = cosine_lr(epochs_run - 1, epochs, config.lr, config.lr_final)
+        if epochs_run < epochs:
             log(
                 f"{out.stem}: the {config.train_minutes:g}-minute budget ended the fine-tune at "
-                f"epoch {epochs_run} of {config.epochs}, its learning rate still "
+                f"epoch {epochs_run} of {epochs}, its learning rate still "
                 f"{final_lr:.2g} (not annealed to {config.lr_final:g}): fewer --epochs let the "
                 "schedule finish within the budget"
             )
         return result, {
             "epochs_run": epochs_run,
+            "updates": epochs_run * per_epoch,
             "final_lr": final_lr,
             "best_epoch": result.best_epoch,
             "best_loss": result.best_loss,
@@ -740,9 +749,14 @@ def run_continual(
                 f"{sampled.dataset_id} in {datasets} holds {sampled.episodes} episodes, not the "
                 f"{count} demonstrations of the starting checkpoint: remove it to start again"
             )
+        # As many optimizer updates as the round's fine-tune (its epochs on its episodes).
+        paired = done[index]["training"]
+        updates = paired.get("updates") or paired["epochs_run"] * math.ceil(
+            paired["train_episodes"] / recipe.batch_size
+        )
         result, training = fine_tune(
             [([sampled.dataset_id], sampled.root)], initial_path, ckpt_path, config.seed + index,
-            {"continual_baseline_round": index, "downsample_factor": factor},
+            {"continual_baseline_round": index, "downsample_factor": factor}, updates,
         )  # fmt: skip
         log(
             f"baseline {index}: fine-tuned on {sampled.dataset_id} for {training['epochs_run']} "

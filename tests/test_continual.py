@@ -129,15 +129,28 @@ def test_missing_demonstrations_are_reported(tmp_path):
                       progress=False)  # fmt: skip
 
 
-def test_the_packaged_fast_v0_checkpoint_is_a_fine_tune_of_the_v0_one():
+@pytest.mark.parametrize(
+    ("fast_name", "base_name", "env_id"),
+    [
+        ("sarnn_garment_v0_2x.pt", "sarnn_garment_v0.pt", "dpl_aug_env/GarmentPickPlace-v0"),
+        (
+            "sarnn_garment_v1_fast.pt",
+            "sarnn_garment_v1_supervised.pt",
+            "dpl_aug_env/GarmentPickPlace-v1",
+        ),
+    ],
+)
+def test_a_packaged_fast_checkpoint_is_a_fine_tune_of_its_env_default(fast_name, base_name, env_id):
     from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
 
-    base = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v0.pt")
-    fast = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v0_2x.pt")
-    assert fast.metadata["continual_round"] == 1
+    base = load_checkpoint(CHECKPOINT_DIR / base_name)
+    fast = load_checkpoint(CHECKPOINT_DIR / fast_name)
+    assert fast.metadata["continual_round"] >= 1
+    assert fast.env_id == base.env_id == env_id
     assert fast.model_config == base.model_config
     # Fine-tuning keeps the starting checkpoint's normalisation and changes the weights.
     assert (fast.normalizer.low == base.normalizer.low).all()
+    assert (fast.normalizer.high == base.normalizer.high).all()
     changed = [
         name for name, value in fast.state_dict.items()
         if not torch.equal(value, base.state_dict[name])
@@ -236,6 +249,7 @@ def test_the_baseline_fine_tunes_the_start_on_downsampled_demonstrations(demos, 
     assert baseline["round"] == 1 and baseline["factor"] == 2.0
     assert baseline["dataset"] == "dpl_aug_env/continual-baseline1-v0"
     assert baseline["training"]["data"] == ["dpl_aug_env/continual-baseline1-v0"]
+    assert baseline["training"]["updates"] == result["rounds"][1]["training"]["updates"] == 1
     assert set(ROUND_KEYS) <= set(baseline)
     paired = baseline["round_vs_baseline"]
     assert paired["success_test"]["episodes"] == 1 and "jerk" in paired
