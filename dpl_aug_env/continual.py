@@ -520,16 +520,28 @@ _WRITTEN_BEFORE = {
 """What a state file written before these settings existed ran with (every round kept)."""
 
 
+PACKAGED_PARTS = ("dpl_aug_env", "policies", "checkpoints")
+"""Where a packaged checkpoint lies, below the checkout or the installation."""
+
+
 def _plan(settings: Any) -> Any:
     """Return the settings a restarted run must share with the state file's.
 
     The number of rounds and the baseline may change (a run can be extended); settings a state
-    file predates count as the behaviour it was written with (:data:`_WRITTEN_BEFORE`).
+    file predates count as the behaviour it was written with (:data:`_WRITTEN_BEFORE`); a
+    packaged starting checkpoint is named by its file, wherever the package lies.
     """
     if not isinstance(settings, dict) or not isinstance(settings.get("config"), dict):
         return settings
     config = {**_WRITTEN_BEFORE, **settings["config"]}
-    return {**settings, "config": {k: v for k, v in config.items() if k not in EXTENDABLE}}
+    initial = settings.get("initial")
+    if isinstance(initial, str) and Path(initial).parent.parts[-3:] == PACKAGED_PARTS:
+        initial = f"packaged:{Path(initial).name}"  # the same file in another checkout
+    return {
+        **settings,
+        "initial": initial,
+        "config": {k: v for k, v in config.items() if k not in EXTENDABLE},
+    }
 
 
 def _read_state(path: Path) -> dict[str, Any] | None:

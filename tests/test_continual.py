@@ -361,3 +361,14 @@ def test_a_governed_round_counts_the_pace_its_rollouts_ran_at(demos, tmp_path):
     assert 1.0 <= first["achieved_speed"] <= 2.0
     assert first["target_speedup"] == first["achieved_speed"] and first["speed"] == 2.0
     assert "governed (ran at" in format_continual(result)
+
+
+def test_a_run_from_a_packaged_checkpoint_resumes_in_another_checkout():
+    from dpl_aug_env.continual import _plan
+
+    here = {"initial": "/work/a/dpl_aug_env/policies/checkpoints/x.pt", "config": {"rounds": 2}}
+    there = {"initial": "/tmp/b/dpl_aug_env/policies/checkpoints/x.pt", "config": {"rounds": 3}}
+    assert _plan(here) == _plan(there)
+    other = {"initial": "/tmp/b/dpl_aug_env/policies/checkpoints/y.pt", "config": {"rounds": 3}}
+    mine = {"initial": "/tmp/b/runs/x.pt", "config": {"rounds": 3}}
+    assert _plan(here) != _plan(other) and _plan(here) != _plan(mine)
