@@ -140,15 +140,16 @@ class ContinualConfig:
         ran at (``achieved_speed``, the mean of their ``mean_speed``), not its top speed.
         None: every step at the round's speed.
     baseline : bool
-        After every kept round, also fine-tune the *starting* checkpoint on the demonstrations
+        Once the rounds are done, for every kept round (the last first), also fine-tune the
+        *starting* checkpoint on the demonstrations
         downsampled by the round's target speed-up (the product of the kept rounds' speeds:
         :func:`dpl_aug_env.data.downsample.downsample`) by the same recipe, with as many
         optimizer updates as the round's fine-tune (its learning rate annealing over its own
         epochs), and evaluate it natively on the same seeds: the simpler alternative to MPC
         augmentation.
     baseline_rounds : tuple of int or None
-        With ``baseline``, the rounds paired with a baseline (those of them that are kept);
-        None: every kept round.
+        With ``baseline``, the rounds paired with a baseline (each <= ``rounds``; a round of
+        them that is not kept gets none, and the loop says so); None: every kept round.
     """
 
     rounds: int = 2
@@ -232,6 +233,11 @@ class ContinualConfig:
                 raise ValueError(
                     f"baseline_rounds must be None or round numbers >= 1, got "
                     f"{self.baseline_rounds!r}"
+                )
+            if max(rounds) > self.rounds:
+                raise ValueError(
+                    f"baseline_rounds {sorted(set(rounds))} name a round after the last one "
+                    f"(rounds={self.rounds})"
                 )
             object.__setattr__(self, "baseline_rounds", tuple(sorted(set(rounds))))
         if self.keep not in ("success", "all"):
@@ -520,10 +526,6 @@ _WRITTEN_BEFORE = {
 """What a state file written before these settings existed ran with (every round kept)."""
 
 
-PACKAGED_PARTS = ("dpl_aug_env", "policies", "checkpoints")
-"""Where a packaged checkpoint lies, below the checkout or the installation."""
-
-
 def _plan(settings: Any) -> Any:
     """Return the settings a restarted run must share with the state file's.
 
@@ -534,8 +536,10 @@ def _plan(settings: Any) -> Any:
     if not isinstance(settings, dict) or not isinstance(settings.get("config"), dict):
         return settings
     config = {**_WRITTEN_BEFORE, **settings["config"]}
+    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
+
     initial = settings.get("initial")
-    if isinstance(initial, str) and Path(initial).parent.parts[-3:] == PACKAGED_PARTS:
+    if isinstance(initial, str) and Path(initial).parent.parts[-3:] == CHECKPOINT_DIR.parts[-3:]:
         initial = f"packaged:{Path(initial).name}"  # the same file in another checkout
     return {
         **settings,
@@ -688,6 +692,10 @@ def run_continual(
     recipe = _fine_tune_recipe(initial_ckpt.metadata, config)
     state["stopped"] = None
 
+    def updates_per_epoch(episodes: int) -> int:
+        """Optimizer updates of one epoch over ``episodes`` training episodes."""
+        return math.ceil(episodes / recipe.batch_size)
+
     def fine_tune(
         sources: list[tuple[list[str], Path | str | None]], init: str | Path, out: Path,
         seed: int, metadata: dict[str, Any], updates: int | None = None,
@@ -705,7 +713,7 @@ def run_continual(
             train, val = train + part_train, val + (part_val or [])
             summaries.append(part_summary)
         summary = summaries[0] if len(summaries) == 1 else {"sources": summaries}
-        per_epoch = math.ceil(len(train) / recipe.batch_size)
+        per_epoch = updates_per_epoch(len(train))
         epochs = config.epochs if updates is None else max(1, round(updates / per_epoch))
         result = train_sarnn(
             train,
@@ -763,8 +771,8 @@ def run_continual(
             )
         # As many optimizer updates as the round's fine-tune (its epochs on its episodes).
         paired = done[index]["training"]
-        updates = paired.get("updates") or paired["epochs_run"] * math.ceil(
-            paired["train_episodes"] / recipe.batch_size
+        updates = paired.get("updates") or paired["epochs_run"] * updates_per_epoch(
+            paired["train_episodes"]
         )
         result, training = fine_tune(
             [([sampled.dataset_id], sampled.root)], initial_path, ckpt_path, config.seed + index,
@@ -890,15 +898,17 @@ def run_continual(
             )  # fmt: skip
             save()
     if config.baseline:
-        paired = [
+        asked = [
             r
             for r in sorted(done, reverse=True)
             if 1 <= r <= config.rounds
-            and done[r].get("accepted", True)
             and (config.baseline_rounds is None or r in config.baseline_rounds)
         ]
-        for index in paired:
-            if index not in baselines:
+        for index in asked:
+            if not done[index].get("accepted", True):
+                if config.baseline_rounds is not None:
+                    log(f"baseline {index}: none, round {index} was not kept")
+            elif index not in baselines:
                 run_baseline(index)
     save()
     return json_ready(state)

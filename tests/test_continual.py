@@ -114,6 +114,7 @@ def test_one_round_runs_end_to_end_and_resumes(demos, tmp_path, capsys):
         ({"speed": 1.0, "baseline": True}, "baseline needs speed > 1"),
         ({"baseline": True, "baseline_rounds": (0,)}, "baseline_rounds must be None or round"),
         ({"baseline": True, "baseline_rounds": ()}, "baseline_rounds must be None or round"),
+        ({"baseline": True, "baseline_rounds": (2,)}, r"name a round after the last one"),
         ({"governor": {"max_speed": 3.0}}, "max_speed from the round's speed"),
         ({"governor": {"velocity_fraction": 2.0}}, "velocity_fraction"),
     ],
@@ -310,6 +311,11 @@ def test_a_rejected_round_is_retried_slower_from_the_last_kept_policy(demos, tmp
     state = json.loads((work / "state.json").read_text())
     state["rounds"][1]["accepted"] = False
     (work / "state.json").write_text(json.dumps(state))
+    lines = []
+    asked = tiny(compare_sped_up=False, baseline=True, baseline_rounds=(1,))
+    none = run_continual(asked, work, **{**run, "log": lines.append})
+    assert none["baseline"] == [] and not (work / "baseline1.pt").exists()
+    assert "baseline 1: none, round 1 was not kept" in lines
     result = run_continual(tiny(compare_sped_up=False, rounds=2), work, **run)
     second = result["rounds"][2]
     assert second["speed"] == 1.5  # halfway from 2x to 1x
