@@ -531,7 +531,9 @@ def _plan(settings: Any) -> Any:
 
     The number of rounds and the baseline may change (a run can be extended); settings a state
     file predates count as the behaviour it was written with (:data:`_WRITTEN_BEFORE`); a
-    packaged starting checkpoint is named by its file, wherever the package lies.
+    packaged starting checkpoint is named by its file, wherever the package lies. Where the
+    demonstrations lie (``demos_root``) is left out: the run checks the demonstrations
+    themselves (:func:`_check_same_demos`).
     """
     if not isinstance(settings, dict) or not isinstance(settings.get("config"), dict):
         return settings
@@ -542,10 +544,34 @@ def _plan(settings: Any) -> Any:
     if isinstance(initial, str) and Path(initial).parent.parts[-3:] == CHECKPOINT_DIR.parts[-3:]:
         initial = f"packaged:{Path(initial).name}"  # the same file in another checkout
     return {
-        **settings,
+        **{k: v for k, v in settings.items() if k != "demos_root"},
         "initial": initial,
         "config": {k: v for k, v in config.items() if k not in EXTENDABLE},
     }
+
+
+def _check_same_demos(
+    state: dict[str, Any], work: Path, demos: str, episodes: list[int] | None, task_time: float
+) -> None:
+    """Refuse to resume a run whose demonstrations were other ones than those found now.
+
+    The episodes the starting checkpoint names and their mean task time [s] identify them
+    (a state file written before they were recorded is not checked).
+    """
+    before = state.get("demos_episodes", "unrecorded")
+    before_time = state.get("demos_task_time_s")
+    if before == "unrecorded" or before_time is None:
+        return
+    same_time = (math.isnan(before_time) and math.isnan(task_time)) or math.isclose(
+        before_time, task_time, rel_tol=1e-9
+    )
+    if before != episodes or not same_time:
+        raise ValueError(
+            f"{work} was run on other demonstrations of {demos} (episodes {before}, mean task "
+            f"time {before_time:.6g} s) than the ones found now (episodes {episodes}, "
+            f"{task_time:.6g} s): point --demos-root at the dataset it used, pass --overwrite, "
+            "or choose another --out"
+        )
 
 
 def _read_state(path: Path) -> dict[str, Any] | None:
@@ -660,6 +686,7 @@ def run_continual(
         state = {"settings": settings, "rounds": [], "sped_up": None, "wall_time_s": 0.0}
     elapsed_before = float(state.get("wall_time_s", 0.0))
     demos_time = demos_task_time(demos, demos_root, demo_ids)
+    _check_same_demos(state, work, demos, demo_ids, demos_time)
     state["demos_task_time_s"] = demos_time
     state["demos_episodes"] = demo_ids
     seeds = list(range(config.eval_seed, config.eval_seed + config.eval_episodes))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -378,3 +379,18 @@ def test_a_run_from_a_packaged_checkpoint_resumes_in_another_checkout():
     other = {"initial": "/tmp/b/dpl_aug_env/policies/checkpoints/y.pt", "config": {"rounds": 3}}
     mine = {"initial": "/tmp/b/runs/x.pt", "config": {"rounds": 3}}
     assert _plan(here) != _plan(other) and _plan(here) != _plan(mine)
+
+
+def test_a_run_resumes_from_its_demonstrations_wherever_they_lie_and_not_from_other_ones():
+    from dpl_aug_env.continual import _check_same_demos, _plan
+
+    here = {"initial": "a.pt", "demos_root": "out/data", "config": {"rounds": 2}}
+    there = {"initial": "a.pt", "demos_root": "/work/main/out/data", "config": {"rounds": 2}}
+    assert _plan(here) == _plan(there)
+    state = {"demos_episodes": [0, 1, 2], "demos_task_time_s": 33.0625}
+    _check_same_demos(state, Path("w"), "d-v1", [0, 1, 2], 33.0625)
+    _check_same_demos({"rounds": []}, Path("w"), "d-v1", [0, 1], 30.0)  # nothing recorded yet
+    with pytest.raises(ValueError, match=r"other demonstrations of d-v1 \(episodes \[0, 1, 2\]"):
+        _check_same_demos(state, Path("w"), "d-v1", [0, 1, 3], 33.0625)
+    with pytest.raises(ValueError, match="--demos-root"):
+        _check_same_demos(state, Path("w"), "d-v1", [0, 1, 2], 33.07)
