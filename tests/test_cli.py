@@ -136,7 +136,7 @@ def test_the_command_line_package_registers_every_documented_command():
     top = {name for p in [parser] for a in p._actions if hasattr(a, "choices") and a.choices
            for name in a.choices}  # fmt: skip
     expected = {"evaluate", "table1", "video", "attention", "demo", "continual", "bench",
-                "demos", "augment", "time-optimal", "train", "rl"}  # fmt: skip
+                "demos", "augment", "time-optimal", "train", "rl", "takeover"}  # fmt: skip
     assert expected <= top
 
 
@@ -153,6 +153,7 @@ def test_the_command_line_package_registers_every_documented_command():
         ["train", "--data", "MISSING.npz", "--out", "OUT/m.pt"],
         ["train", "--data", "x.npz", "--init", "MISSING", "--out", "OUT/m.pt"],
         ["time-optimal", "--data", "dpl_aug_env/missing-v0", "--root", "OUT"],
+        ["takeover", "--checkpoint", "MISSING", "--out", "OUT"],
     ],
 )
 def test_missing_files_end_in_one_line_before_anything_is_created(argv, tmp_path, capsys):

@@ -124,6 +124,15 @@ def _cmd_demos(args: argparse.Namespace) -> int:
     return _collect(args, policy=args.policy)
 
 
+def _cmd_takeover(args: argparse.Namespace) -> int:
+    from dpl_aug_env.rollout import default_checkpoint_for
+    from dpl_aug_env.takeover import Takeover
+
+    checkpoint = args.checkpoint or default_checkpoint_for(args.env)
+    factory = Takeover(checkpoint, args.first_step, args.last_step, args.style)
+    return _collect(args, policy=factory)
+
+
 def default_augmented_id(speed: float, smoother: str, governed: bool = False) -> str:
     """Return the dataset id ``augment`` writes by default (``dpl_aug_env/augmented-1p5x-mpc-v0``).
 
@@ -275,6 +284,27 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
     )
     _add_common(p)
     p.set_defaults(func=_cmd_augment)
+
+    p = subparsers.add_parser(
+        "takeover",
+        formatter_class=HelpFormatter,
+        help="record recovery data: SARNN starts each episode, the demonstrator finishes it",
+        description="In each episode the SARNN checkpoint plays the first k policy steps (k "
+        "drawn per seed from [FIRST_STEP, LAST_STEP]), then v1's scripted demonstrator takes "
+        "over from where the arm and the garment are and finishes the task; the episodes "
+        "(successful ones by default) are written as a Minari dataset under OUT, each with "
+        "its hand-over in the episode metadata (policy_record). A rerun with the same "
+        f"arguments resumes. --json writes {{{JSON_KEYS}}}.",
+    )
+    p.add_argument("--checkpoint", help="the SARNN that starts (default: the env's packaged one)")
+    p.add_argument("--first-step", type=int, default=20, help="earliest hand-over [policy steps]")
+    p.add_argument("--last-step", type=int, default=150, help="latest hand-over [policy steps]")
+    p.add_argument(
+        "--style", choices=("human", "clean"), default="human", help="the demonstrator's style"
+    )
+    p.add_argument("--dataset-id", default="dpl_aug_env/takeover-v1-v0", help="dataset id to write")
+    _add_common(p, default_seed=3000)
+    p.set_defaults(func=_cmd_takeover)
 
     p = subparsers.add_parser(
         "downsample",

@@ -135,6 +135,9 @@ def run_attempt(
     wall = time.perf_counter() - start
     record = resample(config, env.unwrapped, attempt, seed, recording)
     record.metadata.update(_smoother_metadata(config, env, recording.last_info))
+    describe = getattr(policy, "episode_metadata", None)
+    if callable(describe):  # what the policy itself did in the episode (JSON-ready)
+        record.metadata["policy_record"] = describe()
     record.wall_time_s = wall
     return record
 

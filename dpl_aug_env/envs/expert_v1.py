@@ -427,6 +427,57 @@ class ScriptedDemonstratorV1:
         q = self.env.measured_state()[0]
         self._plan_grasp(q, GRIPPER_OPEN, from_outside=False)
 
+    def take_over(self, step: int | None = None) -> str:
+        """Plan the rest of the episode from the simulator's state now, whoever moved the arm.
+
+        Another policy (a learned one) may play the first steps of an episode; the demonstrator
+        then goes on from the setpoint that policy last sent and from where the garment lies:
+
+        - the garment held between the pads: carry it out of the drum (through the door's
+          middle when the hand is inside it) and into the basket, with the usual checks;
+        - otherwise: open, back off the cloth if the hand is in the drum, and grasp again from
+          where the garment lies now, with a fresh count of ``max_attempts`` grasps.
+
+        Call :meth:`reset` after ``env.reset`` as usual (it syncs the inverse kinematics with
+        the model); :meth:`act` and :meth:`reference` then play the new plan.
+
+        Parameters
+        ----------
+        step : int, optional
+            Policy steps of the episode so far: the demonstrator's step count (:attr:`events`)
+            goes on from there.
+
+        Returns
+        -------
+        str
+            ``"carry"`` or ``"grasp"``: what the new plan starts with (also in :attr:`events`).
+        """
+        env = self.env
+        if step is not None:
+            self._steps = int(step)
+        q, _ = env.setpoint
+        gripper = float(env.gripper_target)
+        position, _ = self.ik.pose(q)
+        inside = bool(position[0] > scene.DRUM_X_RANGE[0] - 0.05)
+        held = all(env.garment_contacts()) and env.gripper_opening > HELD_OPENING
+        self.attempts = 0
+        self.unhooks = 0
+        self._tried = []
+        if held:
+            self.pinch_target = self.env.gripper_position()
+            moves = self._moves(self.pinch_target, from_outside=True)
+            # From the door's middle (inside the drum) or from the way out (outside it) on.
+            first = next(i for i, m in enumerate(moves) if m.check == "carry") - int(inside)
+            self._plan_from(q, gripper, moves[first:])
+            self.attempts = 1
+        elif inside:
+            self._plan_retry(q, gripper, inside=True)
+        else:
+            self._plan_grasp(q, gripper, from_outside=False)
+        what = "carry" if held else "grasp"
+        self.events.append((self._steps, f"take over: {what}"))
+        return what
+
     # ------------------------------------------------------------------ checks
     def _check(self, name: str) -> None:
         """Run a due check on the simulator's state; re-plan the rest if it fails."""
