@@ -653,3 +653,37 @@ def test_attention_points_are_drawn_where_they_are():
     assert frame.shape == (64, 64, 3)
     ys, xs = np.nonzero(frame.any(axis=-1))
     assert abs(ys.mean() - 31.5) < 1.0 and abs(xs.mean() - 31.5) < 1.0
+
+
+def test_joint_targets_outside_an_episodes_mask_teach_nothing():
+    eps = synthetic_episodes(3, length=12)
+    mask = np.arange(11) >= 5  # the first 5 steps are another policy's: not labels
+    config = TrainConfig(epochs=3, batch_size=2, lr=1e-2, threads=1, image_augmentation=None,
+                         val_fraction=0.0, seed=3)  # fmt: skip
+
+    def with_targets(first_steps: str, masked: bool) -> list[Episode]:
+        out = []
+        for ep in eps:
+            targets = ep.targets.copy()
+            if first_steps == "reversed":  # the same values (and normalisation), other labels
+                targets[:5] = targets[:5][::-1]
+            out.append(Episode(ep.images, ep.joints, targets, ep.name, mask if masked else None))
+        return out
+
+    def weights(episodes: list[Episode]) -> dict[str, torch.Tensor]:
+        return train_sarnn(
+            episodes, config, model_config=TINY, progress=False, plot=False
+        ).model.state_dict()
+
+    masked = weights(with_targets("original", masked=True))
+    masked_reversed = weights(with_targets("reversed", masked=True))
+    assert all(torch.equal(masked[k], masked_reversed[k]) for k in masked)
+    plain, plain_reversed = (
+        weights(with_targets(t, masked=False)) for t in ("original", "reversed")
+    )
+    assert not all(torch.equal(plain[k], plain_reversed[k]) for k in plain)
+    assert not all(torch.equal(masked[k], plain[k]) for k in plain)
+    with pytest.raises(ValueError, match=r"joint_mask must be \(T - 1,\) = \(11,\) bool"):
+        Episode(eps[0].images, eps[0].joints, eps[0].targets, "x", np.ones(12, dtype=bool))
+    with pytest.raises(ValueError, match="joint_mask must be"):
+        Episode(eps[0].images, eps[0].joints, eps[0].targets, "x", np.ones(11))

@@ -145,3 +145,22 @@ def test_the_command_refuses_an_env_without_a_demonstrator_that_takes_over(tmp_p
     err = capsys.readouterr().err
     assert "cannot take over an episode" in err and "Traceback" not in err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_takeover_episode_labels_only_the_demonstrators_steps(tmp_path):
+    from dpl_aug_env.data import collect
+    from dpl_aug_env.data.loader import load_training_episodes
+
+    collect(Takeover(CHECKPOINT, 6, 6), "test/takeover-v0", root=tmp_path, episodes=2,
+            first_seed=4, env_id=V1_ENV_ID, keep="all", max_steps=12, progress=False)  # fmt: skip
+    collect("expert", "test/demos-v0", root=tmp_path, episodes=1, first_seed=4,
+            env_id=V1_ENV_ID, keep="all", max_steps=12, progress=False)  # fmt: skip
+    train, val, _ = load_training_episodes(
+        ["test/takeover-v0", "test/demos-v0"], str(tmp_path), 0.5, 0
+    )
+    takeover = [ep for ep in train + val if ep.name.startswith("test/takeover")]
+    assert len(takeover) == 2
+    for ep in takeover:
+        np.testing.assert_array_equal(ep.joint_mask, np.arange(12) >= 6)
+    (demo,) = [ep for ep in train + val if ep.name.startswith("test/demos")]
+    assert demo.joint_mask is None

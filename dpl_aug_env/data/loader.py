@@ -60,6 +60,9 @@ class EpisodeSequence:
         the servo's setpoint at the end of the step).
     metadata : dict
         The episode's metadata (speed, smoother, success, task time, ...).
+    labelled : numpy.ndarray or None
+        bool (T - 1,): the steps whose action is the demonstrator's, in a takeover episode
+        (:mod:`dpl_aug_env.takeover`: the steps from its hand-over on); None: every step.
     """
 
     dataset_id: str
@@ -69,6 +72,7 @@ class EpisodeSequence:
     joints: np.ndarray
     actions: np.ndarray | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
+    labelled: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.joints)
@@ -339,6 +343,7 @@ def load_sequences(
                 joints=np.asarray(episode.observations[joint_key], dtype=np.float32),
                 actions=np.asarray(episode.actions, dtype=np.float32),
                 metadata=meta,
+                labelled=_labelled_steps(episode, meta),
             )
             (validation if index in held_out else train).append(sequence)
             trained_here += index not in held_out
@@ -358,6 +363,15 @@ def load_sequences(
         env_ids=env_ids,
         env_kwargs=env_kwargs,
     )
+
+
+def _labelled_steps(episode: Any, meta: dict[str, Any]) -> np.ndarray | None:
+    """Mark the steps of a takeover episode from its hand-over on (None: any other episode)."""
+    record = meta.get("policy_record")
+    if not isinstance(record, dict) or record.get("switch_step") is None:
+        return None
+    policy_step = np.asarray(episode.infos["policy_step"])
+    return policy_step[:-1] >= int(record["switch_step"])
 
 
 def load_training_episodes(
@@ -407,7 +421,13 @@ def load_training_episodes(
         targets = getattr(seq, "actions", None)
         if targets is not None and len(targets) != len(seq.joints) - 1:
             targets = None
-        return Episode(seq.images, seq.joints, targets, name=f"{seq.dataset_id}#{seq.episode_id}")
+        return Episode(
+            seq.images,
+            seq.joints,
+            targets,
+            name=f"{seq.dataset_id}#{seq.episode_id}",
+            joint_mask=getattr(seq, "labelled", None),
+        )
 
     return (
         [convert(s) for s in data.train],

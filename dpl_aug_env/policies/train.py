@@ -70,12 +70,17 @@ class Episode:
         (T - 1, J) joint targets commanded at steps 0 .. T - 2 (the env's actions), or None.
     name : str
         Where it comes from (for metadata and messages).
+    joint_mask : numpy.ndarray or None
+        (T - 1,) bool: the steps whose joint target is a label (None: every step). A takeover
+        episode (:mod:`dpl_aug_env.takeover`) labels only the demonstrator's steps; the image
+        and point predictions learn from every step.
     """
 
     images: np.ndarray
     joints: np.ndarray
     targets: np.ndarray | None = None
     name: str = ""
+    joint_mask: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.images = np.asarray(self.images)
@@ -104,6 +109,14 @@ class Episode:
                 )
             if not np.all(np.isfinite(self.targets)):
                 raise ValueError(f"{label}: targets contain NaN or inf")
+        if self.joint_mask is not None:
+            mask = np.asarray(self.joint_mask)
+            if mask.dtype != np.bool_ or mask.shape != (len(self.joints) - 1,):
+                raise ValueError(
+                    f"{label}: joint_mask must be (T - 1,) = ({len(self.joints) - 1},) bool, got "
+                    f"{mask.shape} {mask.dtype}"
+                )
+            self.joint_mask = mask
 
     def __len__(self) -> int:
         return len(self.images)
@@ -359,11 +372,15 @@ def split_episodes(
 
 @dataclass
 class _Prepared:
-    """An episode as tensors: images uint8 (T, 3, H, W), joints and targets normalised."""
+    """An episode as tensors: images uint8 (T, 3, H, W), joints and targets normalised.
+
+    ``joint_weights`` (T - 1, 1) float32 is 1 on the labelled steps, 0 elsewhere (None: all).
+    """
 
     images: torch.Tensor
     joints: torch.Tensor
     targets: torch.Tensor
+    joint_weights: torch.Tensor | None = None
 
 
 def _prepare(
@@ -375,7 +392,10 @@ def _prepare(
         joints = torch.from_numpy(normalizer.normalize(ep.joints))
         raw_targets = ep.targets if use_targets and ep.targets is not None else ep.joints[1:]
         targets = torch.from_numpy(normalizer.normalize(raw_targets))
-        out.append(_Prepared(images.contiguous(), joints, targets))
+        weights = None
+        if ep.joint_mask is not None and not ep.joint_mask.all():
+            weights = torch.from_numpy(ep.joint_mask.astype(np.float32)[:, None])
+        out.append(_Prepared(images.contiguous(), joints, targets, weights))
     return out
 
 
@@ -471,10 +491,13 @@ def _episode_losses(
         objective = (squared * foreground_weights(target, background, foreground_weight)).sum()
     else:
         objective = image
+    joint_squared = (y_joint[0, :-1] - ep.targets).pow(2)
+    if ep.joint_weights is not None:
+        joint_squared = joint_squared * ep.joint_weights
     return {
         "image": image,
         "image_objective": objective,
-        "joint": (y_joint[0, :-1] - ep.targets).pow(2).sum(),
+        "joint": joint_squared.sum(),
         "point": (dec_pts[0, :-1] - enc_pts[0, 1:]).pow(2).sum(),
     }
 
@@ -482,10 +505,11 @@ def _episode_losses(
 def _element_counts(ep: _Prepared, model: SARNN, image_steps: int | None = None) -> dict[str, int]:
     steps = len(ep.joints) - 1
     cfg = model.config
+    labelled = steps if ep.joint_weights is None else int(ep.joint_weights.sum())
     return {
         "image": (steps if image_steps is None else image_steps)
         * int(np.prod(ep.images.shape[1:])),
-        "joint": steps * cfg.joint_dim,
+        "joint": labelled * cfg.joint_dim,
         "point": steps * cfg.k_dim * 2,
     }
 
@@ -928,7 +952,7 @@ def _train_epoch(
                 config.foreground_weight,
             )
             objective = {**losses, "image": losses["image_objective"]}
-            total = sum(weights[k] * objective[k] / batch_counts[k] for k in sums)
+            total = sum(weights[k] * objective[k] / max(batch_counts[k], 1) for k in sums)
             total.backward()
             for key in sums:
                 sums[key] += float(losses[key].detach())
