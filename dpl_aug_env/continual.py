@@ -150,6 +150,12 @@ class ContinualConfig:
     baseline_rounds : tuple of int or None
         With ``baseline``, the rounds paired with a baseline (each <= ``rounds``; a round of
         them that is not kept gets none, and the loop says so); None: every kept round.
+    conv_precision : str or None
+        The fine-tunes' convolution arithmetic (one of
+        :data:`~dpl_aug_env.policies.sarnn.CONV_PRECISIONS`); None: the starting checkpoint's
+        own, except ``bfloat16`` on a CPU without native bf16 kernels, where ``float32`` runs
+        several times faster (:func:`~dpl_aug_env.policies.sarnn.native_bfloat16`). Each
+        round's ``training`` records the one it used.
     """
 
     rounds: int = 2
@@ -178,9 +184,17 @@ class ContinualConfig:
     governor: dict[str, Any] | None = None
     baseline: bool = False
     baseline_rounds: tuple[int, ...] | None = None
+    conv_precision: str | None = None
 
     def __post_init__(self) -> None:
+        from dpl_aug_env.policies.sarnn import CONV_PRECISIONS
         from dpl_aug_env.smoothing import list_smoothers
+
+        if self.conv_precision is not None and self.conv_precision not in CONV_PRECISIONS:
+            raise ValueError(
+                f"conv_precision must be None or one of {CONV_PRECISIONS}, got "
+                f"{self.conv_precision!r}"
+            )
 
         for name in ("rounds", "preview", "episodes", "epochs", "eval_episodes"):
             check_positive_int(getattr(self, name), name)
@@ -522,6 +536,7 @@ _WRITTEN_BEFORE = {
     "on_reject": "slower",
     "min_speed": 1.1,
     "governor": None,
+    "conv_precision": None,
 }
 """What a state file written before these settings existed ran with (every round kept)."""
 
@@ -771,6 +786,7 @@ def run_continual(
             "val_episodes": len(result.metadata["val_episodes"]),
             "train_frames": result.metadata["train_frames"],
             "threads": result.metadata["threads"],
+            "conv_precision": recipe.conv_precision,
         }
 
     def run_baseline(index: int) -> None:
@@ -958,12 +974,19 @@ def _fine_tune_recipe(metadata: dict[str, Any], config: ContinualConfig) -> Any:
     epochs, learning rates, held-out share, threads and time budget. A checkpoint without a
     recorded recipe gets the defaults.
     """
+    from dpl_aug_env.policies.sarnn import native_bfloat16
     from dpl_aug_env.policies.train import TrainConfig
 
     recorded = metadata.get("train_config")
     base = TrainConfig.from_dict(recorded) if isinstance(recorded, dict) else TrainConfig()
+    precision = config.conv_precision
+    if precision is None:
+        precision = base.conv_precision
+        if precision == "bfloat16" and not native_bfloat16():
+            precision = "float32"  # emulated bf16 is several times slower
     return replace(
         base,
+        conv_precision=precision,
         epochs=config.epochs,
         lr=config.lr,
         lr_final=min(config.lr_final, config.lr),

@@ -22,6 +22,7 @@ from dpl_aug_env.continual import (
 from dpl_aug_env.data import collect, episode_metadata, open_dataset
 from dpl_aug_env.policies import load_checkpoint
 from dpl_aug_env.policies.checkpoint import default_checkpoint_path
+from dpl_aug_env.policies.sarnn import native_bfloat16
 from dpl_aug_env.policies.train import TrainConfig
 from dpl_aug_env.stats import paired_success_test
 
@@ -79,12 +80,17 @@ def test_one_round_runs_end_to_end_and_resumes(demos, tmp_path, capsys):
     assert first["vs_round0"]["success_test"]["episodes"] == 1
     assert result["stopped"] is None and result["baseline"] == []
     # The fine-tuned policy starts from the packaged one: same normalisation, new weights,
-    # trained by the packaged one's recipe (its convolution precision, its frozen attention).
+    # trained by the packaged one's recipe (its frozen attention, its image loss; its
+    # convolution precision unless this CPU would emulate it).
     tuned = load_checkpoint(work / "round1.pt")
     assert tuned.metadata["continual_round"] == 1
     recipe = load_checkpoint(default_checkpoint_path()).metadata["train_config"]
-    for key in ("conv_precision", "freeze_attention", "image_loss_fraction"):
+    for key in ("freeze_attention", "image_loss_fraction"):
         assert tuned.metadata["train_config"][key] == recipe[key]
+    native = recipe["conv_precision"] == "float32" or native_bfloat16()
+    used = recipe["conv_precision"] if native else "float32"
+    assert tuned.metadata["train_config"]["conv_precision"] == first["training"]["conv_precision"]
+    assert first["training"]["conv_precision"] == used
     assert tuned.metadata["train_config"]["lr"] == 1e-3  # the fine-tune's own schedule
     # Started again with the same settings, nothing runs again.
     stamp = (work / "round1.pt").stat().st_mtime_ns
@@ -239,6 +245,30 @@ def test_a_checkpoints_recipe_reads_back_as_its_train_config():
     assert json.loads(json.dumps(recipe.to_dict())) == recorded
     with pytest.raises(ValueError, match="conv_precision"):
         TrainConfig.from_dict({**recorded, "conv_precision": "int4"})
+
+
+@pytest.mark.parametrize(
+    ("recorded", "native", "asked", "used"),
+    [
+        ("bfloat16", True, None, "bfloat16"),
+        ("bfloat16", False, None, "float32"),  # emulated bf16: several times slower
+        ("float32", False, None, "float32"),
+        ("bfloat16", False, "bfloat16", "bfloat16"),  # asked for: kept
+        ("bfloat16", True, "float32", "float32"),
+    ],
+)
+def test_the_fine_tunes_convolution_arithmetic_suits_the_cpu(
+    monkeypatch, recorded, native, asked, used
+):
+    from dpl_aug_env.continual import _fine_tune_recipe
+    from dpl_aug_env.policies import sarnn
+
+    monkeypatch.setattr(sarnn, "native_bfloat16", lambda: native)
+    metadata = {"train_config": TrainConfig(conv_precision=recorded).to_dict()}
+    recipe = _fine_tune_recipe(metadata, ContinualConfig(conv_precision=asked))
+    assert recipe.conv_precision == used
+    with pytest.raises(ValueError, match="conv_precision must be None or one of"):
+        ContinualConfig(conv_precision="float16")
 
 
 @pytest.mark.slow

@@ -687,3 +687,22 @@ def test_joint_targets_outside_an_episodes_mask_teach_nothing():
         Episode(eps[0].images, eps[0].joints, eps[0].targets, "x", np.ones(12, dtype=bool))
     with pytest.raises(ValueError, match="joint_mask must be"):
         Episode(eps[0].images, eps[0].joints, eps[0].targets, "x", np.ones(11))
+
+
+def test_bfloat16_training_warns_on_a_cpu_without_native_bf16(monkeypatch):
+    import warnings
+
+    from dpl_aug_env.policies import train as train_module
+
+    eps = synthetic_episodes(2, length=6)
+    config = replace(FAST, epochs=1, val_fraction=0.0, conv_precision="bfloat16")
+    monkeypatch.setattr(train_module, "native_bfloat16", lambda: False)
+    with pytest.warns(UserWarning, match="without native bf16 kernels"):
+        train_sarnn(eps, config, model_config=TINY, progress=False, plot=False)
+    monkeypatch.setattr(train_module, "native_bfloat16", lambda: True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        train_sarnn(eps, config, model_config=TINY, progress=False, plot=False)
+    from dpl_aug_env.policies.sarnn import native_bfloat16
+
+    assert isinstance(native_bfloat16(), bool)

@@ -51,6 +51,7 @@ def _cmd_continual(args: argparse.Namespace) -> int:
         governor=dict(args.governor) if args.governor else None,
         baseline=args.baseline or args.baseline_rounds is not None,
         baseline_rounds=None if args.baseline_rounds is None else tuple(args.baseline_rounds),
+        conv_precision=args.conv_precision,
     )
     result = run_continual(
         config,
@@ -129,6 +130,11 @@ def register(sub: Any) -> None:
         help="per-segment time scaling of the rollouts (SpeedGovernor settings but max_speed, "
         "which is the round's speed: velocity_fraction=0.5, min_speed=1, gripper_speed=1), "
         "repeatable",
+    )  # fmt: skip
+    p.add_argument(
+        "--conv-precision", choices=("float32", "bfloat16"),
+        help="the fine-tunes' convolution arithmetic (default: the starting checkpoint's, "
+        "float32 instead of bfloat16 on a CPU without native bf16 kernels)",
     )  # fmt: skip
     p.add_argument(
         "--baseline", action="store_true",

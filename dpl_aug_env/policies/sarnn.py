@@ -39,9 +39,24 @@ LSTMState = tuple[torch.Tensor, torch.Tensor]
 CONV_PRECISIONS = ("float32", "bfloat16")
 """Arithmetic of the convolutions: ``float32`` (the default), or ``bfloat16`` under CPU
 autocast (oneDNN's bf16 kernels, about 1.8x faster training where the CPU has AVX-512 BF16 or
-AMX). The attention points' last convolution, the spatial softmax, the LSTM and the heads
-always run in float32: a near-argmax softmax (temperature 1e-4) over bf16-rounded features
-would collapse onto ties."""
+AMX, several times slower where it has neither: :func:`native_bfloat16`). The attention
+points' last convolution, the spatial softmax, the LSTM and the heads always run in float32: a
+near-argmax softmax (temperature 1e-4) over bf16-rounded features would collapse onto ties."""
+
+
+def native_bfloat16() -> bool:
+    """Whether oneDNN has native bf16 kernels on this CPU (AVX-512 BF16 or AMX).
+
+    Without them bf16 convolutions are emulated: on an AVX2-only CPU a SARNN training step ran
+    5.5x slower in bfloat16 than in float32 (``dpl-aug bench train``).
+    """
+    check = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)
+    if check is None:
+        return False
+    try:
+        return bool(check())
+    except RuntimeError:
+        return False
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ import contextlib
 import math
 import os
 import time
+import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -41,7 +42,7 @@ from dpl_aug_env.policies.checkpoint import (
     save_checkpoint,
 )
 from dpl_aug_env.policies.normalization import JointNormalizer
-from dpl_aug_env.policies.sarnn import CONV_PRECISIONS, SARNN, SARNNConfig
+from dpl_aug_env.policies.sarnn import CONV_PRECISIONS, SARNN, SARNNConfig, native_bfloat16
 
 TARGET_MODES = ("auto", "targets", "next_joints")
 """Where the joint targets come from: ``targets`` (the episodes' commanded targets),
@@ -182,7 +183,9 @@ class TrainConfig:
     conv_precision : str
         One of :data:`~dpl_aug_env.policies.sarnn.CONV_PRECISIONS`: the convolutions'
         arithmetic during training and validation (``bfloat16``: about 1.8x faster epochs on
-        CPUs with bf16 units; the saved weights and the returned model stay float32).
+        CPUs with bf16 units, several times slower on CPUs without them, where training warns:
+        :func:`~dpl_aug_env.policies.sarnn.native_bfloat16`; the saved weights and the
+        returned model stay float32).
     freeze_attention : bool
         Keep the position encoder (the convolutions whose spatial softmax gives the attention
         points) as ``init`` has it: only the rest of the network trains. For an encoder trained
@@ -657,6 +660,15 @@ def train_sarnn(
         if config.freeze_attention:
             model.pos_encoder.requires_grad_(False)
         model.set_conv_precision(config.conv_precision)
+        if config.conv_precision == "bfloat16" and not native_bfloat16():
+            warnings.warn(
+                "conv_precision='bfloat16' on a CPU without native bf16 kernels (oneDNN reports "
+                f"none; capability {torch.backends.cpu.get_cpu_capability()}): the convolutions "
+                "are emulated and train several times slower than in float32; use "
+                "conv_precision='float32' (--conv-precision float32) here",
+                UserWarning,
+                stacklevel=2,
+            )
         generator = torch.Generator().manual_seed(config.seed + 1)
         rng = np.random.default_rng(config.seed + 2)
         trained = [p for p in model.parameters() if p.requires_grad]
