@@ -414,7 +414,7 @@ def register(subparsers: Any, bench_sub: Any) -> None:
         formatter_class=HelpFormatter,
         help="SARNN training-step time per convolution precision (float32, bfloat16)",
         description="--json writes {ms_per_frame: {precision: ms}, speedup_vs_float32, frames, "
-        "repeats, threads, loadavg, torch}; see docs/policies.md.",
+        "repeats, threads, loadavg, torch, cpu_capability, native_bfloat16}; see docs/policies.md.",
     )
     p.add_argument("--frames", type=positive_int, default=300, help="frames of the episode")
     p.add_argument("--repeats", type=positive_int, default=5, help="timed steps per precision")

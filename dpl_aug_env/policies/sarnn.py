@@ -48,7 +48,8 @@ def native_bfloat16() -> bool:
     """Whether oneDNN has native bf16 kernels on this CPU (AVX-512 BF16 or AMX).
 
     Without them bf16 convolutions are emulated: on an AVX2-only CPU a SARNN training step ran
-    5.5x slower in bfloat16 than in float32 (``dpl-aug bench train``).
+    6.0x slower in bfloat16 than in float32 (``dpl-aug bench train --threads 1``,
+    ``results/bench_train_avx2.json``).
     """
     check = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)
     if check is None:

@@ -19,7 +19,7 @@ from typing import Any
 import torch
 
 from dpl_aug_env.policies.augment import ImageAugmentation
-from dpl_aug_env.policies.sarnn import CONV_PRECISIONS, SARNN, SARNNConfig
+from dpl_aug_env.policies.sarnn import CONV_PRECISIONS, SARNN, SARNNConfig, native_bfloat16
 from dpl_aug_env.policies.train import _episode_losses, _Prepared, torch_threads
 
 
@@ -53,7 +53,9 @@ def run_training_benchmark(
     -------
     dict
         ``ms_per_frame`` {precision: median ms per frame}, ``speedup_vs_<first>``
-        {precision: ratio}, ``frames``, ``repeats``, ``threads``, ``loadavg``, ``torch``.
+        {precision: ratio}, ``frames``, ``repeats``, ``threads``, ``loadavg``, ``torch``,
+        ``cpu_capability`` (PyTorch's: ``AVX2``, ``AVX512``, ...) and ``native_bfloat16``
+        (:func:`~dpl_aug_env.policies.sarnn.native_bfloat16`).
     """
     if frames < 2 or repeats < 1 or threads < 1:
         raise ValueError(
@@ -107,6 +109,8 @@ def run_training_benchmark(
         "image_loss_fraction": image_loss_fraction,
         "loadavg": list(os.getloadavg()),
         "torch": torch.__version__,
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "native_bfloat16": native_bfloat16(),
     }
 
 
