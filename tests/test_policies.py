@@ -303,7 +303,13 @@ def test_training_with_bfloat16_convolutions_reduces_the_loss_and_returns_float3
         epochs=20, batch_size=2, lr=1e-2, lr_final=3e-3, threads=1, joint_noise=0.0,
         image_augmentation=None, val_fraction=0.0, conv_precision="bfloat16",
     )  # fmt: skip
-    result = train_sarnn(eps, config, model_config=TINY, progress=False, plot=False)
+    from contextlib import nullcontext
+
+    from dpl_aug_env.policies.sarnn import native_bfloat16
+
+    emulated = pytest.warns(UserWarning, match="without native bf16 kernels")
+    with nullcontext() if native_bfloat16() else emulated:
+        result = train_sarnn(eps, config, model_config=TINY, progress=False, plot=False)
     assert result.history["train_loss"][-1] < 0.5 * result.history["train_loss"][0]
     assert result.model.conv_precision == "float32"
     with pytest.raises(ValueError, match="conv_precision"):
