@@ -51,11 +51,17 @@ def test_train_command_writes_checkpoint_plot_and_json(tmp_path, capsys):
     assert ckpt.model_config.image_size == (16, 16)
     assert ckpt.metadata["command"].startswith("dpl-aug")
     # Fine-tuning from it (continual learning) keeps its config and normalisation.
-    code = main(
-        ["train", "--data", str(data), "--out", str(tmp_path / "tuned.pt"), "--init", str(out),
-         "--epochs", "1", "--threads", "1", "--quiet", "--conv-precision", "bfloat16",
-         "--foreground-weight", "4"]
-    )  # fmt: skip
+    from contextlib import nullcontext
+
+    from dpl_aug_env.policies.sarnn import native_bfloat16
+
+    emulated = pytest.warns(UserWarning, match="without native bf16 kernels")
+    with nullcontext() if native_bfloat16() else emulated:
+        code = main(
+            ["train", "--data", str(data), "--out", str(tmp_path / "tuned.pt"), "--init",
+             str(out), "--epochs", "1", "--threads", "1", "--quiet", "--conv-precision",
+             "bfloat16", "--foreground-weight", "4"]
+        )  # fmt: skip
     assert code == 0
     tuned = load_checkpoint(tmp_path / "tuned.pt")
     assert tuned.metadata["train_config"]["conv_precision"] == "bfloat16"
