@@ -13,7 +13,7 @@ of chosen by a person watching.
 :class:`Takeover` is a picklable policy factory, so :func:`dpl_aug_env.data.collect` records
 takeover episodes like any other policy's (kept by success, resumable, in parallel); each
 episode's metadata holds ``policy_record``: the hand-over step and what the demonstrator's
-plan started with. ``dpl-aug collect-takeover`` is the command.
+plan started with. ``dpl-aug takeover`` is the command.
 """
 
 from __future__ import annotations
@@ -44,9 +44,11 @@ class TakeoverPolicy:
     """
 
     def __init__(self, learner: Any, demonstrator: Any, switch_step: int) -> None:
-        if isinstance(switch_step, bool) or not isinstance(switch_step, int | np.integer):
-            raise ValueError(f"switch_step must be an int >= 0, got {switch_step!r}")
-        if switch_step < 0:
+        if (
+            isinstance(switch_step, bool)
+            or not isinstance(switch_step, int | np.integer)
+            or switch_step < 0
+        ):
             raise ValueError(f"switch_step must be an int >= 0, got {switch_step!r}")
         if not callable(getattr(demonstrator, "take_over", None)):
             raise ValueError(

@@ -426,7 +426,7 @@ def load_training_episodes(
             seq.joints,
             targets,
             name=f"{seq.dataset_id}#{seq.episode_id}",
-            joint_mask=getattr(seq, "labelled", None),
+            joint_mask=seq.labelled,
         )
 
     return (
