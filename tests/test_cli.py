@@ -207,8 +207,21 @@ def test_a_frozen_attention_without_an_init_is_refused_before_anything_is_read(t
             "--out", str(tmp_path / "o" / "m.pt"), "--freeze-attention"]  # fmt: skip
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert "--freeze-attention keeps --init's attention points" in err, err
-    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "o").exists()
+    assert "--freeze-attention keeps a trained position encoder" in err, err
+    assert "--attention-init" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_train_refuses_an_init_and_an_attention_init_together(tmp_path, capsys):
+    tiny_file = tmp_path / "any.pt"
+    tiny_file.write_bytes(b"not read")
+    argv = ["train", "--data", "dpl_aug_env/missing-v0", "--root", str(tmp_path / "d"),
+            "--out", str(tmp_path / "o" / "m.pt"), "--init", str(tiny_file),
+            "--attention-init", str(tiny_file)]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "give one of them" in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "o").exists()
 
 
 def test_compare_pairs_two_evaluations_on_their_common_seeds(tmp_path, capsys):

@@ -242,7 +242,11 @@ def test_rounds_are_compared_on_their_seeds_and_their_common_successes():
 def test_a_checkpoints_recipe_reads_back_as_its_train_config():
     recorded = load_checkpoint(default_checkpoint_path()).metadata["train_config"]
     recipe = TrainConfig.from_dict({**recorded, "a_key_of_another_version": 1})
-    assert json.loads(json.dumps(recipe.to_dict())) == recorded
+    read_back = json.loads(json.dumps(recipe.to_dict()))
+    assert {key: read_back[key] for key in recorded} == recorded
+    defaults = TrainConfig().to_dict()
+    # Fields newer than the checkpoint read back at their defaults.
+    assert all(read_back[key] == defaults[key] for key in set(read_back) - set(recorded))
     with pytest.raises(ValueError, match="conv_precision"):
         TrainConfig.from_dict({**recorded, "conv_precision": "int4"})
 

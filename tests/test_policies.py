@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 import pickle
 from dataclasses import replace
 
@@ -24,7 +25,7 @@ from dpl_aug_env.policies import (
     save_checkpoint,
     train_sarnn,
 )
-from dpl_aug_env.policies.augment import augment_images
+from dpl_aug_env.policies.augment import ImageAugmentation, augment_images
 from dpl_aug_env.policies.sarnn import PointHeatmap, SpatialSoftmax, flush_denormals
 from dpl_aug_env.policies.train import (
     FOREGROUND_SCALE,
@@ -472,8 +473,99 @@ def test_a_frozen_attention_keeps_the_init_s_position_encoder_and_trains_the_res
              and v.is_floating_point() and not torch.equal(trained[k], v)]  # fmt: skip
     assert any(k.startswith("rec.") for k in moved) and any(k.startswith("im_") for k in moved)
     assert result.metadata["train_config"]["freeze_attention"] is True
-    with pytest.raises(ValueError, match="freeze_attention keeps init"):
+    with pytest.raises(ValueError, match="freeze_attention keeps a position encoder"):
         train_sarnn(eps, config, progress=False, plot=False)
+
+
+IDENTITY_AUGMENTATION = ImageAugmentation(
+    erase_p=0.0, brightness=(1.0, 1.0), contrast=(1.0, 1.0), hue=(0.0, 0.0),
+    saturation=(1.0, 1.0), noise_std=0.0,
+)  # fmt: skip
+
+
+def test_points_computed_once_train_the_weights_that_points_encoded_every_pass_train(
+    tiny_checkpoint,
+):
+    eps = synthetic_episodes(4, seed=5)
+    base = dict(epochs=3, batch_size=2, threads=1, val_fraction=0.25, lr=1e-2,
+                freeze_attention=True, image_weight=0.0, joint_noise=0.0)  # fmt: skip
+    cached = train_sarnn(eps, TrainConfig(**base, image_augmentation=None),
+                         init=tiny_checkpoint, progress=False, plot=False)  # fmt: skip
+    # An augmentation that changes no pixel keeps the points encoded at every pass.
+    encoded = train_sarnn(eps, TrainConfig(**base, image_augmentation=IDENTITY_AUGMENTATION),
+                          init=tiny_checkpoint, progress=False, plot=False)  # fmt: skip
+    assert cached.metadata["points_computed_once"] is True
+    assert encoded.metadata["points_computed_once"] is False
+    for key, value in encoded.model.state_dict().items():
+        torch.testing.assert_close(cached.model.state_dict()[key], value, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(cached.history["val_joint"], encoded.history["val_joint"],
+                               rtol=1e-5)  # fmt: skip
+
+
+def test_a_zero_image_weight_leaves_the_image_branch_untrained_and_reports_no_image_loss(
+    tiny_checkpoint,
+):
+    eps = synthetic_episodes(4, seed=6)
+    config = TrainConfig(epochs=2, batch_size=2, threads=1, val_fraction=0.25, lr=1e-2,
+                         image_weight=0.0, image_augmentation=None)  # fmt: skip
+    result = train_sarnn(eps, config, init=tiny_checkpoint, progress=False, plot=False)
+    init = load_checkpoint(tiny_checkpoint).state_dict
+    trained = result.model.state_dict()
+    for key, value in init.items():
+        if key.startswith(("im_encoder.", "im_decoder.")):
+            assert torch.equal(trained[key], value), key
+    assert not torch.equal(trained["rec.weight_ih"], init["rec.weight_ih"])
+    assert all(math.isnan(v) for v in result.history["val_image"] + result.history["train_image"])
+    assert math.isfinite(result.best_loss) and all(
+        math.isfinite(v) for v in result.history["val_loss"]
+    )
+
+
+def test_point_noise_changes_training_reproducibly_and_bad_weights_are_refused(tiny_checkpoint):
+    eps = synthetic_episodes(3, seed=7)
+    base = dict(epochs=2, batch_size=1, threads=1, val_fraction=0.0, lr=1e-2,
+                freeze_attention=True, image_weight=0.0, image_augmentation=None)  # fmt: skip
+
+    def weights(noise):
+        result = train_sarnn(eps, TrainConfig(**base, point_noise=noise), init=tiny_checkpoint,
+                             progress=False, plot=False)  # fmt: skip
+        return result.model.state_dict()["rec.weight_ih"]
+
+    noisy = weights(0.05)
+    assert torch.equal(noisy, weights(0.05))
+    assert not torch.equal(noisy, weights(0.0))
+    for name, value in (("point_noise", -0.1), ("image_weight", math.nan), ("joint_weight", -1)):
+        with pytest.raises(ValueError, match=f"{name} must be a finite number >= 0"):
+            TrainConfig(**{name: value})
+
+
+def test_an_attention_init_takes_only_the_position_encoder(tmp_path, tiny_checkpoint):
+    eps = synthetic_episodes(3, seed=8)
+    config = TrainConfig(epochs=1, batch_size=3, threads=1, val_fraction=0.0, lr=1e-2, seed=4,
+                         freeze_attention=True, image_weight=0.0,
+                         image_augmentation=None)  # fmt: skip
+    result = train_sarnn(eps, config, attention_init=tiny_checkpoint, progress=False, plot=False)
+    source = load_checkpoint(tiny_checkpoint)
+    trained = result.model.state_dict()
+    assert result.model.config == source.model_config
+    torch.manual_seed(4)
+    fresh = SARNN(source.model_config).state_dict()
+    for key, value in source.state_dict.items():
+        if key.startswith("pos_encoder."):
+            assert torch.equal(trained[key], value), key
+        elif key.startswith("im_") and value.is_floating_point():
+            assert torch.equal(trained[key], fresh[key]), key  # untrained: as drawn
+    assert not torch.equal(trained["rec.weight_ih"], source.state_dict["rec.weight_ih"])
+    refit = JointNormalizer.fit([ep.joints for ep in eps] + [ep.targets for ep in eps],
+                                margin=config.norm_margin)  # fmt: skip
+    np.testing.assert_array_equal(result.normalizer.low, refit.low)
+    assert result.metadata["attention_init"] == str(tiny_checkpoint)
+    with pytest.raises(ValueError, match="cannot be combined with init"):
+        train_sarnn(eps, config, init=tiny_checkpoint, attention_init=tiny_checkpoint,
+                    progress=False)  # fmt: skip
+    with pytest.raises(ValueError, match="cannot be combined"):
+        train_sarnn(eps, config, model_config=TINY, attention_init=tiny_checkpoint,
+                    progress=False)  # fmt: skip
 
 
 def test_training_rejects_data_that_do_not_fit_the_model():

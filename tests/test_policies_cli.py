@@ -233,7 +233,33 @@ def test_train_command_builds_the_architecture_asked_for(tmp_path, capsys):
          "--quiet", "--heatmap-size", "0.05"]
     )  # fmt: skip
     assert code == 2
-    assert "with --init the checkpoint fixes the architecture" in capsys.readouterr().err
+    assert "with --init or --attention-init the checkpoint fixes" in capsys.readouterr().err
+
+
+def test_train_command_trains_on_a_frozen_attention_init_with_points_computed_once(tmp_path):
+    data = write_npz(tmp_path / "demos.npz")
+    encoder = tmp_path / "encoder.pt"
+    argv = ["train", "--data", str(data), "--epochs", "1", "--threads", "1", "--quiet"]
+    assert main([*argv, "--out", str(encoder), "--softmax-temperature", "0.01"]) == 0
+    out = tmp_path / "points.pt"
+    code = main(
+        [*argv, "--out", str(out), "--attention-init", str(encoder), "--freeze-attention",
+         "--image-weight", "0", "--no-image-augmentation", "--point-noise", "0.01"]
+    )  # fmt: skip
+    assert code == 0
+    ckpt, source = load_checkpoint(out), load_checkpoint(encoder)
+    assert ckpt.metadata["points_computed_once"] is True
+    assert ckpt.metadata["attention_init"] == str(encoder)
+    config = ckpt.metadata["train_config"]
+    assert (config["point_noise"], config["image_weight"], config["image_augmentation"]) == (
+        0.01,
+        0.0,
+        None,
+    )
+    assert ckpt.model_config == source.model_config
+    for key, value in source.state_dict.items():
+        if key.startswith("pos_encoder."):
+            assert torch.equal(ckpt.state_dict[key], value), key
 
 
 def test_a_checkpoint_records_its_env_id_and_warns_on_another(tmp_path):

@@ -43,6 +43,7 @@ def _train_config(args: argparse.Namespace) -> Any:
     """Return the :class:`TrainConfig` of the recipe options (:func:`_add_recipe_options`)."""
     from dpl_aug_env.policies.train import TrainConfig
 
+    extra = {} if not args.no_image_augmentation else {"image_augmentation": None}
     return TrainConfig(
         epochs=args.epochs,
         batch_size=args.batch_size,
@@ -51,6 +52,8 @@ def _train_config(args: argparse.Namespace) -> Any:
         point_ramp_epochs=args.point_ramp,
         image_loss_fraction=args.image_loss_fraction,
         foreground_weight=args.foreground_weight,
+        image_weight=args.image_weight,
+        point_noise=args.point_noise,
         grad_clip=args.grad_clip if args.grad_clip > 0 else None,
         val_fraction=args.val_fraction,
         seed=args.seed,
@@ -59,6 +62,7 @@ def _train_config(args: argparse.Namespace) -> Any:
         time_limit_s=args.time_limit * 60 if args.time_limit else None,
         conv_precision=args.conv_precision,
         freeze_attention=args.freeze_attention,
+        **extra,
     )
 
 
@@ -100,6 +104,7 @@ def _cmd_demos_curve(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         command=_command_line("demos-curve", args),
         model_overrides=_model_overrides(args),
+        attention_init=args.attention_init,
     )
     for point in curve["points"]:
         rates = ", ".join(
@@ -125,8 +130,16 @@ def _cmd_train(args: argparse.Namespace) -> int:
     specs = [s for s in args.data.split(",") if s]
     if not specs:
         raise ValueError("--data needs at least one dataset")
-    if args.freeze_attention and args.init is None:
-        raise ValueError("--freeze-attention keeps --init's attention points: give --init CKPT")
+    if args.freeze_attention and args.init is None and args.attention_init is None:
+        raise ValueError(
+            "--freeze-attention keeps a trained position encoder: give --init CKPT or "
+            "--attention-init CKPT"
+        )
+    if args.attention_init is not None and args.init is not None:
+        raise ValueError(
+            "--attention-init starts a fresh model with that checkpoint's attention; --init "
+            "fine-tunes a whole checkpoint: give one of them"
+        )
     for spec in specs:
         if spec.endswith(".npz") and not Path(spec).is_file():
             raise ValueError(f"--data: no such file: {spec}")
@@ -139,10 +152,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if overrides is not None:
         from dpl_aug_env.policies.train import fresh_model_config
 
-        if args.init is not None:
+        if args.init is not None or args.attention_init is not None:
             raise ValueError(
                 "--attention-points, --heatmap-size and --softmax-temperature make a new model; "
-                "with --init the checkpoint fixes the architecture"
+                "with --init or --attention-init the checkpoint fixes the architecture"
             )
         model_config = fresh_model_config(train, **overrides)
     env_ids = set(summary.get("env_ids") or ())
@@ -156,6 +169,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         config,
         val_episodes=val,
         init=args.init,
+        attention_init=args.attention_init,
         model_config=model_config,
         out=args.out,
         resume=args.resume,
@@ -253,6 +267,28 @@ def _add_recipe_options(p: argparse.ArgumentParser) -> None:
         "arm); 0: plain MSE (default)",
     )
     p.add_argument(
+        "--image-weight",
+        type=non_negative_float,
+        default=0.1,
+        metavar="W",
+        help="weight of the image loss (default 0.1, the reference's; 0: the image encoder and "
+        "decoder do not train)",
+    )
+    p.add_argument(
+        "--no-image-augmentation",
+        action="store_true",
+        help="no colour jitter, erasing or noise on the input frames",
+    )
+    p.add_argument(
+        "--point-noise",
+        type=non_negative_float,
+        default=0.0,
+        metavar="STD",
+        help="Gaussian noise on the attention points fed to the LSTM, image units (1/64: a "
+        "pixel; default 0). With --freeze-attention, --image-weight 0 and "
+        "--no-image-augmentation the points are computed once and epochs take seconds",
+    )
+    p.add_argument(
         "--grad-clip", type=float, default=1.0, help="gradient-norm clip (0: none; default 1)"
     )
     p.add_argument("--val-fraction", type=fraction, default=0.2, help="episodes held out")
@@ -273,9 +309,16 @@ def _add_recipe_options(p: argparse.ArgumentParser) -> None:
         "units; weights stay float32)",
     )
     p.add_argument(
+        "--attention-init",
+        metavar="CKPT",
+        type=existing_file,
+        help="a fresh model with this checkpoint's position encoder (its attention points) and "
+        "architecture; the rest drawn under --seed",
+    )
+    p.add_argument(
         "--freeze-attention",
         action="store_true",
-        help="keep --init's position encoder (its attention points) and train the rest",
+        help="keep the position encoder of --init or --attention-init and train the rest",
     )
 
 

@@ -100,6 +100,7 @@ def run_demos_curve(
     progress: bool = True,
     command: str | None = None,
     model_overrides: dict[str, Any] | None = None,
+    attention_init: str | Path | None = None,
 ) -> dict[str, Any]:
     """Train one SARNN per demonstration count and evaluate each; return the curve.
 
@@ -139,6 +140,10 @@ def run_demos_curve(
     model_overrides : dict, optional
         Fields of :class:`~dpl_aug_env.policies.sarnn.SARNNConfig` for every fresh model (e.g.
         ``{"heatmap_size": 0.02}``); joints and image size come from the data.
+    attention_init : path, optional
+        Every count's model starts with this checkpoint's position encoder (and its
+        architecture): :func:`~dpl_aug_env.policies.train.train_sarnn`'s ``attention_init``.
+        Not with ``model_overrides``.
 
     Returns
     -------
@@ -162,6 +167,10 @@ def run_demos_curve(
     from dpl_aug_env.policies.train import fresh_model_config, resume_state_path, train_sarnn
     from dpl_aug_env.rollout import PIXEL_MODES
 
+    if attention_init is not None and model_overrides:
+        raise ValueError(
+            "attention_init fixes the architecture: model_overrides cannot be given with it"
+        )
     counts = [int(n) for n in counts]
     if not counts or any(n < 1 for n in counts) or len(set(counts)) != len(counts):
         raise ValueError(f"counts must be distinct ints >= 1, got {counts!r}")
@@ -211,13 +220,18 @@ def run_demos_curve(
         recorded_kwargs = json.loads(kwargs_seen.pop()) if kwargs_seen else {}
         recorded_kwargs.pop("obs_mode", None)  # each evaluation picks what its policy sees
         checkpoint = out / f"sarnn_{n}demos.pt"
-        model_config = fresh_model_config(train, **(model_overrides or {}))
+        model_config = (
+            None
+            if attention_init is not None
+            else fresh_model_config(train, **(model_overrides or {}))
+        )
         if not checkpoint.is_file() or resume_state_path(checkpoint).is_file():
             train_sarnn(
                 train,
                 train_config,
                 val_episodes=val,
                 model_config=model_config,
+                attention_init=attention_init,
                 out=checkpoint,
                 resume=True,
                 progress=progress,

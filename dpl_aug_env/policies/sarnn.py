@@ -379,6 +379,39 @@ class SARNN(nn.Module):
         dec_pts = self.point_decoder(h).view(points.shape)
         return y_joint, dec_pts, (h, c)
 
+    def recurrent_sequence(
+        self, points: torch.Tensor, joints: torch.Tensor, state: LSTMState | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, LSTMState]:
+        """Unroll the LSTM and the heads over given attention points (teacher forcing).
+
+        Parameters
+        ----------
+        points : torch.Tensor
+            (B, T, k, 2) attention points in [0, 1] (e.g. :meth:`encode_points` of each frame).
+        joints : torch.Tensor
+            (B, T, J) normalised joints.
+        state : tuple of torch.Tensor, optional
+            Initial LSTM state (zeros if omitted).
+
+        Returns
+        -------
+        y_joint : torch.Tensor
+            (B, T, J) step t's prediction of the joints at t + 1.
+        dec_pts : torch.Tensor
+            (B, T, k, 2) step t's prediction of the points at t + 1.
+        state : tuple of torch.Tensor
+            The state after the last step.
+        """
+        b, t = points.shape[:2]
+        hs = []
+        for i in range(t):
+            state = self.rec(torch.cat((points[:, i].flatten(1), joints[:, i]), dim=-1), state)
+            hs.append(state[0])
+        hidden = torch.stack(hs, dim=1)
+        y_joint = self.joint_decoder(hidden)
+        dec_pts = self.point_decoder(hidden).view(b, t, self.config.k_dim, 2)
+        return y_joint, dec_pts, state  # type: ignore[return-value]
+
     def decode_image(self, features: torch.Tensor, dec_pts: torch.Tensor) -> torch.Tensor:
         """Next image (B, 3, H, W) from image features (B, k, H', W') gated around ``dec_pts``."""
         gated = _channels_last(features * self.heatmap(dec_pts))
@@ -439,13 +472,7 @@ class SARNN(nn.Module):
         b, t = images.shape[:2]
         flat = images.reshape(b * t, *images.shape[2:])
         enc_pts = self.encode_points(flat).view(b, t, self.config.k_dim, 2)
-        hs = []
-        for i in range(t):
-            state = self.rec(torch.cat((enc_pts[:, i].flatten(1), joints[:, i]), dim=-1), state)
-            hs.append(state[0])
-        hidden = torch.stack(hs, dim=1)
-        y_joint = self.joint_decoder(hidden)
-        dec_pts = self.point_decoder(hidden).view(b, t, self.config.k_dim, 2)
+        y_joint, dec_pts, state = self.recurrent_sequence(enc_pts, joints, state)
         y_image = None
         if isinstance(decode_images, torch.Tensor):
             steps = decode_images.to(torch.long)

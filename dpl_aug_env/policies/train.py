@@ -140,12 +140,22 @@ class TrainConfig:
     adam_eps : float
         Adam's epsilon (1e-7, the reference's).
     image_weight, joint_weight, point_weight : float
-        Loss weights (0.1, 1, 0.1: the reference's).
+        Loss weights (0.1, 1, 0.1: the reference's), each >= 0. With ``image_weight=0`` the
+        image encoder and decoder do not run (their weights stay as they are) and the image
+        losses are reported as NaN.
     point_ramp_epochs : int or None
         Epochs over which the point-loss weight rises along an s-curve from 0 to
         ``point_weight``; None: a quarter of ``epochs`` (fresh training) or 0 (``init``).
     joint_noise : float
         Standard deviation of the Gaussian noise on the input joints (normalised units).
+    point_noise : float
+        Standard deviation of the Gaussian noise on the attention points the LSTM is fed, in
+        the points' normalised image units (1 / 64 is about a pixel at 64 x 64); the point loss
+        keeps the clean points as its target. 0: none (the reference). With
+        ``freeze_attention``, ``image_weight=0`` and no ``image_augmentation`` the points are a
+        fixed function of the frames: they are computed once before the first epoch, and an
+        epoch costs the LSTM's unrolling alone (tens of times faster); this noise then stands
+        in for the jitter that image augmentation gives them.
     image_loss_fraction : float
         Share of each episode's steps, drawn at random per episode and epoch, on which the
         image encoder and decoder run for the image loss (an unbiased estimate of the full image
@@ -203,6 +213,7 @@ class TrainConfig:
     point_weight: float = 0.1
     point_ramp_epochs: int | None = None
     joint_noise: float = 0.1
+    point_noise: float = 0.0
     image_loss_fraction: float = 0.5
     foreground_weight: float = 0.0
     image_augmentation: ImageAugmentation | None = field(default_factory=ImageAugmentation)
@@ -232,6 +243,10 @@ class TrainConfig:
             raise ValueError(
                 f"image_loss_fraction must be in (0, 1], got {self.image_loss_fraction}"
             )
+        for name in ("image_weight", "joint_weight", "point_weight", "joint_noise", "point_noise"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if not (math.isfinite(self.foreground_weight) and self.foreground_weight >= 0):
             raise ValueError(
                 f"foreground_weight must be a finite number >= 0, got {self.foreground_weight}"
@@ -378,12 +393,15 @@ class _Prepared:
     """An episode as tensors: images uint8 (T, 3, H, W), joints and targets normalised.
 
     ``joint_weights`` (T - 1, 1) float32 is 1 on the labelled steps, 0 elsewhere (None: all).
+    ``points`` (T, k, 2): the frozen position encoder's points of the clean frames, when
+    they are computed once (:attr:`TrainConfig.point_noise`); None: encoded at every pass.
     """
 
     images: torch.Tensor
     joints: torch.Tensor
     targets: torch.Tensor
     joint_weights: torch.Tensor | None = None
+    points: torch.Tensor | None = None
 
 
 def _prepare(
@@ -400,6 +418,16 @@ def _prepare(
             weights = torch.from_numpy(ep.joint_mask.astype(np.float32)[:, None])
         out.append(_Prepared(images.contiguous(), joints, targets, weights))
     return out
+
+
+def _cache_points(model: SARNN, data: Sequence[_Prepared]) -> None:
+    """Fill each episode's ``points`` with the position encoder's points of its clean frames.
+
+    One batch per episode, as a pass over the episode computes them.
+    """
+    with torch.no_grad():
+        for ep in data:
+            ep.points = model.encode_points(ep.images.to(torch.float32).mul_(1.0 / 255.0))
 
 
 def fresh_model_config(episodes: Sequence[Episode], **overrides: Any) -> SARNNConfig:
@@ -467,42 +495,60 @@ def _episode_losses(
     image_fraction: float = 1.0,
     background: torch.Tensor | None = None,
     foreground_weight: float = 0.0,
+    point_noise: float = 0.0,
+    decode_images: bool = True,
 ) -> dict[str, torch.Tensor]:
     """Return the summed squared errors of one episode: ``image``, ``joint``, ``point``.
 
     ``image`` sums over the steps :func:`_image_steps` chose (all without a generator);
     ``image_objective`` is the same sum under :func:`foreground_weights` (``image`` itself
-    without a background).
+    without a background). Without ``decode_images`` both are NaN and the image branch does
+    not run. The points come from ``ep.points`` when they were computed once.
     """
-    clean = ep.images.to(torch.float32).mul_(1.0 / 255.0)
-    images, joints = clean, ep.joints
+    joints = ep.joints
+    if ep.points is not None and not decode_images:
+        clean = images = None
+    else:
+        clean = ep.images.to(torch.float32).mul_(1.0 / 255.0)
+        images = clean
     if generator is not None:
-        if augmentation is not None:
+        if augmentation is not None and images is not None:
             images = augment_images(clean, generator, augmentation)
         if joint_noise > 0:
             noise = torch.randn(joints.shape, generator=generator, dtype=joints.dtype)
             joints = joints + joint_noise * noise
+    if ep.points is not None:
+        enc_pts = ep.points
+    else:
+        assert images is not None
+        enc_pts = model.encode_points(images)
+    fed = enc_pts
+    if generator is not None and point_noise > 0:
+        noise = torch.randn(enc_pts.shape, generator=generator, dtype=enc_pts.dtype)
+        fed = enc_pts + point_noise * noise
+    y_joint, dec_pts, _ = model.recurrent_sequence(fed[None], joints[None])
+    joint_squared = (y_joint[0, :-1] - ep.targets).pow(2)
+    if ep.joint_weights is not None:
+        joint_squared = joint_squared * ep.joint_weights
+    losses = {
+        "joint": joint_squared.sum(),
+        "point": (dec_pts[0, :-1] - enc_pts[1:]).pow(2).sum(),
+    }
+    if not decode_images:
+        nan = torch.tensor(math.nan)
+        return {"image": nan, "image_objective": nan, **losses}
+    assert clean is not None and images is not None
     steps = _image_steps(len(clean) - 1, image_fraction, generator)
-    y_image, y_joint, enc_pts, dec_pts, _ = model.forward_sequence(
-        images[None], joints[None], decode_images=steps
-    )
-    assert y_image is not None
+    features = model.encode_features(images[steps])
+    y_image = model.decode_image(features, dec_pts[0, steps])
     target = clean[steps + 1]
-    squared = (y_image[0] - target).pow(2)
+    squared = (y_image - target).pow(2)
     image = squared.sum()
     if background is not None and foreground_weight > 0:
         objective = (squared * foreground_weights(target, background, foreground_weight)).sum()
     else:
         objective = image
-    joint_squared = (y_joint[0, :-1] - ep.targets).pow(2)
-    if ep.joint_weights is not None:
-        joint_squared = joint_squared * ep.joint_weights
-    return {
-        "image": image,
-        "image_objective": objective,
-        "joint": joint_squared.sum(),
-        "point": (dec_pts[0, :-1] - enc_pts[0, 1:]).pow(2).sum(),
-    }
+    return {"image": image, "image_objective": objective, **losses}
 
 
 def _element_counts(ep: _Prepared, model: SARNN, image_steps: int | None = None) -> dict[str, int]:
@@ -517,13 +563,18 @@ def _element_counts(ep: _Prepared, model: SARNN, image_steps: int | None = None)
     }
 
 
-def _evaluate_losses(model: SARNN, episodes: Sequence[_Prepared]) -> dict[str, float]:
-    """Unweighted MSEs (``image``, ``joint``, ``point``) over episodes, without augmentation."""
+def _evaluate_losses(
+    model: SARNN, episodes: Sequence[_Prepared], decode_images: bool = True
+) -> dict[str, float]:
+    """Unweighted MSEs (``image``, ``joint``, ``point``) over episodes, without augmentation.
+
+    Without ``decode_images`` the image MSE is NaN.
+    """
     sums = {"image": 0.0, "joint": 0.0, "point": 0.0}
     counts = {"image": 0, "joint": 0, "point": 0}
     with torch.no_grad():
         for ep in episodes:
-            losses = _episode_losses(model, ep, 0.0, None, None)
+            losses = _episode_losses(model, ep, 0.0, None, None, decode_images=decode_images)
             for key, n in _element_counts(ep, model).items():
                 sums[key] += float(losses[key])
                 counts[key] += n
@@ -544,6 +595,7 @@ def train_sarnn(
     val_episodes: Sequence[Episode] | None = None,
     model_config: SARNNConfig | None = None,
     init: str | Path | Checkpoint | None = None,
+    attention_init: str | Path | Checkpoint | None = None,
     normalizer: JointNormalizer | None = None,
     out: str | Path | None = None,
     plot: bool = True,
@@ -567,6 +619,12 @@ def train_sarnn(
         size from the data). Not allowed with ``init``.
     init : path or Checkpoint, optional
         Start from this checkpoint's weights, config and normalisation (fine-tuning).
+    attention_init : path or Checkpoint, optional
+        Start a fresh model (its architecture from this checkpoint, every other weight drawn
+        under ``config.seed``, the normalisation fitted on the data) whose position encoder
+        is this checkpoint's: its attention points, e.g. those of an encoder trained to find
+        chosen targets or of a packaged policy. Not allowed with ``init`` or
+        ``model_config``.
     normalizer : JointNormalizer, optional
         Joint normalisation; default: ``init``'s, else fitted on the training episodes' joints
         and targets (held-out ones are not looked at).
@@ -607,10 +665,21 @@ def train_sarnn(
         raise ValueError("no training episodes")
     start = time.perf_counter()
     init_ckpt = load_checkpoint(init) if isinstance(init, str | Path) else init
-    if config.freeze_attention and init_ckpt is None:
+    attention_ckpt = (
+        load_checkpoint(attention_init)
+        if isinstance(attention_init, str | Path)
+        else attention_init
+    )
+    if attention_ckpt is not None and (init_ckpt is not None or model_config is not None):
         raise ValueError(
-            "freeze_attention keeps init's position encoder: give init (a checkpoint whose "
-            "attention points already sit on their targets)"
+            "attention_init starts a fresh model with that checkpoint's position encoder: it "
+            "cannot be combined with init (which fixes every weight) or model_config (which the "
+            "attention checkpoint fixes)"
+        )
+    if config.freeze_attention and init_ckpt is None and attention_ckpt is None:
+        raise ValueError(
+            "freeze_attention keeps a position encoder: give init or attention_init (a "
+            "checkpoint whose attention points already sit on their targets)"
         )
     if val_episodes is None:
         train_eps, val_eps = split_episodes(episodes, config.val_fraction, config.seed)
@@ -629,6 +698,8 @@ def train_sarnn(
             raise ValueError("model_config cannot be given with init (the init fixes it)")
         model_config = init_ckpt.model_config
         normalizer = normalizer or init_ckpt.normalizer
+    elif attention_ckpt is not None:
+        model_config = attention_ckpt.model_config
     else:
         model_config = model_config or SARNNConfig(joint_dim=joint_dim, image_size=image_size)
     if model_config.joint_dim != joint_dim or tuple(model_config.image_size) != image_size:
@@ -657,9 +728,24 @@ def train_sarnn(
         model = SARNN(model_config)
         if init_ckpt is not None:
             model.load_state_dict(init_ckpt.state_dict)
+        if attention_ckpt is not None:
+            prefix = "pos_encoder."
+            model.pos_encoder.load_state_dict(
+                {
+                    key[len(prefix) :]: value
+                    for key, value in attention_ckpt.state_dict.items()
+                    if key.startswith(prefix)
+                }
+            )
         if config.freeze_attention:
             model.pos_encoder.requires_grad_(False)
         model.set_conv_precision(config.conv_precision)
+        if config.freeze_attention:
+            # Validation sees clean frames, whose points a frozen encoder fixes.
+            _cache_points(model, val_data)
+            if config.image_weight == 0 and config.image_augmentation is None:
+                _cache_points(model, train_data)
+        decode_images = config.image_weight > 0
         if config.conv_precision == "bfloat16" and not native_bfloat16():
             warnings.warn(
                 "conv_precision='bfloat16' on a CPU without native bf16 kernels (oneDNN reports "
@@ -684,6 +770,12 @@ def train_sarnn(
             "targets": "targets" if use_targets else "next_joints",
             "point_ramp_epochs": ramp,
             "init": str(init_ckpt.path) if init_ckpt is not None and init_ckpt.path else None,
+            "attention_init": (
+                str(attention_ckpt.path)
+                if attention_ckpt is not None and attention_ckpt.path
+                else None
+            ),
+            "points_computed_once": bool(train_data and train_data[0].points is not None),
             "threads": threads,
             "torch_version": torch.__version__,
         }
@@ -700,6 +792,7 @@ def train_sarnn(
             point_ramp_epochs=ramp,
             targets=use_targets,
             init=None if init_ckpt is None else str(init_ckpt.path),
+            attention_init=None if attention_ckpt is None else str(attention_ckpt.path),
             threads=threads,
             torch=torch.__version__,
         )
@@ -745,17 +838,17 @@ def train_sarnn(
                 # Validation on its schedule only (and at the final epoch), so that a run stopped
                 # at its time limit and resumed sees the epochs an uninterrupted run sees.
                 if val_data and ((epoch + 1) % config.val_every == 0 or final):
-                    val = _evaluate_losses(model, val_data)
+                    val = _evaluate_losses(model, val_data, decode_images)
                 full = {**weights, "point": config.point_weight}
-                if val_data:
-                    selection = sum(full[k] * val[k] for k in full)
-                else:
-                    selection = sum(full[k] * train_terms[k] for k in full)
+                terms = val if val_data else train_terms
+                selection = sum(full[k] * terms[k] for k in full if full[k] > 0)
                 row = {
                     "epoch": epoch + 1,
                     "lr": lr,
                     "point_weight": w_pt,
-                    "train_loss": sum(weights[k] * train_terms[k] for k in weights),
+                    "train_loss": sum(
+                        weights[k] * train_terms[k] for k in weights if weights[k] > 0
+                    ),
                     "train_image": train_terms["image"],
                     "train_joint": train_terms["joint"],
                     "train_point": train_terms["point"],
@@ -944,11 +1037,12 @@ def _train_epoch(
     sums = {"image": 0.0, "joint": 0.0, "point": 0.0}
     counts = {"image": 0, "joint": 0, "point": 0}
     fraction = config.image_loss_fraction
+    decode_images = config.image_weight > 0
     for first in range(0, len(order), config.batch_size):
         batch = [data[i] for i in order[first : first + config.batch_size]]
         batch_counts = {k: 0 for k in sums}
         for ep in batch:
-            image_steps = _n_image_steps(len(ep.joints) - 1, fraction)
+            image_steps = _n_image_steps(len(ep.joints) - 1, fraction) if decode_images else 0
             for key, n in _element_counts(ep, model, image_steps).items():
                 batch_counts[key] += n
         optimizer.zero_grad(set_to_none=True)
@@ -962,9 +1056,13 @@ def _train_epoch(
                 fraction,
                 background,
                 config.foreground_weight,
+                config.point_noise,
+                decode_images,
             )
             objective = {**losses, "image": losses["image_objective"]}
-            total = sum(weights[k] * objective[k] / max(batch_counts[k], 1) for k in sums)
+            total = sum(
+                weights[k] * objective[k] / max(batch_counts[k], 1) for k in sums if weights[k] > 0
+            )
             total.backward()
             for key in sums:
                 sums[key] += float(losses[key].detach())
