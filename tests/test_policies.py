@@ -160,6 +160,35 @@ def test_sequence_pass_equals_step_by_step_unrolling():
     torch.testing.assert_close(step_state[0], state[0], rtol=1e-5, atol=1e-5)
 
 
+def test_the_fused_recurrent_pass_has_the_cell_loop_s_values_and_gradients():
+    torch.manual_seed(4)
+    model = SARNN(TINY)
+    keys = list(model.state_dict())
+    points, joints = torch.rand(2, 7, 3, 2), torch.rand(2, 7, 3)
+    torch.manual_seed(9)
+    y_joint, dec_pts, (h, c) = model.recurrent_sequence(points, joints)
+    drawn = torch.rand(3)
+    torch.manual_seed(9)
+    assert torch.equal(drawn, torch.rand(3))  # the pass did not move the global random stream
+    (y_joint.square().sum() + dec_pts.sum()).backward()
+    fused = {k: v.grad.clone() for k, v in model.named_parameters() if v.grad is not None}
+    model.zero_grad()
+    state, outs, pts = None, [], []
+    for t in range(7):
+        yj, dp, state = model.recurrent_step(points[:, t], joints[:, t], state)
+        outs.append(yj)
+        pts.append(dp)
+    torch.testing.assert_close(torch.stack(outs, 1), y_joint, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(state[0], h, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(state[1], c, rtol=1e-5, atol=1e-6)
+    (torch.stack(outs, 1).square().sum() + torch.stack(pts, 1).sum()).backward()
+    for name, grad in fused.items():
+        torch.testing.assert_close(grad, dict(model.named_parameters())[name].grad,
+                                   rtol=1e-4, atol=1e-6)  # fmt: skip
+    assert {n.split(".")[0] for n in fused} == {"rec", "joint_decoder", "point_decoder"}
+    assert list(model.state_dict()) == keys
+
+
 def test_sequence_pass_can_decode_a_subset_of_steps():
     torch.manual_seed(2)
     model = SARNN(TINY)

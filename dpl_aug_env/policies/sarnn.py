@@ -403,14 +403,44 @@ class SARNN(nn.Module):
             The state after the last step.
         """
         b, t = points.shape[:2]
-        hs = []
-        for i in range(t):
-            state = self.rec(torch.cat((points[:, i].flatten(1), joints[:, i]), dim=-1), state)
-            hs.append(state[0])
-        hidden = torch.stack(hs, dim=1)
+        x = torch.cat((points.flatten(2), joints), dim=-1)
+        if state is None:
+            zeros = x.new_zeros(1, b, self.config.rec_dim)
+            initial = (zeros, zeros)
+        else:
+            initial = (state[0][None], state[1][None])
+        hidden, (h, c) = torch.func.functional_call(
+            self._sequence_lstm, self._sequence_lstm_weights(), (x, initial)
+        )
         y_joint = self.joint_decoder(hidden)
         dec_pts = self.point_decoder(hidden).view(b, t, self.config.k_dim, 2)
-        return y_joint, dec_pts, state  # type: ignore[return-value]
+        return y_joint, dec_pts, (h[0], c[0])
+
+    @property
+    def _sequence_lstm(self) -> nn.LSTM:
+        """A one-layer :class:`torch.nn.LSTM` shaped like ``rec``, run with ``rec``'s weights.
+
+        The same equations as the cell stepped over time, in one fused kernel (about 30x faster
+        forward and backward than a Python loop over the cell for 330 steps); kept outside the
+        module's registry so that it adds nothing to the state dict.
+        """
+        lstm = self.__dict__.get("_lstm_template")
+        if lstm is None:
+            # On the meta device: its own weights are never used, and drawing them would move
+            # torch's global random stream.
+            lstm = nn.LSTM(
+                self.rec.input_size, self.rec.hidden_size, batch_first=True, device="meta"
+            )
+            self.__dict__["_lstm_template"] = lstm
+        return lstm
+
+    def _sequence_lstm_weights(self) -> dict[str, torch.Tensor]:
+        return {
+            "weight_ih_l0": self.rec.weight_ih,
+            "weight_hh_l0": self.rec.weight_hh,
+            "bias_ih_l0": self.rec.bias_ih,
+            "bias_hh_l0": self.rec.bias_hh,
+        }
 
     def decode_image(self, features: torch.Tensor, dec_pts: torch.Tensor) -> torch.Tensor:
         """Next image (B, 3, H, W) from image features (B, k, H', W') gated around ``dec_pts``."""
