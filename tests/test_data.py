@@ -2,6 +2,7 @@
 
 import json
 import shutil
+from pathlib import Path
 
 import gymnasium as gym
 import h5py
@@ -556,7 +557,7 @@ def test_a_file_that_is_no_checkpoint_fails_before_a_dataset_is_created(tmp_path
 
 
 def test_demos_curve_trains_and_evaluates_each_count_then_reuses_them(demos, tmp_path):
-    from dpl_aug_env.policies import TrainConfig
+    from dpl_aug_env.policies import TrainConfig, load_checkpoint
     from dpl_aug_env.policies.demos_curve import plot_demos_curve, run_demos_curve
 
     root, _ = demos
@@ -582,6 +583,17 @@ def test_demos_curve_trains_and_evaluates_each_count_then_reuses_them(demos, tmp
         run_demos_curve(*args[:3], TrainConfig(**{**config.to_dict(), "epochs": 2}), **options)
     with pytest.raises(ValueError, match="another architecture"):
         run_demos_curve(*args, **options, model_overrides={"heatmap_size": 0.02})
+    with pytest.raises(ValueError, match="attention_init fixes the architecture"):
+        run_demos_curve(*args, **options, model_overrides={"k_dim": 2}, attention_init="a.pt")
+    encoder = Path(curve["points"][0]["checkpoint"])
+    with pytest.raises(ValueError, match="trained with attention_init None"):
+        run_demos_curve(*args, **options, attention_init=encoder)
+    frozen = TrainConfig(**{**config.to_dict(), "freeze_attention": True, "image_weight": 0.0})
+    around = run_demos_curve(["dpl_aug_env/demos-v0"], [1], tmp_path / "around", frozen,
+                             **options, attention_init=encoder)  # fmt: skip
+    trained = load_checkpoint(around["points"][0]["checkpoint"])
+    assert trained.metadata["attention_init"] == str(encoder)
+    assert trained.metadata["points_computed_once"] is True
     with pytest.raises(ValueError, match="holds 2 episodes, fewer than the count 3"):
         run_demos_curve(args[0], [3], *args[2:], **options)
     with pytest.raises(ValueError, match="counts must be distinct"):

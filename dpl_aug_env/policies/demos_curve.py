@@ -248,10 +248,18 @@ def run_demos_curve(
         trained = load_checkpoint(checkpoint)
         meta = trained.metadata
         _check_trained_as_asked(checkpoint, meta, train_config, train, val)
-        if trained.model_config != model_config:
+        asked = load_checkpoint(attention_init).model_config if attention_init else model_config
+        if trained.model_config != asked:
             raise ValueError(
                 f"{checkpoint} has another architecture ({trained.model_config}) than asked "
-                f"({model_config}); delete it (and its .eval.json files) or choose another out_dir"
+                f"({asked}); delete it (and its .eval.json files) or choose another out_dir"
+            )
+        asked_attention = str(attention_init) if attention_init is not None else None
+        if meta.get("attention_init") != asked_attention:
+            raise ValueError(
+                f"{checkpoint} was trained with attention_init {meta.get('attention_init')!r}, "
+                f"not {asked_attention!r}; delete it (and its .eval.json files) or choose "
+                "another out_dir"
             )
         digest = checkpoint_digest(checkpoint)
         point: dict[str, Any] = {
