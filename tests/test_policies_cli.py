@@ -323,6 +323,24 @@ def test_the_packaged_supervised_attention_checkpoint_kept_its_encoder_fixed():
     assert SARNNPolicy(ckpt).act(obs).shape == (9,)
 
 
+def test_the_packaged_points_checkpoint_is_the_supervised_encoder_with_a_new_recurrent_half():
+    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
+
+    ckpt = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1_points.pt")
+    encoder = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1_supervised.pt")
+    assert ckpt.env_id == "dpl_aug_env/GarmentPickPlace-v1"
+    assert ckpt.metadata["attention_init"].endswith("sarnn_garment_v1_supervised.pt")
+    assert ckpt.metadata["points_computed_once"] is True
+    recipe = ckpt.metadata["train_config"]
+    assert recipe["freeze_attention"] and recipe["image_weight"] == 0.0
+    assert ckpt.model_config == encoder.model_config
+    for key, value in encoder.state_dict.items():
+        same = torch.equal(ckpt.state_dict[key], value)
+        assert same == key.startswith("pos_encoder."), key
+    obs = {"pixels": np.zeros((64, 64, 3), np.uint8), "agent_pos": np.zeros(9, np.float32)}
+    assert SARNNPolicy(ckpt).act(obs).shape == (9,)
+
+
 def test_a_sarnn_without_checkpoint_is_the_packaged_one_of_its_env():
     import gymnasium as gym
 
