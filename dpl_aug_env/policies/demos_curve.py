@@ -171,6 +171,8 @@ def run_demos_curve(
         raise ValueError(
             "attention_init fixes the architecture: model_overrides cannot be given with it"
         )
+    asked_attention = str(attention_init) if attention_init is not None else None
+    attention_config = load_checkpoint(attention_init).model_config if attention_init else None
     counts = [int(n) for n in counts]
     if not counts or any(n < 1 for n in counts) or len(set(counts)) != len(counts):
         raise ValueError(f"counts must be distinct ints >= 1, got {counts!r}")
@@ -248,13 +250,12 @@ def run_demos_curve(
         trained = load_checkpoint(checkpoint)
         meta = trained.metadata
         _check_trained_as_asked(checkpoint, meta, train_config, train, val)
-        asked = load_checkpoint(attention_init).model_config if attention_init else model_config
+        asked = attention_config or model_config
         if trained.model_config != asked:
             raise ValueError(
                 f"{checkpoint} has another architecture ({trained.model_config}) than asked "
                 f"({asked}); delete it (and its .eval.json files) or choose another out_dir"
             )
-        asked_attention = str(attention_init) if attention_init is not None else None
         if meta.get("attention_init") != asked_attention:
             raise ValueError(
                 f"{checkpoint} was trained with attention_init {meta.get('attention_init')!r}, "

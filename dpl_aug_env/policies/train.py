@@ -12,9 +12,11 @@ reference implementation's tutorials, ``ogata-lab/eipl``, ``eipl/tutorials/*/sar
 The point loss is ramped in with an s-curve over the first epochs, so the convolutions learn
 image features first.
 
-Episodes are run one at a time through :meth:`SARNN.forward_sequence` (whole-episode BPTT) and
-their gradients accumulate over a batch: that is the batch gradient exactly (the losses are
-normalised by the batch's totals), without padding and with a memory peak of one episode
+Episodes are run one at a time, whole-episode BPTT: the convolutions of all frames in one
+batch, the LSTM in one fused pass (:meth:`SARNN.recurrent_sequence`), as
+:meth:`SARNN.forward_sequence` does. Their gradients accumulate over a batch: that is the
+batch gradient exactly (the losses are normalised by the batch's totals), without padding and
+with a memory peak of one episode
 (about 1 GB for 175 frames of 64 x 64).
 """
 
@@ -258,6 +260,15 @@ class TrainConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.threads is not None and self.threads < 1:
             raise ValueError(f"threads must be >= 1, got {self.threads}")
+
+    @property
+    def points_computed_once(self) -> bool:
+        """Whether the training frames' attention points are computed once, before training.
+
+        So they are with a frozen encoder, no image loss and no image augmentation
+        (:attr:`point_noise`).
+        """
+        return self.freeze_attention and self.image_weight == 0 and self.image_augmentation is None
 
     def to_dict(self) -> dict[str, Any]:
         """Plain values for checkpoint metadata."""
@@ -743,7 +754,7 @@ def train_sarnn(
         if config.freeze_attention:
             # Validation sees clean frames, whose points a frozen encoder fixes.
             _cache_points(model, val_data)
-            if config.image_weight == 0 and config.image_augmentation is None:
+            if config.points_computed_once:
                 _cache_points(model, train_data)
         decode_images = config.image_weight > 0
         if config.conv_precision == "bfloat16" and not native_bfloat16():
@@ -775,7 +786,7 @@ def train_sarnn(
                 if attention_ckpt is not None and attention_ckpt.path
                 else None
             ),
-            "points_computed_once": bool(train_data and train_data[0].points is not None),
+            "points_computed_once": config.points_computed_once,
             "threads": threads,
             "torch_version": torch.__version__,
         }
