@@ -420,9 +420,10 @@ class SARNN(nn.Module):
     def _sequence_lstm(self) -> nn.LSTM:
         """A one-layer :class:`torch.nn.LSTM` shaped like ``rec``, run with ``rec``'s weights.
 
-        The same equations as the cell stepped over time, in one fused kernel (about 30x faster
-        forward and backward than a Python loop over the cell for 330 steps); kept outside the
-        module's registry so that it adds nothing to the state dict.
+        The same equations as the cell stepped over time, in one fused kernel (24.5x faster
+        forward and backward than a Python loop over the cell for 330 steps on 2 threads,
+        ``benchmarks/bench_recurrent.py``); kept outside the module's registry so that it adds
+        nothing to the state dict.
         """
         lstm = self.__dict__.get("_lstm_template")
         if lstm is None:
