@@ -19,7 +19,9 @@ from dpl_aug_env.rollout import (
     POLICIES,
     REPLAY_SEED,
     EnvSpec,
+    EpisodeObserver,
     NamedPolicy,
+    Transition,
     check_pixel_mode,
     check_workers,
     make_policy,
@@ -30,15 +32,30 @@ from dpl_aug_env.rollout import (
 from dpl_aug_env.stats import format_rate, success_summary
 from dpl_aug_env.validation import check_positive_int
 
+STAGES: tuple[str, ...] = (
+    "not_grasped",
+    "grasped",
+    "out_of_drum",
+    "in_basket",
+    "success",
+)
+"""How far an episode got, in order: the garment never held in both pads; held but never half
+out of the drum; at least half out of the drum but never enough of it in the basket to succeed;
+in the basket but never at rest and released (or released too late); the success."""
+
+OUT_OF_DRUM_FRACTION = 0.5
+"""Fraction of the cloth's vertices beyond the drum's mouth for the ``out_of_drum`` stage."""
+
 
 @dataclass
 class EpisodeResult:
-    """One episode: seed, success, task time [s], step count and arm-washer contacts.
+    """One episode: seed, success, task time [s], step count, arm-washer contacts and stage.
 
     The task time is simulated: the time of success, or the episode's length without one.
     ``arm_washer_contact_ticks`` counts the control ticks (5 ms) that ended with the arm or the
     hand touching the washing machine (``info["arm_washer_contacts"]``; None for an env
-    without that count).
+    without that count). ``stage`` is the furthest of :data:`STAGES` the episode reached
+    (None for an env whose info does not report the garment).
     """
 
     seed: int
@@ -46,6 +63,44 @@ class EpisodeResult:
     task_time_s: float
     steps: int
     arm_washer_contact_ticks: int | None = None
+    stage: str | None = None
+
+
+class StageObserver(EpisodeObserver):
+    """Track the furthest of :data:`STAGES` short of success an episode reaches, from its infos.
+
+    Reads ``is_grasped``, ``garment_out_of_drum`` and ``garment_in_basket`` (fractions of the
+    cloth's vertices); ``in_basket_fraction`` is the env's success fraction.
+    """
+
+    def __init__(self, in_basket_fraction: float) -> None:
+        self.in_basket_fraction = float(in_basket_fraction)
+        self.level: int | None = None
+
+    def on_reset(self, env: gym.Env, obs: Any, info: dict[str, Any]) -> None:
+        """Start at ``not_grasped`` (None when the info lacks the garment's terms)."""
+        self.level = 0 if "is_grasped" in info else None
+
+    def on_step(self, env: gym.Env, transition: Transition) -> None:
+        """Raise the stage to what this step's info shows."""
+        if self.level is None:
+            return
+        info = transition.info
+        if info.get("garment_in_basket", 0.0) >= self.in_basket_fraction:
+            level = 3
+        elif info.get("garment_out_of_drum", 0.0) >= OUT_OF_DRUM_FRACTION:
+            level = 2
+        elif info.get("is_grasped", False):
+            level = 1
+        else:
+            level = 0
+        self.level = max(self.level, level)
+
+    def stage(self, success: bool) -> str | None:
+        """Return the furthest stage reached (``success`` if the episode succeeded), or None."""
+        if self.level is None:
+            return None
+        return "success" if success else STAGES[self.level]
 
 
 @dataclass
@@ -90,18 +145,31 @@ class EvaluationResult:
             "mean_task_time_s": mean,
             "episodes": self.episodes,
             "episodes_without_arm_washer_contact": clean,
+            "stages": self.stage_counts(),
             **self.settings,
             "per_episode": [asdict(r) for r in self.episode_results],
         }
 
+    def stage_counts(self) -> dict[str, int] | None:
+        """Episodes per furthest stage reached, in the order of :data:`STAGES` (None if unknown)."""
+        stages = [r.stage for r in self.episode_results]
+        if not stages or None in stages:
+            return None
+        return {name: stages.count(name) for name in STAGES}
+
     def summary(self) -> str:
-        """One line: the policy, its success rate with interval, and the mean task time."""
+        """Return the policy, its success rate and mean task time; where the failures stopped."""
         mean = self.mean_task_time_s
-        return (
+        line = (
             f"policy {self.policy}: success {format_rate(self.success_rate, self.success_ci95)} "
             f"over {self.episodes} episodes, mean task time "
             + ("n/a" if math.isnan(mean) else f"{mean:.2f} s")
         )
+        counts = self.stage_counts()
+        if counts is None or counts["success"] == self.episodes:
+            return line
+        failed = ", ".join(f"{name} {n}" for name, n in counts.items() if name != "success" and n)
+        return f"{line}\nfailures by furthest stage: {failed}"
 
 
 @dataclass(frozen=True)
@@ -136,14 +204,20 @@ class EvaluationTask:
     def run(self, env: gym.Env, seed: int) -> EpisodeResult:
         """Run the episode of ``seed``."""
         agent = self.policy(env, seed)
-        outcome = run_episode(env, agent, seed, pixels=self.pixels, max_steps=self.max_steps)
+        config = getattr(env.unwrapped, "config", None)
+        stages = StageObserver(getattr(config, "success_fraction", 1.0))
+        outcome = run_episode(
+            env, agent, seed, pixels=self.pixels, max_steps=self.max_steps, observers=[stages]
+        )
         contacts = outcome.final_info.get("arm_washer_contacts")
+        success = bool(outcome.final_info["is_success"])
         return EpisodeResult(
             seed=seed,
-            success=bool(outcome.final_info["is_success"]),
+            success=success,
             task_time_s=outcome.final_time_s,
             steps=outcome.steps,
             arm_washer_contact_ticks=None if contacts is None else int(contacts),
+            stage=stages.stage(success),
         )
 
 

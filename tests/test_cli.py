@@ -52,6 +52,8 @@ def test_evaluate_writes_the_documented_json(tmp_path):
     assert 0.0 <= payload["success_rate"] <= 1.0
     assert payload["per_episode"][0]["seed"] == 0
     assert "mean_task_time_s" in payload
+    stage = payload["per_episode"][0]["stage"]
+    assert (stage == "success") == (payload["success_rate"] == 1.0)
 
 
 def test_evaluate_max_steps_cuts_episodes_short(tmp_path):
@@ -62,6 +64,8 @@ def test_evaluate_max_steps_cuts_episodes_short(tmp_path):
     payload = json.loads(path.read_text())
     assert payload["max_steps"] == 3
     assert payload["per_episode"][0]["steps"] == 3 and payload["success_rate"] == 0.0
+    assert payload["per_episode"][0]["stage"] == "not_grasped"
+    assert payload["stages"]["not_grasped"] == 1 and sum(payload["stages"].values()) == 1
 
 
 @pytest.mark.slow

@@ -262,3 +262,50 @@ def test_replaying_a_seeds_demonstration_on_that_seed_is_the_demonstration():
     replay = evaluate("replay", episodes=1, first_seed=7, progress=False, replay_seed=7).to_json()
     assert replay["per_episode"] == expert["per_episode"]
     assert replay["replay_seed"] == 7
+
+
+def _step_with(info, step=1):
+    from dpl_aug_env.rollout import Transition
+
+    return Transition(step, None, np.zeros(9, np.float32), None, 0.0, False, False, info)
+
+
+def test_stage_observer_keeps_the_furthest_stage_reached():
+    from dpl_aug_env.evaluation import StageObserver
+
+    held = {"is_grasped": True, "garment_out_of_drum": 0.2, "garment_in_basket": 0.0}
+    out = {"is_grasped": True, "garment_out_of_drum": 0.5, "garment_in_basket": 0.0}
+    dropped = {"is_grasped": False, "garment_out_of_drum": 0.0, "garment_in_basket": 0.0}
+    in_basket = {"is_grasped": False, "garment_out_of_drum": 1.0, "garment_in_basket": 0.9}
+    observer = StageObserver(in_basket_fraction=0.9)
+    observer.on_reset(None, None, {"is_grasped": False})
+    assert observer.stage(False) == "not_grasped"
+    observer.on_step(None, _step_with(held))
+    assert observer.stage(False) == "grasped"
+    observer.on_step(None, _step_with(out, 2))
+    observer.on_step(None, _step_with(dropped, 3))  # the garment fell back: the stage stays
+    assert observer.stage(False) == "out_of_drum"
+    observer.on_step(None, _step_with(in_basket, 4))
+    assert observer.stage(False) == "in_basket" and observer.stage(True) == "success"
+    observer.on_reset(None, None, {"is_grasped": False})
+    assert observer.stage(False) == "not_grasped"  # a reset forgets the last episode
+    observer.on_reset(None, None, {})
+    observer.on_step(None, _step_with(in_basket))
+    assert observer.stage(True) is None  # an env that does not report the garment
+
+
+def test_evaluation_counts_episodes_by_stage():
+    from dpl_aug_env.evaluation import STAGES, EpisodeResult, EvaluationResult
+
+    stages = ["success", "grasped", "success", "not_grasped"]
+    results = [EpisodeResult(s, stage == "success", 1.0, 1, 0, stage)
+               for s, stage in enumerate(stages)]  # fmt: skip
+    evaluation = EvaluationResult("expert", 4, 0.5, 1.0, [0.15, 0.85], results)
+    counts = evaluation.to_json()["stages"]
+    assert list(counts) == list(STAGES)
+    assert counts == {"not_grasped": 1, "grasped": 1, "out_of_drum": 0, "in_basket": 0,
+                      "success": 2}  # fmt: skip
+    assert evaluation.summary().endswith("failures by furthest stage: not_grasped 1, grasped 1")
+    results[0].stage = None
+    unknown = EvaluationResult("expert", 4, 0.5, 1.0, [0.15, 0.85], results)
+    assert unknown.to_json()["stages"] is None

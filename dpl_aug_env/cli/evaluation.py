@@ -220,8 +220,10 @@ def register(sub: Any) -> None:
         help="success rate (with its Wilson interval) and task time of a policy",
         description="Run a policy for N episodes (seeds SEED, SEED+1, ...). --json writes "
         "{policy, success_rate, success_ci95, mean_task_time_s, episodes, "
-        "episodes_without_arm_washer_contact, env_id, pixels, "
-        "checkpoint, first_seed, per_episode}.",
+        "episodes_without_arm_washer_contact, stages, env_id, pixels, "
+        "checkpoint, first_seed, per_episode}; stages counts the episodes by the furthest "
+        "stage reached (not_grasped, grasped, out_of_drum, in_basket, success), and the "
+        "printed summary names where the failures stopped.",
     )
     add_policy(p)
     add_episodes(p, 50)
