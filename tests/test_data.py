@@ -583,9 +583,9 @@ def test_demos_curve_trains_and_evaluates_each_count_then_reuses_them(demos, tmp
         run_demos_curve(*args[:3], TrainConfig(**{**config.to_dict(), "epochs": 2}), **options)
     with pytest.raises(ValueError, match="another architecture"):
         run_demos_curve(*args, **options, model_overrides={"heatmap_size": 0.02})
-    with pytest.raises(ValueError, match="attention_init fixes the architecture"):
-        run_demos_curve(*args, **options, model_overrides={"k_dim": 2}, attention_init="a.pt")
     encoder = Path(curve["points"][0]["checkpoint"])
+    with pytest.raises(ValueError, match="k_dim shape the position encoder"):
+        run_demos_curve(*args, **options, model_overrides={"k_dim": 2}, attention_init=encoder)
     with pytest.raises(ValueError, match="trained with attention_init None"):
         run_demos_curve(*args, **options, attention_init=encoder)
     frozen = TrainConfig(**{**config.to_dict(), "freeze_attention": True, "image_weight": 0.0})

@@ -31,6 +31,7 @@ from dpl_aug_env.policies.train import (
     FOREGROUND_SCALE,
     _episode_losses,
     _prepare,
+    config_around_encoder,
     foreground_weights,
     fresh_model_config,
     loss_plot_path,
@@ -592,9 +593,30 @@ def test_an_attention_init_takes_only_the_position_encoder(tmp_path, tiny_checkp
     with pytest.raises(ValueError, match="cannot be combined with init"):
         train_sarnn(eps, config, init=tiny_checkpoint, attention_init=tiny_checkpoint,
                     progress=False)  # fmt: skip
-    with pytest.raises(ValueError, match="cannot be combined"):
-        train_sarnn(eps, config, model_config=TINY, attention_init=tiny_checkpoint,
-                    progress=False)  # fmt: skip
+    with pytest.raises(ValueError, match="differs from the attention checkpoint's in k_dim"):
+        train_sarnn(eps, config, model_config=replace(TINY, k_dim=2),
+                    attention_init=tiny_checkpoint, progress=False)  # fmt: skip
+
+
+def test_a_larger_lstm_around_an_attention_init_keeps_its_encoder(tiny_checkpoint):
+    eps = synthetic_episodes(3, seed=8)
+    config = TrainConfig(epochs=1, batch_size=3, threads=1, val_fraction=0.0, lr=1e-2, seed=4,
+                         freeze_attention=True, image_weight=0.0,
+                         image_augmentation=None)  # fmt: skip
+    source = load_checkpoint(tiny_checkpoint)
+    wider = config_around_encoder(source.model_config, rec_dim=24)
+    assert wider == replace(source.model_config, rec_dim=24)
+    result = train_sarnn(eps, config, model_config=wider, attention_init=tiny_checkpoint,
+                         progress=False, plot=False)  # fmt: skip
+    trained = result.model.state_dict()
+    assert trained["rec.weight_hh"].shape == (4 * 24, 24)
+    assert trained["joint_decoder.weight"].shape == (TINY.joint_dim, 24)
+    for key, value in source.state_dict.items():
+        if key.startswith("pos_encoder."):
+            assert torch.equal(trained[key], value), key
+    for field_name, value in (("k_dim", 2), ("temperature", 0.5), ("channels", (4, 4))):
+        with pytest.raises(ValueError, match=f"{field_name} shape the position encoder"):
+            config_around_encoder(source.model_config, **{field_name: value})
 
 
 def test_training_rejects_data_that_do_not_fit_the_model():

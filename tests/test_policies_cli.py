@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -233,7 +234,7 @@ def test_train_command_builds_the_architecture_asked_for(tmp_path, capsys):
          "--quiet", "--heatmap-size", "0.05"]
     )  # fmt: skip
     assert code == 2
-    assert "with --init or --attention-init the checkpoint fixes" in capsys.readouterr().err
+    assert "--init fine-tunes a checkpoint, whose architecture is fixed" in capsys.readouterr().err
 
 
 def test_train_command_trains_on_a_frozen_attention_init_with_points_computed_once(tmp_path):
@@ -260,6 +261,26 @@ def test_train_command_trains_on_a_frozen_attention_init_with_points_computed_on
     for key, value in source.state_dict.items():
         if key.startswith("pos_encoder."):
             assert torch.equal(ckpt.state_dict[key], value), key
+    wide = tmp_path / "wide.pt"
+    code = main([*argv, "--out", str(wide), "--attention-init", str(encoder), "--freeze-attention",
+                 "--image-weight", "0", "--lstm-size", "12"])  # fmt: skip
+    assert code == 0
+    assert load_checkpoint(wide).model_config == replace(source.model_config, rec_dim=12)
+
+
+def test_architecture_options_that_shape_the_encoder_are_refused_with_an_attention_init(
+    tmp_path, capsys
+):
+    data = write_npz(tmp_path / "demos.npz")
+    encoder = tmp_path / "encoder.pt"
+    argv = ["train", "--data", str(data), "--epochs", "1", "--threads", "1", "--quiet"]
+    assert main([*argv, "--out", str(encoder)]) == 0
+    code = main([*argv, "--out", str(tmp_path / "x.pt"), "--attention-init", str(encoder),
+                 "--attention-points", "3", "--lstm-size", "12"])  # fmt: skip
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "--attention-points shape the position encoder" in err and "--lstm-size" in err
+    assert not (tmp_path / "x.pt").exists()
 
 
 def test_a_checkpoint_records_its_env_id_and_warns_on_another(tmp_path):

@@ -72,9 +72,45 @@ def _model_overrides(args: argparse.Namespace) -> dict[str, Any] | None:
         "k_dim": args.attention_points,
         "heatmap_size": args.heatmap_size,
         "temperature": args.softmax_temperature,
+        "rec_dim": args.lstm_size,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
     return overrides or None
+
+
+_ENCODER_OPTIONS = {"k_dim": "--attention-points", "temperature": "--softmax-temperature"}
+"""The architecture options that shape the position encoder (refused with --attention-init)."""
+
+
+def _fresh_architecture(args: argparse.Namespace, train: Any) -> Any:
+    """Return the SARNNConfig the architecture options ask for, None for the default one.
+
+    Raises
+    ------
+    ValueError
+        Architecture options with ``--init``, or options that shape the position encoder with
+        ``--attention-init``.
+    """
+    from dpl_aug_env.policies.checkpoint import load_checkpoint
+    from dpl_aug_env.policies.train import config_around_encoder, fresh_model_config
+
+    overrides = _model_overrides(args)
+    if overrides is None:
+        return None
+    if args.init is not None:
+        raise ValueError(
+            "--attention-points, --heatmap-size, --softmax-temperature and --lstm-size make a "
+            "new model; --init fine-tunes a checkpoint, whose architecture is fixed"
+        )
+    if args.attention_init is None:
+        return fresh_model_config(train, **overrides)
+    fixed = [flag for key, flag in _ENCODER_OPTIONS.items() if key in overrides]
+    if fixed:
+        raise ValueError(
+            f"{' and '.join(fixed)} shape the position encoder that --attention-init provides; "
+            "around it only --lstm-size and --heatmap-size can change"
+        )
+    return config_around_encoder(load_checkpoint(args.attention_init).model_config, **overrides)
 
 
 def _cmd_demos_curve(args: argparse.Namespace) -> int:
@@ -147,17 +183,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         specs, args.root, args.val_fraction, args.seed, max_episodes=args.max_episodes
     )
     config = _train_config(args)
-    overrides = _model_overrides(args)
-    model_config = None
-    if overrides is not None:
-        from dpl_aug_env.policies.train import fresh_model_config
-
-        if args.init is not None or args.attention_init is not None:
-            raise ValueError(
-                "--attention-points, --heatmap-size and --softmax-temperature make a new model; "
-                "with --init or --attention-init the checkpoint fixes the architecture"
-            )
-        model_config = fresh_model_config(train, **overrides)
+    model_config = _fresh_architecture(args, train)
     env_ids = set(summary.get("env_ids") or ())
     meta = {
         "data": summary,
@@ -338,6 +364,12 @@ def _add_model_options(p: argparse.ArgumentParser) -> None:
         type=positive_float,
         metavar="T",
         help="spatial-softmax temperature (default 1e-4, the reference's: nearly an argmax)",
+    )
+    p.add_argument(
+        "--lstm-size",
+        type=positive_int,
+        metavar="H",
+        help="LSTM hidden units (default 50, the reference's); allowed with --attention-init",
     )
 
 

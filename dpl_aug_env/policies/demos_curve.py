@@ -142,8 +142,9 @@ def run_demos_curve(
         ``{"heatmap_size": 0.02}``); joints and image size come from the data.
     attention_init : path, optional
         Every count's model starts with this checkpoint's position encoder (and its
-        architecture): :func:`~dpl_aug_env.policies.train.train_sarnn`'s ``attention_init``.
-        Not with ``model_overrides``.
+        architecture, changed by ``model_overrides`` outside the encoder's fields:
+        :func:`~dpl_aug_env.policies.train.config_around_encoder`):
+        :func:`~dpl_aug_env.policies.train.train_sarnn`'s ``attention_init``.
 
     Returns
     -------
@@ -164,15 +165,18 @@ def run_demos_curve(
     from dpl_aug_env.data import load_training_episodes, open_dataset
     from dpl_aug_env.evaluation import evaluate
     from dpl_aug_env.policies.checkpoint import load_checkpoint
-    from dpl_aug_env.policies.train import fresh_model_config, resume_state_path, train_sarnn
+    from dpl_aug_env.policies.train import (
+        config_around_encoder,
+        fresh_model_config,
+        resume_state_path,
+        train_sarnn,
+    )
     from dpl_aug_env.rollout import PIXEL_MODES
 
-    if attention_init is not None and model_overrides:
-        raise ValueError(
-            "attention_init fixes the architecture: model_overrides cannot be given with it"
-        )
     asked_attention = str(attention_init) if attention_init is not None else None
     attention_config = load_checkpoint(attention_init).model_config if attention_init else None
+    if attention_config is not None:
+        attention_config = config_around_encoder(attention_config, **(model_overrides or {}))
     counts = [int(n) for n in counts]
     if not counts or any(n < 1 for n in counts) or len(set(counts)) != len(counts):
         raise ValueError(f"counts must be distinct ints >= 1, got {counts!r}")
@@ -223,8 +227,8 @@ def run_demos_curve(
         recorded_kwargs.pop("obs_mode", None)  # each evaluation picks what its policy sees
         checkpoint = out / f"sarnn_{n}demos.pt"
         model_config = (
-            None
-            if attention_init is not None
+            attention_config
+            if attention_config is not None
             else fresh_model_config(train, **(model_overrides or {}))
         )
         if not checkpoint.is_file() or resume_state_path(checkpoint).is_file():

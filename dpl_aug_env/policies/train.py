@@ -28,7 +28,7 @@ import os
 import time
 import warnings
 from collections.abc import Iterator, Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -441,6 +441,38 @@ def _cache_points(model: SARNN, data: Sequence[_Prepared]) -> None:
             ep.points = model.encode_points(ep.images.to(torch.float32).mul_(1.0 / 255.0))
 
 
+POSITION_ENCODER_FIELDS: tuple[str, ...] = (
+    "image_size",
+    "channels",
+    "kernel_size",
+    "k_dim",
+    "negative_slope",
+    "temperature",
+)
+"""The :class:`SARNNConfig` fields that shape the position encoder and its spatial softmax: a
+model that takes another checkpoint's attention (``attention_init``) keeps them; the LSTM's size
+(``rec_dim``) and the heatmap's width (``heatmap_size``) are its own."""
+
+
+def config_around_encoder(encoder: SARNNConfig, **overrides: Any) -> SARNNConfig:
+    """Return the architecture of a fresh model around the position encoder of ``encoder``.
+
+    ``overrides`` change fields outside :data:`POSITION_ENCODER_FIELDS` (e.g. ``rec_dim=100``).
+
+    Raises
+    ------
+    ValueError
+        An override of a field that shapes the position encoder.
+    """
+    fixed = sorted(set(overrides) & set(POSITION_ENCODER_FIELDS))
+    if fixed:
+        raise ValueError(
+            f"{', '.join(fixed)} shape the position encoder taken from the attention checkpoint: "
+            "only the other fields (rec_dim, heatmap_size, joint_dim) can change around it"
+        )
+    return replace(encoder, **overrides)
+
+
 def fresh_model_config(episodes: Sequence[Episode], **overrides: Any) -> SARNNConfig:
     """Return the :class:`SARNNConfig` of a new model for these episodes.
 
@@ -631,11 +663,12 @@ def train_sarnn(
     init : path or Checkpoint, optional
         Start from this checkpoint's weights, config and normalisation (fine-tuning).
     attention_init : path or Checkpoint, optional
-        Start a fresh model (its architecture from this checkpoint, every other weight drawn
-        under ``config.seed``, the normalisation fitted on the data) whose position encoder
-        is this checkpoint's: its attention points, e.g. those of an encoder trained to find
-        chosen targets or of a packaged policy. Not allowed with ``init`` or
-        ``model_config``.
+        Start a fresh model (its architecture from this checkpoint unless ``model_config`` is
+        given, every other weight drawn under ``config.seed``, the normalisation fitted on the
+        data) whose position encoder is this checkpoint's: its attention points, e.g. those of
+        an encoder trained to find chosen targets or of a packaged policy. A ``model_config``
+        given with it must agree on :data:`POSITION_ENCODER_FIELDS` (see
+        :func:`config_around_encoder`). Not allowed with ``init``.
     normalizer : JointNormalizer, optional
         Joint normalisation; default: ``init``'s, else fitted on the training episodes' joints
         and targets (held-out ones are not looked at).
@@ -681,11 +714,10 @@ def train_sarnn(
         if isinstance(attention_init, str | Path)
         else attention_init
     )
-    if attention_ckpt is not None and (init_ckpt is not None or model_config is not None):
+    if attention_ckpt is not None and init_ckpt is not None:
         raise ValueError(
             "attention_init starts a fresh model with that checkpoint's position encoder: it "
-            "cannot be combined with init (which fixes every weight) or model_config (which the "
-            "attention checkpoint fixes)"
+            "cannot be combined with init (which fixes every weight)"
         )
     if config.freeze_attention and init_ckpt is None and attention_ckpt is None:
         raise ValueError(
@@ -710,7 +742,17 @@ def train_sarnn(
         model_config = init_ckpt.model_config
         normalizer = normalizer or init_ckpt.normalizer
     elif attention_ckpt is not None:
-        model_config = attention_ckpt.model_config
+        encoder = attention_ckpt.model_config
+        if model_config is None:
+            model_config = encoder
+        differ = [f for f in POSITION_ENCODER_FIELDS
+                  if getattr(model_config, f) != getattr(encoder, f)]  # fmt: skip
+        if differ:
+            raise ValueError(
+                f"model_config differs from the attention checkpoint's in {', '.join(differ)}, "
+                "which shape the position encoder it provides (config_around_encoder changes "
+                "only the other fields)"
+            )
     else:
         model_config = model_config or SARNNConfig(joint_dim=joint_dim, image_size=image_size)
     if model_config.joint_dim != joint_dim or tuple(model_config.image_size) != image_size:
@@ -1155,10 +1197,12 @@ def load_npz_episodes(path: str | Path, successful_only: bool = True) -> list[Ep
 __all__ = [
     "BACKGROUND_FRAMES",
     "FOREGROUND_SCALE",
+    "POSITION_ENCODER_FIELDS",
     "TARGET_MODES",
     "Episode",
     "TrainConfig",
     "TrainResult",
+    "config_around_encoder",
     "cosine_lr",
     "default_threads",
     "episodes_from_arrays",
