@@ -373,8 +373,17 @@ def _add_model_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _cmd_ensemble(args: argparse.Namespace) -> int:
+    from dpl_aug_env.policies.ensemble import save_ensemble
+
+    command = shlex.join(["dpl-aug", "ensemble", *map(str, args.checkpoints), "--out", args.out])
+    path = save_ensemble(args.checkpoints, args.out, {"command": command})
+    print(f"wrote {path}: {len(args.checkpoints)} members merged")
+    return 0
+
+
 def register(subparsers: Any, bench_sub: Any) -> None:
-    """Add ``train`` to ``dpl-aug`` and ``policy`` to ``dpl-aug bench``."""
+    """Add ``train``, ``ensemble`` and ``demos-curve`` to ``dpl-aug``, ``policy`` to ``bench``."""
     p = subparsers.add_parser(
         "train",
         formatter_class=HelpFormatter,
@@ -417,6 +426,19 @@ def register(subparsers: Any, bench_sub: Any) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_json(p)
     p.set_defaults(func=_cmd_train)
+
+    p = subparsers.add_parser(
+        "ensemble",
+        formatter_class=HelpFormatter,
+        help="merge SARNNs trained around one frozen encoder into one averaging checkpoint",
+        description="Merge checkpoints that share a position encoder (trained with "
+        "--attention-init CKPT --freeze-attention) into one SARNN whose LSTM runs them side by "
+        "side and whose joint prediction is their mean (dpl_aug_env.policies.ensemble). The "
+        "result loads wherever a checkpoint does.",
+    )
+    p.add_argument("checkpoints", nargs="+", type=existing_file, metavar="CKPT")
+    p.add_argument("--out", required=True, metavar="CKPT", help="checkpoint to write (.pt)")
+    p.set_defaults(func=_cmd_ensemble)
 
     p = subparsers.add_parser(
         "demos-curve",
