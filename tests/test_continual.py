@@ -148,7 +148,9 @@ def test_missing_demonstrations_are_reported(tmp_path):
         ),
     ],
 )
-def test_a_packaged_fast_checkpoint_is_a_fine_tune_of_its_env_default(fast_name, base_name, env_id):
+def test_a_packaged_fast_checkpoint_is_a_fine_tune_of_the_one_it_started_from(
+    fast_name, base_name, env_id
+):
     from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
 
     base = load_checkpoint(CHECKPOINT_DIR / base_name)
