@@ -81,4 +81,6 @@ def test_the_readme_snippets_run_as_written(tmp_path):
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-3000:]
     assert "True 290 290" in done.stdout  # the runner snippet's printed line, as the README says
-    assert "last: True 15.2" in done.stdout  # the SARNN snippet's comment: True, 15.2 s
+    promised = re.search(r"policy\.last_enc_points  # True, ([0-9.]+) s,", blocks[-1])
+    assert promised, "the SARNN snippet's last line says what it ends with"
+    assert f"last: True {promised.group(1)}" in done.stdout
