@@ -5,13 +5,14 @@ import os
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-# The values the tests compare against were recorded with these CPU kernels. OpenBLAS and
-# PyTorch pick their kernels by CPU at load time, and an MPC or SARNN episode turns a last-digit
-# difference into another trajectory; pinned, the recorded values hold on any x86_64 CPU with
-# AVX2. They take effect only if numpy and torch are not loaded yet (``scripts/test`` exports
-# them before Python starts).
+# The values the tests compare against were recorded with these CPU kernels. OpenBLAS, MKL (the
+# BLAS of PyTorch's CPU build), PyTorch's own kernels and oneDNN pick their code by CPU at load
+# time, and an MPC or SARNN episode turns a last-digit difference into another trajectory; pinned,
+# the recorded values hold on any x86_64 CPU with AVX2. They take effect only if numpy and torch
+# are not loaded yet (``scripts/test`` exports them before Python starts).
 for _name, _value in (
     ("OPENBLAS_CORETYPE", "Haswell"),
+    ("MKL_CBWR", "AVX2"),
     ("ATEN_CPU_CAPABILITY", "avx2"),
     ("ONEDNN_MAX_CPU_ISA", "AVX2"),
 ):
