@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env.machine import cpu_kernels
 from dpl_aug_env.rollout import (
     PIXEL_POLICIES,
     POLICIES,
@@ -308,6 +309,7 @@ def evaluate(
             "pixels": pixels,
             "checkpoint": spec.checkpoint,
             "first_seed": first_seed,
+            "kernels": cpu_kernels(),
             **({"replay_seed": replay_seed} if policy == "replay" else {}),
             **({"max_steps": max_steps} if max_steps is not None else {}),
         },

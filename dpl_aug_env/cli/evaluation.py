@@ -221,9 +221,10 @@ def register(sub: Any) -> None:
         description="Run a policy for N episodes (seeds SEED, SEED+1, ...). --json writes "
         "{policy, success_rate, success_ci95, mean_task_time_s, episodes, "
         "episodes_without_arm_washer_contact, stages, env_id, pixels, "
-        "checkpoint, first_seed, per_episode}; stages counts the episodes by the furthest "
-        "stage reached (not_grasped, grasped, out_of_drum, in_basket, success), and the "
-        "printed summary names where the failures stopped.",
+        "checkpoint, first_seed, kernels, per_episode}; kernels names the CPU and the "
+        "numerical kernels the run used (dpl_aug_env.machine); stages counts the episodes "
+        "by the furthest stage reached (not_grasped, grasped, out_of_drum, in_basket, "
+        "success), and the printed summary names where the failures stopped.",
     )
     add_policy(p)
     add_episodes(p, 50)

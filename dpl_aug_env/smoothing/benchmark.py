@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import qpsolvers
 
+from dpl_aug_env.machine import cpu_model
 from dpl_aug_env.smoothing.base import FloatArray, JointBounds, Smoother
 from dpl_aug_env.smoothing.linear import LinearSmoother
 from dpl_aug_env.smoothing.mpc import (
@@ -343,15 +344,7 @@ def _smoothness(setpoints: FloatArray, dt: float) -> dict[str, float]:
 
 
 def _machine() -> dict[str, Any]:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
+    cpu = cpu_model()
     versions = {"numpy": np.__version__, "qpsolvers": qpsolvers.__version__}
     try:
         import casadi
