@@ -23,9 +23,21 @@ from dpl_aug_env.rollout import (
 BASELINE = json.loads((Path(__file__).parent / "data" / "rollout_baseline.json").read_text())
 """Per-episode results on v0 recorded with the loops as they were before the runner (same seeds).
 
-The rows that run the MPC or SARNN (``table1_expert``'s ``mpc 2x``, ``evaluate_sarnn``) depend on
-the CPU's BLAS and PyTorch kernels; they were recorded again with the kernels the suite pins
-(``tests/conftest.py``), the other rows are the first recording.
+``table1_expert``'s ``mpc 2x`` row depends on the CPU's BLAS; it was recorded again with the
+kernels the suite pins (``tests/conftest.py``), the other demonstrator rows are the first
+recording, and they hold on Intel and AMD CPUs alike. ``sarnn_open_loop`` holds the packaged v0
+SARNN's joint targets on the demonstrator's frames (:func:`sarnn_on_the_demonstrators_frames`).
+A closed-loop SARNN episode is not recorded: with the same pins it ended at 16.6 s on an Intel
+Xeon and at 16.5 s on an AMD EPYC, so its outcome is checked on one machine only (one worker
+against two, success).
+"""
+SARNN_OPEN_LOOP_STEPS = 60
+"""Steps of the demonstrator's episode the SARNN watches in the open-loop check (6 s at 10 Hz)."""
+SARNN_OPEN_LOOP_TOLERANCE = 1e-4
+"""[rad, gripper m]: what CPU kernels and the renderer may move a watched joint target by.
+
+The recorded targets were made on an AMD EPYC; a wrong normalisation, checkpoint or recurrent
+state moves them by far more than this.
 """
 TIMING_KEYS = {"tick_time_median_s", "tick_time_p99_s"}
 """Wall-clock figures: they differ from run to run."""
@@ -174,15 +186,54 @@ def _close(a, b, path=""):
 
 
 @pytest.mark.slow
-def test_evaluate_gives_the_results_recorded_before_the_runner():
+def test_evaluate_gives_the_demonstrator_s_results_recorded_before_the_runner():
     from dpl_aug_env.evaluation import evaluate
 
     expert = evaluate(
         "expert", episodes=2, first_seed=0, progress=False, env_id=V0_ENV_ID
     ).to_json()
     _close(expert["per_episode"], BASELINE["evaluate_expert"]["per_episode"][:2])
-    sarnn = evaluate("sarnn", episodes=1, first_seed=0, progress=False, env_id=V0_ENV_ID).to_json()
-    _close(sarnn["per_episode"], BASELINE["evaluate_sarnn"]["per_episode"][:1])
+
+
+class FeedsSARNN(EpisodeObserver):
+    """Shows ``policy`` every observation of an episode someone else acts in; keeps its actions."""
+
+    def __init__(self, policy):
+        self.policy, self.actions = policy, []
+
+    def on_reset(self, env, obs, info):
+        """Reset the policy on the seed's first frame."""
+        self.policy.reset()
+        self.actions.append(self.policy.act(obs))
+
+    def on_step(self, env, transition):
+        """Act on the next observation."""
+        if not (transition.terminated or transition.truncated):
+            self.actions.append(self.policy.act(transition.next_obs))
+
+
+def sarnn_on_the_demonstrators_frames(steps=SARNN_OPEN_LOOP_STEPS):
+    """Return v0's packaged SARNN's (steps + 1, 9) joint targets on the demonstrator's seed 0.
+
+    The demonstrator acts; the SARNN only watches (camera and joints), so its outputs depend on
+    the renderer and its own arithmetic, not on a closed loop that turns a last digit into
+    another grasp.
+    """
+    env = gym.make(V0_ENV_ID, obs_mode="pixels")
+    try:
+        feed = FeedsSARNN(make_policy("sarnn", env))
+        run_episode(env, make_policy("expert", env, seed=0), 0, max_steps=steps, observers=[feed])
+    finally:
+        env.close()
+    return np.stack(feed.actions).astype(np.float64)
+
+
+@pytest.mark.slow
+def test_the_sarnn_computes_the_joint_targets_recorded_for_the_demonstrator_s_frames():
+    recorded = np.asarray(BASELINE["sarnn_open_loop"]["joint_targets"])
+    np.testing.assert_allclose(
+        sarnn_on_the_demonstrators_frames(), recorded, rtol=0, atol=SARNN_OPEN_LOOP_TOLERANCE
+    )
 
 
 @pytest.mark.slow
@@ -234,7 +285,7 @@ def test_two_workers_give_the_json_of_one():
     one = evaluate("sarnn", episodes=2, progress=False, env_id=V0_ENV_ID).to_json()
     two = evaluate("sarnn", episodes=2, progress=False, workers=2, env_id=V0_ENV_ID).to_json()
     assert one == two
-    _close(one["per_episode"], BASELINE["evaluate_sarnn"]["per_episode"])
+    assert [episode["success"] for episode in one["per_episode"]] == [True, True]
 
 
 def test_replay_policy_plays_its_actions_open_loop():
