@@ -8,9 +8,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 # The values the tests compare against were recorded with these CPU kernels. OpenBLAS, MKL (the
 # BLAS of PyTorch's CPU build), PyTorch's own kernels and oneDNN pick their code by CPU at load
 # time, and an MPC or SARNN episode turns a last-digit difference into another trajectory; pinned,
-# the recorded MPC episodes hold on Intel and AMD CPUs with AVX2 (a closed-loop SARNN episode
-# still does not: tests/test_rollout.py). They take effect only if numpy and torch are not loaded
-# yet (``scripts/test`` exports them before Python starts).
+# the recorded MPC episodes hold on the Intel Xeon and the AMD EPYC tried (a closed-loop SARNN
+# episode does not; its open-loop joint targets are checked to 1e-4: tests/test_rollout.py).
+# They take effect only if numpy and torch are not loaded yet (``scripts/test`` exports them
+# before Python starts).
 for _name, _value in (
     ("OPENBLAS_CORETYPE", "Haswell"),
     ("MKL_CBWR", "AVX2"),

@@ -86,6 +86,6 @@ def test_the_readme_snippets_run_as_written(tmp_path):
     ended = re.search(r"^last: (True|False) ([0-9.]+)$", done.stdout, re.M)
     assert ended and ended.group(1) == "True", done.stdout
     # A closed-loop SARNN episode ends some ticks earlier or later with the CPU's kernels; the
-    # range is what the machines it ran on gave, a second beyond it is another result.
+    # range is what the machines it ran on gave, more than a second beyond it is another result.
     low, high = float(promised.group(1)), float(promised.group(2))
     assert low - 1.0 <= float(ended.group(2)) <= high + 1.0, (ended.group(2), low, high)
