@@ -362,21 +362,17 @@ def test_the_packaged_points_checkpoint_is_the_supervised_encoder_with_a_new_rec
     assert SARNNPolicy(ckpt).act(obs).shape == (9,)
 
 
-def test_the_packaged_default_is_a_wider_recurrent_half_on_both_v1_datasets():
-    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR, default_checkpoint_path
+def _check_wider_recurrent_half(name, dataset_ids, train_episodes):
+    """Check that packaged ``name`` is a 100-unit recurrent half around the supervised encoder."""
+    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
 
-    path = CHECKPOINT_DIR / "sarnn_garment_v1_points160.pt"
-    assert default_checkpoint_path("dpl_aug_env/GarmentPickPlace-v1") == path
-    ckpt = load_checkpoint(path)
+    ckpt = load_checkpoint(CHECKPOINT_DIR / name)
     encoder = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1_supervised.pt")
     assert ckpt.env_id == "dpl_aug_env/GarmentPickPlace-v1"
     assert ckpt.metadata["attention_init"].endswith("sarnn_garment_v1_supervised.pt")
     assert ckpt.metadata["points_computed_once"] is True
-    assert ckpt.metadata["data"]["dataset_ids"] == [
-        "dpl_aug_env/demos-v1",
-        "dpl_aug_env/demos-v1-more-v0",
-    ]
-    assert ckpt.metadata["data"]["train_episodes"] == 128
+    assert ckpt.metadata["data"]["dataset_ids"] == dataset_ids
+    assert ckpt.metadata["data"]["train_episodes"] == train_episodes
     recipe = ckpt.metadata["train_config"]
     assert recipe["freeze_attention"] and recipe["image_weight"] == 0.0
     assert ckpt.model_config.rec_dim == 100 and encoder.model_config.rec_dim == 50
@@ -388,6 +384,25 @@ def test_the_packaged_default_is_a_wider_recurrent_half_on_both_v1_datasets():
     policy = SARNNPolicy(ckpt)
     assert policy.act(obs).shape == (9,)
     assert policy.reference(obs, horizon=5).shape == (5, 9)
+
+
+def test_the_packaged_default_is_a_wider_recurrent_half_on_both_v1_datasets():
+    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR, default_checkpoint_path
+
+    path = CHECKPOINT_DIR / "sarnn_garment_v1_points160.pt"
+    assert default_checkpoint_path("dpl_aug_env/GarmentPickPlace-v1") == path
+    _check_wider_recurrent_half(
+        path.name, ["dpl_aug_env/demos-v1", "dpl_aug_env/demos-v1-more-v0"], 128
+    )
+
+
+def test_the_240_demonstration_checkpoint_is_the_same_recipe_on_three_datasets():
+    datasets = [
+        "dpl_aug_env/demos-v1",
+        "dpl_aug_env/demos-v1-more-v0",
+        "dpl_aug_env/demos-v1-more2-v0",
+    ]
+    _check_wider_recurrent_half("sarnn_garment_v1_points240.pt", datasets, 192)
 
 
 def test_a_sarnn_without_checkpoint_is_the_packaged_one_of_its_env():
