@@ -26,8 +26,8 @@ BASELINE = json.loads((Path(__file__).parent / "data" / "rollout_baseline.json")
 ``table1_expert``'s ``mpc 2x`` row depends on the CPU's BLAS; it was recorded again with the
 kernels the suite pins (``tests/conftest.py``), the other demonstrator rows are the first
 recording, and they hold on the Intel Xeon and the AMD EPYC tried. ``sarnn_open_loop`` holds the
-packaged v0 SARNN's joint targets on the demonstrator's frames, recorded on the AMD EPYC
-(:func:`sarnn_on_the_demonstrators_frames`).
+packaged v0 SARNN's joint targets on the demonstrator's frames, recorded on the AMD EPYC with the
+suite's pins as ``sarnn_on_the_demonstrators_frames().tolist()``.
 A closed-loop SARNN episode is not recorded: with the same pins it ended at 16.6 s on an Intel
 Xeon and at 16.5 s on an AMD EPYC, so its outcome is checked on one machine only (one worker
 against two, success).
