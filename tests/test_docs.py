@@ -81,11 +81,14 @@ def test_the_readme_snippets_run_as_written(tmp_path):
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-3000:]
     assert "True 290 290" in done.stdout  # the runner snippet's printed line, as the README says
-    promised = re.search(r"policy\.last_enc_points  # True, ([0-9.]+)-([0-9.]+) s,", blocks[-1])
+    promised = re.search(
+        r"policy\.last_enc_points  # True, ([0-9.]+)(?:-([0-9.]+))? s,", blocks[-1]
+    )
     assert promised, "the SARNN snippet's last line says what it ends with"
     ended = re.search(r"^last: (True|False) ([0-9.]+)$", done.stdout, re.M)
     assert ended and ended.group(1) == "True", done.stdout
     # A closed-loop SARNN episode ends some ticks earlier or later with the CPU's kernels; the
     # range is what the machines it ran on gave, more than a second beyond it is another result.
-    low, high = float(promised.group(1)), float(promised.group(2))
+    low = float(promised.group(1))
+    high = float(promised.group(2) or low)
     assert low - 1.0 <= float(ended.group(2)) <= high + 1.0, (ended.group(2), low, high)

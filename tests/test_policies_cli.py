@@ -386,23 +386,22 @@ def _check_wider_recurrent_half(name, dataset_ids, train_episodes):
     assert policy.reference(obs, horizon=5).shape == (5, 9)
 
 
-def test_the_packaged_default_is_a_wider_recurrent_half_on_both_v1_datasets():
+def test_the_160_demonstration_checkpoint_is_a_wider_recurrent_half_on_two_v1_datasets():
+    datasets = ["dpl_aug_env/demos-v1", "dpl_aug_env/demos-v1-more-v0"]
+    _check_wider_recurrent_half("sarnn_garment_v1_points160.pt", datasets, 128)
+
+
+def test_the_packaged_default_is_the_same_recipe_on_three_v1_datasets():
     from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR, default_checkpoint_path
 
-    path = CHECKPOINT_DIR / "sarnn_garment_v1_points160.pt"
+    path = CHECKPOINT_DIR / "sarnn_garment_v1_points240.pt"
     assert default_checkpoint_path("dpl_aug_env/GarmentPickPlace-v1") == path
-    _check_wider_recurrent_half(
-        path.name, ["dpl_aug_env/demos-v1", "dpl_aug_env/demos-v1-more-v0"], 128
-    )
-
-
-def test_the_240_demonstration_checkpoint_is_the_same_recipe_on_three_datasets():
     datasets = [
         "dpl_aug_env/demos-v1",
         "dpl_aug_env/demos-v1-more-v0",
         "dpl_aug_env/demos-v1-more2-v0",
     ]
-    _check_wider_recurrent_half("sarnn_garment_v1_points240.pt", datasets, 192)
+    _check_wider_recurrent_half(path.name, datasets, 192)
 
 
 def test_a_sarnn_without_checkpoint_is_the_packaged_one_of_its_env():

@@ -123,7 +123,7 @@ def add_checkpoint(p: argparse.ArgumentParser, *aliases: str) -> None:
         type=existing_file,
         metavar="CKPT",
         help="SARNN weights (.pt); default: the packaged checkpoint of --env "
-        "(v1: sarnn_garment_v1_points160.pt, v0: sarnn_garment_v0.pt)",
+        "(v1: sarnn_garment_v1_points240.pt, v0: sarnn_garment_v0.pt)",
     )
 
 

@@ -31,7 +31,7 @@ CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 PACKAGED_CHECKPOINTS: dict[str, str] = {
     V0_ENV_ID: "sarnn_garment_v0.pt",
     V0_SMOOTH_ENV_ID: "sarnn_garment_v0.pt",
-    V1_ENV_ID: "sarnn_garment_v1_points160.pt",
+    V1_ENV_ID: "sarnn_garment_v1_points240.pt",
 }
 """The packaged checkpoint (file name in :data:`CHECKPOINT_DIR`) each env id defaults to."""
 _COMPILED_PREFIX = "_orig_mod."
