@@ -33,6 +33,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from scipy.stats import fisher_exact
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env._registration import V1_ENV_ID
@@ -130,7 +131,11 @@ def _slipped(episode: dict, over_basket: bool | None = None) -> bool:
 
 
 def summarise(episodes: list[dict], split_mm: float) -> dict:
-    """Count slips on the way to the basket and failures, overall and by the hold height."""
+    """Count slips and failures, overall and by the hold height; Fisher's exact test of the split.
+
+    ``failed_split_fisher_p`` is the two-sided p-value of failures below against above the split
+    (None when one side is empty).
+    """
     carried = [e for e in episodes if e["lowest_hold_mm"] is not None]
     measured = [e for e in carried if e["hold_height_mm"] is not None]
     low = [e for e in measured if e["hold_height_mm"] < split_mm]
@@ -148,7 +153,16 @@ def summarise(episodes: list[dict], split_mm: float) -> dict:
         "slipped_held_above_split": _rate([_slipped(e) for e in high]),
         "failed_held_below_split": _rate([not e["success"] for e in low]),
         "failed_held_above_split": _rate([not e["success"] for e in high]),
+        "failed_split_fisher_p": _fisher_p(low, high),
     }
+
+
+def _fisher_p(low: list[dict], high: list[dict]) -> float | None:
+    if not low or not high:
+        return None
+    table = [[sum(not e["success"] for e in side), sum(e["success"] for e in side)]
+             for side in (low, high)]  # fmt: skip
+    return float(fisher_exact(table).pvalue)
 
 
 def main() -> None:
@@ -166,8 +180,12 @@ def main() -> None:
     args = parser.parse_args()
     if args.summarise:
         path = Path(args.summarise)
-        result = json.loads(path.read_text())
-        result["summary"] = summarise(result["per_episode"], args.split_mm)
+        try:
+            result = json.loads(path.read_text())
+            episodes = result["per_episode"]
+        except (OSError, ValueError, KeyError, TypeError) as error:
+            parser.error(f"--summarise {path}: not a JSON written by this script ({error!r})")
+        result["summary"] = summarise(episodes, args.split_mm)
         path.write_text(json.dumps(result, indent=2) + "\n")
         print(json.dumps(result["summary"], indent=2))
         return
