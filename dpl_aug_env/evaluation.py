@@ -1,12 +1,15 @@
 """Roll out a policy in ``GarmentPickPlace`` and report success (with its interval) and task time.
 
 Episodes run through :func:`dpl_aug_env.rollout.run_episode`, in this process or in
-``workers`` processes (:func:`dpl_aug_env.rollout.run_episodes`: the same results either way).
+``workers`` processes (:func:`dpl_aug_env.rollout.run_episodes`: the same results either way),
+on the bare env or through :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`
+(:class:`Smoothing`: a speed, a smoother and its preview).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -31,7 +34,7 @@ from dpl_aug_env.rollout import (
     run_episodes,
 )
 from dpl_aug_env.stats import format_rate, success_summary
-from dpl_aug_env.validation import check_positive_int
+from dpl_aug_env.validation import check_positive_int, check_speed
 
 STAGES: tuple[str, ...] = (
     "not_grasped",
@@ -174,6 +177,92 @@ class EvaluationResult:
 
 
 @dataclass(frozen=True)
+class Smoothing:
+    """Run the episodes through :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`.
+
+    Attributes
+    ----------
+    speed : float
+        Speed multiplier of the waypoints (1: the policy's own pace).
+    smoother : str
+        Smoother name (:func:`dpl_aug_env.smoothing.list_smoothers`).
+    preview : int
+        Waypoints per step: with ``preview > 1`` a policy with ``reference`` (the SARNN) gives
+        its recursive prediction, which the MPC tracks.
+    options : dict
+        Keyword options of the smoother (e.g. ``{"solver": "osqp"}`` for ``mpc``).
+    """
+
+    speed: float = 1.0
+    smoother: str = "mpc"
+    preview: int = 5
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def resolve(
+        cls,
+        speed: float = 1.0,
+        smoother: str | None = None,
+        preview: int | None = None,
+        options: Mapping[str, Any] | None = None,
+    ) -> Smoothing | None:
+        """Return the smoothing of ``dpl-aug evaluate --speed --smoother --preview``, or None.
+
+        No smoother at speed 1 is the bare env (None); another speed without a smoother is
+        linear interpolation; the preview defaults to 5 waypoints for ``mpc``, else 1.
+
+        Raises
+        ------
+        ValueError
+            Options without a smoother, a speed that is not a positive number, an unknown
+            smoother (the message lists the known ones) or a preview below 1.
+        """
+        from dpl_aug_env.smoothing import list_smoothers
+
+        speed = check_speed(speed)
+        if smoother is None:
+            if options:
+                raise ValueError("smoother options need a smoother (e.g. smoother='mpc')")
+            if speed == 1.0:
+                return None
+            smoother = "linear"
+        if smoother not in list_smoothers():
+            raise ValueError(
+                f"unknown smoother {smoother!r}; known smoothers: {', '.join(list_smoothers())}"
+            )
+        if preview is None:
+            preview = 5 if smoother == "mpc" else 1
+        check_positive_int(preview, "preview")
+        return cls(float(speed), smoother, int(preview), dict(options or {}))
+
+    def wrap(self, env: gym.Env) -> gym.Env:
+        """Return ``env`` inside the wrapper (closing ``env`` if the wrapper cannot be built)."""
+        from dpl_aug_env.wrappers import SpeedSmoothingWrapper
+
+        try:
+            return SpeedSmoothingWrapper(
+                env,
+                speed=self.speed,
+                smoother=self.smoother,
+                preview=self.preview,
+                record_ticks=False,
+                **dict(self.options),
+            )
+        except Exception:
+            env.close()
+            raise
+
+    def settings(self) -> dict[str, Any]:
+        """``speed``, ``smoother``, ``preview`` and ``smoother_options``, for the JSON."""
+        return {
+            "speed": self.speed,
+            "smoother": self.smoother,
+            "preview": self.preview,
+            "smoother_options": dict(self.options),
+        }
+
+
+@dataclass(frozen=True)
 class EvaluationTask:
     """One evaluation episode per seed (picklable: what a worker process runs).
 
@@ -187,20 +276,24 @@ class EvaluationTask:
         One of :data:`dpl_aug_env.rollout.PIXEL_MODES`.
     max_steps : int or None
         Policy steps per episode at most (None: the env's own limit).
+    smoothing : Smoothing or None
+        The wrapper the episodes run through (None: the bare env).
     """
 
     env: EnvSpec
     policy: NamedPolicy
     pixels: str = "live"
     max_steps: int | None = None
+    smoothing: Smoothing | None = None
 
     def make_env(self) -> gym.Env:
-        """Build the env."""
-        return self.env.make()
+        """Build the env (inside the smoothing wrapper if there is one)."""
+        env = self.env.make()
+        return env if self.smoothing is None else self.smoothing.wrap(env)
 
     def env_key(self) -> str:
-        """Identify the env."""
-        return self.env.key()
+        """Identify the env and its wrapper."""
+        return f"{self.env.key()} {self.smoothing!r}"
 
     def run(self, env: gym.Env, seed: int) -> EpisodeResult:
         """Run the episode of ``seed``."""
@@ -235,6 +328,7 @@ def evaluate(
     pixels: str = "live",
     replay_seed: int = REPLAY_SEED,
     max_steps: int | None = None,
+    smoothing: Smoothing | None = None,
 ) -> EvaluationResult:
     """Evaluate a policy over ``episodes`` seeds ``first_seed, first_seed + 1, ...``.
 
@@ -263,6 +357,9 @@ def evaluate(
     max_steps : int, optional
         Policy steps per episode at most (default: the env's limit); an episode cut short
         counts as a failure unless it succeeded by then.
+    smoothing : Smoothing, optional
+        Run the episodes through the speed-and-smoothing wrapper (default: the bare env, whose
+        servo interpolates each 10 Hz target linearly).
 
     Raises
     ------
@@ -281,7 +378,7 @@ def evaluate(
     kwargs = {"obs_mode": "state", **(env_kwargs or {})}
     if policy in PIXEL_POLICIES and kwargs["obs_mode"] == "state":
         kwargs["obs_mode"] = "pixels"  # the policy sees the head camera
-    task = EvaluationTask(EnvSpec(env_id, kwargs), spec, pixels, max_steps)
+    task = EvaluationTask(EnvSpec(env_id, kwargs), spec, pixels, max_steps, smoothing)
     seeds = list(range(first_seed, first_seed + episodes))
     successes: list[bool] = []
     bar = tqdm(total=episodes, desc=f"evaluate {policy}", unit="ep", disable=not progress)
@@ -312,6 +409,7 @@ def evaluate(
             "kernels": cpu_kernels(),
             **({"replay_seed": replay_seed} if policy == "replay" else {}),
             **({"max_steps": max_steps} if max_steps is not None else {}),
+            **(smoothing.settings() if smoothing is not None else {}),
         },
     )
 
@@ -322,6 +420,8 @@ def _label(result: dict[str, Any]) -> str:
         parts.append(str(result["checkpoint"]))
     if result.get("pixels") not in (None, "live"):
         parts.append(f"pixels {result['pixels']}")
+    if result.get("smoother"):
+        parts.append(f"{result['speed']:g}x {result['smoother']}")
     return ", ".join(parts)
 
 
@@ -394,6 +494,7 @@ __all__ = [
     "EpisodeResult",
     "EvaluationResult",
     "EvaluationTask",
+    "Smoothing",
     "compare_results",
     "evaluate",
     "format_comparison",

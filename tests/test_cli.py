@@ -258,3 +258,11 @@ def test_compare_pairs_two_evaluations_on_their_common_seeds(tmp_path, capsys):
     ):
         assert main(["compare", *argv]) == 2
         assert text in capsys.readouterr().err
+
+
+def test_evaluate_names_the_smoothers_it_knows(capsys):
+    assert main(["evaluate", "--smoother", "spline", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown smoother 'spline'" in err and "mpc" in err and "linear" in err, err
+    assert main(["evaluate", "--smoother-option", "solver=osqp", "--episodes", "1"]) == 2
+    assert "smoother options need a smoother" in capsys.readouterr().err

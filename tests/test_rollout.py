@@ -361,3 +361,44 @@ def test_evaluation_counts_episodes_by_stage():
     results[0].stage = None
     unknown = EvaluationResult("expert", 4, 0.5, 1.0, [0.15, 0.85], results)
     assert unknown.to_json()["stages"] is None
+
+
+def test_smoothing_resolves_the_command_line_defaults_and_refuses_bad_settings():
+    from dpl_aug_env.evaluation import Smoothing
+
+    assert Smoothing.resolve() is None  # 1x without a smoother: the bare env
+    assert Smoothing.resolve(2.0) == Smoothing(2.0, "linear", 1, {})
+    assert Smoothing.resolve(1.0, "mpc") == Smoothing(1.0, "mpc", 5, {})
+    assert Smoothing.resolve(1.0, "mpc", 3, {"solver": "osqp"}).options == {"solver": "osqp"}
+    with pytest.raises(ValueError, match=r"known smoothers: .*mpc"):
+        Smoothing.resolve(1.0, "spline")
+    with pytest.raises(ValueError, match="smoother options need a smoother"):
+        Smoothing.resolve(1.0, None, None, {"solver": "osqp"})
+    with pytest.raises(ValueError, match="speed must be"):
+        Smoothing.resolve(float("nan"), "mpc")
+    with pytest.raises(ValueError, match="preview must be an int >= 1"):
+        Smoothing.resolve(1.0, "linear", 0)
+
+
+def test_evaluate_through_the_wrapper_plays_the_policy_at_its_speed():
+    from dpl_aug_env.evaluation import Smoothing, evaluate
+    from dpl_aug_env.rollout import make_policy, run_episode
+    from dpl_aug_env.wrappers import SpeedSmoothingWrapper
+
+    settings = dict(episodes=1, first_seed=3, progress=False, max_steps=30,
+                    env_kwargs={"garment_resolution": 5})  # fmt: skip
+    bare = evaluate("expert", **settings).to_json()
+    fast = evaluate("expert", smoothing=Smoothing.resolve(2.0, "mpc"), **settings).to_json()
+    assert "smoother" not in bare
+    assert (fast["speed"], fast["smoother"], fast["preview"]) == (2.0, "mpc", 5)
+    # 30 steps of 10 Hz waypoints: 3 s at 1x, 1.5 s at 2x (no success in 30 steps).
+    assert bare["per_episode"][0]["task_time_s"] == pytest.approx(3.0)
+    assert fast["per_episode"][0]["task_time_s"] == pytest.approx(1.5)
+    env = SpeedSmoothingWrapper(
+        gym.make("dpl_aug_env/GarmentPickPlace-v1", garment_resolution=5),
+        speed=2.0, smoother="mpc", preview=5,
+    )  # fmt: skip
+    outcome = run_episode(env, make_policy("expert", env, seed=3), 3, max_steps=30)
+    contacts = outcome.final_info["arm_washer_contacts"]
+    assert fast["per_episode"][0]["arm_washer_contact_ticks"] == contacts
+    assert fast["per_episode"][0]["steps"] == outcome.steps == 30

@@ -26,9 +26,12 @@ from dpl_aug_env.cli.args import (
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from dpl_aug_env.evaluation import evaluate
+    from dpl_aug_env.evaluation import Smoothing, evaluate
 
     check_policy_checkpoint(args)
+    smoothing = Smoothing.resolve(
+        args.speed, args.smoother, args.preview, dict(args.smoother_option or [])
+    )
     result = evaluate(
         args.policy,
         episodes=args.episodes,
@@ -40,6 +43,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         pixels=args.pixels,
         replay_seed=args.replay_seed,
         max_steps=args.max_steps,
+        smoothing=smoothing,
     )
     print(result.summary())
     write_json(args.json, result.to_json())
@@ -221,10 +225,12 @@ def register(sub: Any) -> None:
         description="Run a policy for N episodes (seeds SEED, SEED+1, ...). --json writes "
         "{policy, success_rate, success_ci95, mean_task_time_s, episodes, "
         "episodes_without_arm_washer_contact, stages, env_id, pixels, "
-        "checkpoint, first_seed, kernels, per_episode}; kernels names the CPU and the "
+        "checkpoint, first_seed, kernels, per_episode} (and speed, smoother, preview, "
+        "smoother_options with --speed or --smoother); kernels names the CPU and the "
         "numerical kernels the run used (dpl_aug_env.machine); stages counts the episodes "
         "by the furthest stage reached (not_grasped, grasped, out_of_drum, in_basket, "
-        "success), and the printed summary names where the failures stopped.",
+        "success), and the printed summary names where the failures stopped. With --speed "
+        "or --smoother the episodes run through SpeedSmoothingWrapper.",
     )
     add_policy(p)
     add_episodes(p, 50)
@@ -248,6 +254,23 @@ def register(sub: Any) -> None:
         "--max-steps",
         type=positive_int,
         help="policy steps per episode at most (default: the env's limit; cut short: failure)",
+    )
+    p.add_argument("--speed", type=speed, default=1.0, help="speed multiplier")
+    p.add_argument(
+        "--smoother",
+        help="smoother of SpeedSmoothingWrapper (e.g. mpc); default: linear when --speed is "
+        "not 1, else the bare env",
+    )
+    p.add_argument(
+        "--preview", type=positive_int, help="waypoints per step; default: 5 for mpc, else 1"
+    )
+    p.add_argument(
+        "--smoother-option",
+        type=key_value,
+        action="append",
+        metavar="KEY=VALUE",
+        help="option of the smoother (VALUE parsed as JSON if it can be; e.g. solver=osqp), "
+        "repeatable",
     )
     add_workers(p)
     add_env(p)
