@@ -4,6 +4,7 @@ Usage::
 
     python benchmarks/grasp_hold.py --policy expert --seeds 100 --first-seed 100 --json PATH
     python benchmarks/grasp_hold.py --policy sarnn --seeds 20 --json results/grasp_hold_sarnn.json
+    python benchmarks/grasp_hold.py --policy sarnn --smoother mpc --seeds 50 --first-seed 100
 
 Per episode, from the simulator's contacts on every policy step:
 
@@ -21,7 +22,9 @@ The summary counts the episodes whose garment slipped outside the drum (and of t
 basket: from there it still lands in the basket at times, or drapes over its rim) and the
 failures, split by the hold height inside the drum. ``--summarise PATH`` recomputes the summary
 of an earlier JSON (e.g. at another ``--split-mm``) without running episodes. The scripted
-demonstrator runs without the camera (``obs_mode="state"``), the SARNN with it.
+demonstrator runs without the camera (``obs_mode="state"``), the SARNN with it. ``--smoother
+NAME`` runs the episodes at 1x through :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`
+(:meth:`dpl_aug_env.evaluation.Smoothing.resolve`: for ``mpc`` the policy's 5-step reference).
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env._registration import V1_ENV_ID
 from dpl_aug_env.envs import scene
 from dpl_aug_env.envs.expert_v1 import HELD_OPENING
-from dpl_aug_env.evaluation import StageObserver
+from dpl_aug_env.evaluation import Smoothing, StageObserver
 from dpl_aug_env.rollout import EpisodeObserver, Transition, make_policy, run_episode
 from dpl_aug_env.stats import format_rate, wilson_interval
 
@@ -175,6 +178,9 @@ def main() -> None:
     parser.add_argument(
         "--split-mm", type=float, default=0.0, help="hold height splitting the summary [mm]"
     )
+    parser.add_argument(
+        "--smoother", help="run at 1x through SpeedSmoothingWrapper with this smoother"
+    )
     parser.add_argument("--json", metavar="PATH")
     parser.add_argument("--summarise", metavar="PATH", help="rewrite the summary of this JSON")
     args = parser.parse_args()
@@ -192,7 +198,13 @@ def main() -> None:
     if args.seeds < 1:
         parser.error(f"--seeds must be >= 1, got {args.seeds}")
     obs_mode = "pixels" if args.policy == "sarnn" else "state"
+    try:
+        smoothing = Smoothing.resolve(1.0, args.smoother)
+    except ValueError as error:
+        parser.error(str(error))
     env = gym.make(V1_ENV_ID, obs_mode=obs_mode)
+    if smoothing is not None:
+        env = smoothing.wrap(env)
     start = time.perf_counter()
     episodes = []
     for seed in range(args.first_seed, args.first_seed + args.seeds):
@@ -212,6 +224,7 @@ def main() -> None:
             "env_id": V1_ENV_ID,
             "policy": args.policy,
             "checkpoint": args.checkpoint,
+            "smoother": args.smoother,
             "first_seed": args.first_seed,
             "wall_s": round(time.perf_counter() - start, 1),
             "summary": summary,

@@ -297,7 +297,9 @@ class EvaluationTask:
 
     def run(self, env: gym.Env, seed: int) -> EpisodeResult:
         """Run the episode of ``seed``."""
-        agent = self.policy(env, seed)
+        # As in Table I, the policy is built on the env inside the wrapper: a replay records its
+        # source demonstration there, one 10 Hz action per step.
+        agent = self.policy(env if self.smoothing is None else env.env, seed)
         config = getattr(env.unwrapped, "config", None)
         stages = StageObserver(getattr(config, "success_fraction", 1.0))
         outcome = run_episode(

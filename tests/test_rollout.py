@@ -402,3 +402,15 @@ def test_evaluate_through_the_wrapper_plays_the_policy_at_its_speed():
     contacts = outcome.final_info["arm_washer_contacts"]
     assert fast["per_episode"][0]["arm_washer_contact_ticks"] == contacts
     assert fast["per_episode"][0]["steps"] == outcome.steps == 30
+
+
+@pytest.mark.slow
+def test_a_replay_through_the_wrapper_replays_the_bare_env_s_demonstration():
+    from dpl_aug_env.evaluation import Smoothing, evaluate
+
+    settings = dict(episodes=1, first_seed=4, progress=False, max_steps=12, replay_seed=4,
+                    env_kwargs={"garment_resolution": 5})  # fmt: skip
+    smoothed = evaluate("replay", smoothing=Smoothing.resolve(1.0, "mpc"), **settings).to_json()
+    episode = smoothed["per_episode"][0]
+    assert (episode["steps"], smoothed["smoother"], smoothed["replay_seed"]) == (12, "mpc", 4)
+    assert episode["task_time_s"] == pytest.approx(1.2)
