@@ -192,8 +192,20 @@ class ScriptedDemonstratorV1:
         self._steps = 0
 
     # ------------------------------------------------------------------ choosing
-    def _pinch_point(self, vertices: np.ndarray) -> np.ndarray:
-        """Choose the top of the garment's highest fold in the reachable part of the drum [m]."""
+    def pinch_point(self, vertices: np.ndarray) -> np.ndarray:
+        """Choose where to pinch: 2 cm below the top of the garment's highest fold [m].
+
+        Parameters
+        ----------
+        vertices : numpy.ndarray
+            The garment's vertex positions (n, 3) [m] (``env.garment_vertices()``).
+
+        Returns
+        -------
+        numpy.ndarray
+            The pinch point (3,) [m], in the reachable part of the drum, at least 6 mm above its
+            floor; points near those already tried this episode score lower.
+        """
         axis_y = scene.DRUM_AXIS_Y
 
         def floor(y: np.ndarray | float) -> np.ndarray | float:
@@ -337,7 +349,7 @@ class ScriptedDemonstratorV1:
 
     def _plan_grasp(self, q: np.ndarray, gripper: float, from_outside: bool) -> None:
         self.attempts += 1
-        pinch = self._pinch_point(self.env.garment_vertices())
+        pinch = self.pinch_point(self.env.garment_vertices())
         self.pinch_target = pinch
         self._tried.append(pinch)
         self._plan_from(q, gripper, self._moves(pinch, from_outside))
@@ -349,7 +361,7 @@ class ScriptedDemonstratorV1:
             self._plan_home(q, gripper)
             return
         self.attempts += 1
-        pinch = self._pinch_point(self.env.garment_vertices())
+        pinch = self.pinch_point(self.env.garment_vertices())
         self.pinch_target = pinch
         self._tried.append(pinch)
         moves = self._moves(pinch, from_outside=True)
