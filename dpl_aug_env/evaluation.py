@@ -214,8 +214,8 @@ class Smoothing:
         Raises
         ------
         ValueError
-            Options without a smoother, a speed that is not a positive number, an unknown
-            smoother (the message lists the known ones) or a preview below 1.
+            Options, or a preview at 1x, without a smoother; a speed outside the wrapper's
+            range; an unknown smoother (the message lists the known ones); a preview below 1.
         """
         from dpl_aug_env.smoothing import list_smoothers
 
@@ -223,6 +223,8 @@ class Smoothing:
         if smoother is None:
             if options:
                 raise ValueError("smoother options need a smoother (e.g. smoother='mpc')")
+            if preview is not None and speed == 1.0:
+                raise ValueError("a preview needs a smoother (e.g. smoother='mpc')")
             if speed == 1.0:
                 return None
             smoother = "linear"

@@ -178,23 +178,20 @@ def record_rollout(
     import imageio.v2 as imageio
 
     from dpl_aug_env.envs.garment_pick_place import GarmentPickPlaceConfig
-    from dpl_aug_env.wrappers import SpeedSmoothingWrapper
+    from dpl_aug_env.evaluation import Smoothing
 
     path = Path(path)
     if path.suffix.lower() != ".mp4":
         raise ValueError(f"the video must be an .mp4 file, got {path.name!r}")
     checkpoint = NamedPolicy(policy, resolve_checkpoint(checkpoint)).validate(env_id).checkpoint
-    if smoother is None and speed != 1.0:
-        smoother = "linear"
-    if preview is None:
-        preview = 5 if smoother == "mpc" else 1
+    smoothing = Smoothing.resolve(speed, smoother, preview)
+    smoother = None if smoothing is None else smoothing.smoother
+    preview = 1 if smoothing is None else smoothing.preview
     size = (240, 320) if fast else (480, 640)
     config = GarmentPickPlaceConfig(render_size=size)
     env = gym.make(env_id, render_mode="rgb_array", obs_mode="pixels", config=config)
     try:
-        runner: gym.Env = env
-        if smoother is not None:
-            runner = SpeedSmoothingWrapper(env, speed=speed, smoother=smoother, preview=preview)
+        runner = env if smoothing is None else smoothing.wrap(env)
         agent = make_policy(policy, env, seed=seed, checkpoint=checkpoint)
         recorder = _Recorder(agent, size[0])
         outcome = run_episode(

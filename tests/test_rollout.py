@@ -374,6 +374,9 @@ def test_smoothing_resolves_the_command_line_defaults_and_refuses_bad_settings()
         Smoothing.resolve(1.0, "spline")
     with pytest.raises(ValueError, match="smoother options need a smoother"):
         Smoothing.resolve(1.0, None, None, {"solver": "osqp"})
+    with pytest.raises(ValueError, match="a preview needs a smoother"):
+        Smoothing.resolve(1.0, None, 5)
+    assert Smoothing.resolve(2.0, None, 3) == Smoothing(2.0, "linear", 3, {})
     with pytest.raises(ValueError, match="speed must be"):
         Smoothing.resolve(float("nan"), "mpc")
     with pytest.raises(ValueError, match="preview must be an int >= 1"):

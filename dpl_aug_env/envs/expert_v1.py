@@ -207,11 +207,7 @@ class ScriptedDemonstratorV1:
             floor; points near those already tried this episode score lower.
         """
         axis_y = scene.DRUM_AXIS_Y
-
-        def floor(y: np.ndarray | float) -> np.ndarray | float:
-            lateral = np.clip(np.asarray(y) - axis_y, -0.2, 0.2)
-            return scene.DRUM_AXIS_Z - np.sqrt(scene.DRUM_RADIUS**2 - lateral**2)
-
+        floor = scene.drum_floor_height
         reachable = (
             (vertices[:, 0] > REACHABLE_X[0])
             & (vertices[:, 0] < REACHABLE_X[1])

@@ -93,6 +93,15 @@ GARMENT_SPAWN_POS = (0.58, DRUM_AXIS_Y, 0.72)
 """Where the flat garment is compiled [m]; every reset moves it from here into the drum."""
 
 
+def drum_floor_height(y: np.ndarray | float) -> np.ndarray | float:
+    """Height [m] of the drum's inner floor under lateral positions ``y`` [m].
+
+    The drum's axis runs along x; ``y`` is held within 20 cm of the axis (1 cm inside the wall).
+    """
+    lateral = np.clip(np.asarray(y) - DRUM_AXIS_Y, -0.2, 0.2)
+    return DRUM_AXIS_Z - np.sqrt(DRUM_RADIUS**2 - lateral**2)
+
+
 def scene_xml(
     garment: GarmentConfig,
     timestep: float,
