@@ -39,6 +39,7 @@ import numpy as np
 from scipy.stats import fisher_exact
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+from dpl_aug_env._jsonio import write_json
 from dpl_aug_env._registration import V1_ENV_ID
 from dpl_aug_env.envs import scene
 from dpl_aug_env.envs.expert_v1 import HELD_OPENING
@@ -117,7 +118,7 @@ def _episode(env: gym.Env, policy_name: str, checkpoint: str | None, seed: int) 
     }
 
 
-def _rate(flags: list[bool]) -> str | None:
+def rate(flags: list[bool]) -> str | None:
     """``k of n, 9 % [4, 17]`` (Wilson 95 %), or None for no episodes."""
     if not flags:
         return None
@@ -145,17 +146,17 @@ def summarise(episodes: list[dict], split_mm: float) -> dict:
     high = [e for e in measured if e["hold_height_mm"] >= split_mm]
     return {
         "episodes": len(episodes),
-        "success": _rate([e["success"] for e in episodes]),
+        "success": rate([e["success"] for e in episodes]),
         "carried_out_of_drum": len(carried),
-        "slipped_outside_drum": _rate([_slipped(e) for e in carried]),
-        "slipped_over_basket": _rate([_slipped(e, over_basket=True) for e in carried]),
-        "slipped_before_basket": _rate([_slipped(e, over_basket=False) for e in carried]),
+        "slipped_outside_drum": rate([_slipped(e) for e in carried]),
+        "slipped_over_basket": rate([_slipped(e, over_basket=True) for e in carried]),
+        "slipped_before_basket": rate([_slipped(e, over_basket=False) for e in carried]),
         "split_mm": split_mm,
-        "held_below_split": _rate([True] * len(low) + [False] * len(high)),
-        "slipped_held_below_split": _rate([_slipped(e) for e in low]),
-        "slipped_held_above_split": _rate([_slipped(e) for e in high]),
-        "failed_held_below_split": _rate([not e["success"] for e in low]),
-        "failed_held_above_split": _rate([not e["success"] for e in high]),
+        "held_below_split": rate([True] * len(low) + [False] * len(high)),
+        "slipped_held_below_split": rate([_slipped(e) for e in low]),
+        "slipped_held_above_split": rate([_slipped(e) for e in high]),
+        "failed_held_below_split": rate([not e["success"] for e in low]),
+        "failed_held_above_split": rate([not e["success"] for e in high]),
         "failed_split_fisher_p": _fisher_p(low, high),
     }
 
@@ -192,7 +193,7 @@ def main() -> None:
         except (OSError, ValueError, KeyError, TypeError) as error:
             parser.error(f"--summarise {path}: not a JSON written by this script ({error!r})")
         result["summary"] = summarise(episodes, args.split_mm)
-        path.write_text(json.dumps(result, indent=2) + "\n")
+        write_json(path, result)
         print(json.dumps(result["summary"], indent=2))
         return
     if args.seeds < 1:
@@ -220,18 +221,23 @@ def main() -> None:
     summary = summarise(episodes, args.split_mm)
     print(json.dumps(summary, indent=2))
     if args.json:
-        result = {
-            "env_id": V1_ENV_ID,
-            "policy": args.policy,
-            "checkpoint": args.checkpoint,
-            "smoother": args.smoother,
-            "first_seed": args.first_seed,
-            "wall_s": round(time.perf_counter() - start, 1),
-            "summary": summary,
-            "per_episode": episodes,
-        }
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+        write_json(args.json, payload(args, start, summary, episodes, smoother=args.smoother))
+
+
+def payload(
+    args: argparse.Namespace, start: float, summary: dict, episodes: list[dict], **settings
+) -> dict:
+    """Return the JSON of a run: env, policy, checkpoint, ``settings``, first seed, wall [s]."""
+    return {
+        "env_id": V1_ENV_ID,
+        "policy": args.policy,
+        "checkpoint": args.checkpoint,
+        **settings,
+        "first_seed": args.first_seed,
+        "wall_s": round(time.perf_counter() - start, 1),
+        "summary": summary,
+        "per_episode": episodes,
+    }
 
 
 if __name__ == "__main__":

@@ -29,30 +29,24 @@ import argparse
 import json
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from grasp_hold import payload, rate
 from scipy.stats import fisher_exact
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+from dpl_aug_env._jsonio import write_json
 from dpl_aug_env._registration import V1_ENV_ID
 from dpl_aug_env.envs import scene
 from dpl_aug_env.envs.expert_v1 import ScriptedDemonstratorV1
 from dpl_aug_env.evaluation import StageObserver
 from dpl_aug_env.rollout import EpisodeObserver, Transition, make_policy, run_episode, run_episodes
-from dpl_aug_env.stats import format_rate, wilson_interval
 
 CLOSING_TARGET = 0.02
 """A gripper target below this opening [m] starts the close."""
 NEAR = 0.02
 """Horizontal radius around the pinch point in which the cloth's height is read [m]."""
-
-
-def drum_floor(y: np.ndarray) -> np.ndarray:
-    """Height of the drum's inner floor [m] at lateral positions ``y`` [m] (axis along x)."""
-    lateral = np.clip(np.asarray(y) - scene.DRUM_AXIS_Y, -0.2, 0.2)
-    return scene.DRUM_AXIS_Z - np.sqrt(scene.DRUM_RADIUS**2 - lateral**2)
 
 
 class CloseObserver(EpisodeObserver):
@@ -73,7 +67,7 @@ class CloseObserver(EpisodeObserver):
         vertices = base.garment_vertices()
         choice = self._demonstrator.pinch_point(vertices)
         near = np.linalg.norm(vertices[:, :2] - pinch[:2], axis=1) < NEAR
-        heights = vertices[near, 2] - drum_floor(vertices[near, 1])
+        heights = vertices[near, 2] - scene.drum_floor_height(vertices[near, 1])
         pad = int(base._pad_geoms[0])
         rotation = base.data.geom_xmat[pad].reshape(3, 3)
         half = base.model.geom_size[pad]
@@ -81,7 +75,7 @@ class CloseObserver(EpisodeObserver):
             base.data.geom_xpos[pad] + rotation @ np.array([sx * half[0], 0.0, -half[2]])
             for sx in (-1.0, 1.0)
         ]
-        tip = min(float(c[2] - drum_floor(c[1])) for c in corners)
+        tip = min(float(c[2] - scene.drum_floor_height(c[1])) for c in corners)
         self.record = {
             "step": transition.step,
             "offset_mm": round(float(np.linalg.norm(pinch[:2] - choice[:2])) * 1000, 1),
@@ -119,13 +113,6 @@ class PlaceTask:
         }
 
 
-def _rate(flags: list[bool]) -> str | None:
-    if not flags:
-        return None
-    k, n = sum(flags), len(flags)
-    return f"{k} of {n}, " + format_rate(k / n, wilson_interval(k, n))
-
-
 def summarise(episodes: list[dict], flat_mm: float) -> dict:
     """Medians of the closes and the failures split at ``flat_mm`` of cloth under the pinch."""
     closed = [e for e in episodes if e["close"] and e["close"]["cloth_height_mm"] is not None]
@@ -139,16 +126,16 @@ def summarise(episodes: list[dict], flat_mm: float) -> dict:
              for side in (flat, fold)]  # fmt: skip
     return {
         "episodes": len(episodes),
-        "success": _rate([e["success"] for e in episodes]),
+        "success": rate([e["success"] for e in episodes]),
         "closed_inside_the_drum": len(closed),
         "median_offset_mm": median("offset_mm", closed),
         "median_offset_mm_failed": median("offset_mm", [e for e in closed if not e["success"]]),
         "median_cloth_height_mm": median("cloth_height_mm", closed),
         "median_pad_tip_mm": median("pad_tip_mm", closed),
         "flat_mm": flat_mm,
-        "closed_on_flat_cloth": _rate([e in flat for e in closed]),
-        "failed_on_flat_cloth": _rate([not e["success"] for e in flat]),
-        "failed_on_a_fold": _rate([not e["success"] for e in fold]),
+        "closed_on_flat_cloth": rate([e in flat for e in closed]),
+        "failed_on_flat_cloth": rate([not e["success"] for e in flat]),
+        "failed_on_a_fold": rate([not e["success"] for e in fold]),
         "flat_split_fisher_p": float(fisher_exact(table).pvalue) if flat and fold else None,
     }
 
@@ -177,17 +164,7 @@ def main() -> None:
     summary = summarise(episodes, args.flat_mm)
     print(json.dumps(summary, indent=2))
     if args.json:
-        result = {
-            "env_id": V1_ENV_ID,
-            "policy": args.policy,
-            "checkpoint": args.checkpoint,
-            "first_seed": args.first_seed,
-            "wall_s": round(time.perf_counter() - start, 1),
-            "summary": summary,
-            "per_episode": episodes,
-        }
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+        write_json(args.json, payload(args, start, summary, episodes))
 
 
 if __name__ == "__main__":
