@@ -55,30 +55,11 @@ class HoldObserver(EpisodeObserver):
     """Record the left pad's contacts with the garment, in the pad's frame, on every step."""
 
     def on_reset(self, env: gym.Env, obs, info) -> None:
-        """Find the left pad and the garment's flex; start empty."""
-        base = env.unwrapped
-        self._pad = int(base._pad_geoms[0])
-        self._flex = int(base._garment_flex)
-        self._tip = float(base.model.geom_size[self._pad, 2])
+        """Start empty."""
         self.inside: list[float] = []
         self.outside: list[float] = []
         self.slips: list[dict] = []
         self._held = False
-
-    def _contact_heights(self, base) -> np.ndarray:
-        data = base.data
-        n = data.ncon
-        if n == 0:
-            return np.empty(0)
-        contacts = data.contact
-        on_pad = ((contacts.geom[:n] == self._pad).any(axis=1)) & (
-            (contacts.flex[:n] == self._flex).any(axis=1)
-        )
-        if not on_pad.any():
-            return np.empty(0)
-        rotation = data.geom_xmat[self._pad].reshape(3, 3)
-        relative = (contacts.pos[:n][on_pad] - data.geom_xpos[self._pad]) @ rotation
-        return (relative[:, 2] + self._tip) * 1000.0
 
     def on_step(self, env: gym.Env, transition: Transition) -> None:
         """Record this step's hold height, or a slip if the hold was lost with the gripper shut."""
@@ -86,7 +67,7 @@ class HoldObserver(EpisodeObserver):
         held = all(base.garment_contacts()) and base.gripper_opening > HELD_OPENING
         pinch = base.gripper_position()
         if held:
-            heights = self._contact_heights(base)
+            heights = base.garment_hold_heights()[0] * 1000.0
             if heights.size:
                 inside = pinch[0] >= OUTSIDE_X
                 (self.inside if inside else self.outside).append(float(heights.mean()))

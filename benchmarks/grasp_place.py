@@ -68,7 +68,7 @@ class CloseObserver(EpisodeObserver):
         choice = self._demonstrator.pinch_point(vertices)
         near = np.linalg.norm(vertices[:, :2] - pinch[:2], axis=1) < NEAR
         heights = vertices[near, 2] - scene.drum_floor_height(vertices[near, 1])
-        pad = int(base._pad_geoms[0])
+        pad = base.finger_pad_geoms[0]
         rotation = base.data.geom_xmat[pad].reshape(3, 3)
         half = base.model.geom_size[pad]
         corners = [

@@ -70,6 +70,7 @@ def make_policy(
     seed: int | None = None,
     checkpoint: str | os.PathLike | None = None,
     replay_seed: int = REPLAY_SEED,
+    min_hold_height: float | None = None,
 ) -> Any:
     """Return the named policy for one episode in ``env``.
 
@@ -90,15 +91,23 @@ def make_policy(
         warns (``UserWarning``).
     replay_seed : int
         Source seed of the ``replay`` policy.
+    min_hold_height : float, optional
+        The v1 demonstrator's hold check [m] (:func:`make_demonstrator`); the ``expert`` and
+        ``expert-clean`` policies only.
 
     Raises
     ------
     ValueError
-        Unknown name (the message lists :data:`POLICIES`), or a checkpoint given to a policy
-        that has none.
+        Unknown name (the message lists :data:`POLICIES`), a checkpoint given to a policy
+        that has none, or a hold check given to a policy other than the demonstrator.
     """
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; known policies: {', '.join(POLICIES)}")
+    if min_hold_height is not None and name in ("sarnn", "replay"):
+        raise ValueError(
+            f"policy {name!r} takes no hold check (only the demonstrator, 'expert' or "
+            "'expert-clean', does)"
+        )
     if name == "sarnn":
         from dpl_aug_env.policies import SARNNPolicy
 
@@ -112,7 +121,8 @@ def make_policy(
         raise ValueError(f"policy {name!r} takes no checkpoint (only 'sarnn' does)")
     if name == "replay":
         return ReplayPolicy(recorded_actions(env, replay_seed))
-    return make_demonstrator(env, "human" if name == "expert" else "clean", seed)
+    style = "human" if name == "expert" else "clean"
+    return make_demonstrator(env, style, seed, min_hold_height=min_hold_height)
 
 
 def env_id_of(env: gym.Env) -> str | None:
@@ -148,20 +158,31 @@ def default_checkpoint_for(env_id: str | None) -> str:
     return os.fspath(default_checkpoint_path(env_id))
 
 
-def make_demonstrator(env: gym.Env, style: str = "human", seed: int | None = None) -> Any:
+def make_demonstrator(
+    env: gym.Env,
+    style: str = "human",
+    seed: int | None = None,
+    min_hold_height: float | None = None,
+) -> Any:
     """Return the scripted demonstrator of the env's task version.
 
     v1 (:class:`~dpl_aug_env.envs.GarmentPickPlaceV1Env`) gets the collision-free, closed-loop
     :class:`~dpl_aug_env.envs.expert_v1.ScriptedDemonstratorV1`; v0 and the other garment envs
     keep :class:`~dpl_aug_env.envs.expert.ScriptedDemonstrator`, so their figures stay
-    reproducible.
+    reproducible. ``min_hold_height`` [m] turns on v1's hold check (see
+    :class:`~dpl_aug_env.envs.expert_v1.ScriptedDemonstratorV1`); v0's demonstrator has none.
     """
     from dpl_aug_env.envs.garment_pick_place_v1 import GarmentPickPlaceV1Env
 
     if isinstance(env.unwrapped, GarmentPickPlaceV1Env):
         from dpl_aug_env.envs.expert_v1 import ScriptedDemonstratorV1
 
-        return ScriptedDemonstratorV1(env, style=style, seed=seed)
+        return ScriptedDemonstratorV1(env, style=style, seed=seed, min_hold_height=min_hold_height)
+    if min_hold_height is not None:
+        raise ValueError(
+            "min_hold_height is a check of GarmentPickPlace-v1's demonstrator; "
+            f"{type(env.unwrapped).__name__}'s demonstrator has no hold check"
+        )
     from dpl_aug_env.envs.expert import ScriptedDemonstrator
 
     return ScriptedDemonstrator(env, style=style, seed=seed)
@@ -248,17 +269,35 @@ class NamedPolicy:
         SARNN weights (default: the packaged checkpoint).
     replay_seed : int
         Source seed of the ``replay`` policy.
+    min_hold_height : float, optional
+        The v1 demonstrator's hold check [m] (``expert`` and ``expert-clean`` only).
     """
 
     name: str
     checkpoint: str | None = None
     replay_seed: int = REPLAY_SEED
+    min_hold_height: float | None = None
 
     def __post_init__(self) -> None:
         if self.name not in POLICIES:
             raise ValueError(f"unknown policy {self.name!r}; known policies: {', '.join(POLICIES)}")
         if self.checkpoint is not None and self.name != "sarnn":
             raise ValueError(f"policy {self.name!r} takes no checkpoint (only 'sarnn' does)")
+        if self.min_hold_height is not None and self.name in ("sarnn", "replay"):
+            raise ValueError(
+                f"policy {self.name!r} takes no hold check (only the demonstrator, 'expert' or "
+                "'expert-clean', does)"
+            )
+
+    @property
+    def fingerprint(self) -> dict[str, Any]:
+        """What identifies the recipe in a dataset's fingerprint (a collection resumes on it)."""
+        return {
+            "name": self.name,
+            "checkpoint": self.checkpoint,
+            "replay_seed": self.replay_seed,
+            "min_hold_height": self.min_hold_height,
+        }
 
     def validate(self, env_id: str | None = None) -> NamedPolicy:
         """Load the checkpoint once, so that a bad file fails before any episode.
@@ -279,8 +318,13 @@ class NamedPolicy:
         FileNotFoundError, dpl_aug_env.policies.checkpoint.CheckpointError
             For a missing or unreadable checkpoint.
         ValueError
-            No packaged checkpoint for ``env_id``.
+            No packaged checkpoint for ``env_id``, or a hold check on an env other than v1.
         """
+        if self.min_hold_height is not None and env_id is not None and env_id != V1_ENV_ID:
+            raise ValueError(
+                f"min_hold_height is a check of {V1_ENV_ID}'s demonstrator; {env_id}'s "
+                "demonstrator has no hold check"
+            )
         if self.name != "sarnn":
             return self
         from dpl_aug_env.policies import load_checkpoint
@@ -299,7 +343,12 @@ class NamedPolicy:
     def __call__(self, env: gym.Env, seed: int) -> Any:
         """Build the policy for the episode of ``seed`` in ``env``."""
         return make_policy(
-            self.name, env, seed=seed, checkpoint=self.checkpoint, replay_seed=self.replay_seed
+            self.name,
+            env,
+            seed=seed,
+            checkpoint=self.checkpoint,
+            replay_seed=self.replay_seed,
+            min_hold_height=self.min_hold_height,
         )
 
 

@@ -266,3 +266,20 @@ def test_evaluate_names_the_smoothers_it_knows(capsys):
     assert "unknown smoother 'spline'" in err and "mpc" in err and "linear" in err, err
     assert main(["evaluate", "--smoother-option", "solver=osqp", "--episodes", "1"]) == 2
     assert "smoother options need a smoother" in capsys.readouterr().err
+
+
+def test_the_hold_check_is_the_v1_demonstrators_and_recorded(tmp_path, capsys):
+    assert main(["evaluate", "--policy", "sarnn", "--min-hold-mm", "1.5"]) == 2
+    assert "--min-hold-mm is a check of the scripted demonstrator" in capsys.readouterr().err
+    assert main(["demos", "--min-hold-mm", "50", "--env", "dpl_aug_env/GarmentPickPlace-v1",
+                 "--episodes", "1", "--out", str(tmp_path / "d")]) == 2  # fmt: skip
+    assert "min_hold_height must be None or a height" in capsys.readouterr().err
+    v0 = "dpl_aug_env/GarmentPickPlace-v0"
+    assert main(["evaluate", "--env", v0, "--policy", "expert", "--min-hold-mm", "1.5"]) == 2
+    assert "GarmentPickPlace-v1's demonstrator" in capsys.readouterr().err  # v0 has none
+    path = tmp_path / "eval.json"
+    code = main(["evaluate", "--env", "dpl_aug_env/GarmentPickPlace-v1", "--policy", "expert",
+                 "--min-hold-mm", "1.5", "--episodes", "1", "--max-steps", "2",
+                 "--json", str(path)])  # fmt: skip
+    assert code == 0
+    assert json.loads(path.read_text())["min_hold_height"] == pytest.approx(0.0015)

@@ -216,3 +216,83 @@ def test_a_garment_caught_on_a_finger_is_shaken_off_at_most_twice(v1_env, monkey
     rows += [demonstrator.act(obs) for _ in range(len(planned) - release_at)]
     np.testing.assert_array_equal(np.array(rows), planned.astype(np.float32))
     assert demonstrator.events == []
+
+
+def test_the_hold_check_is_refused_out_of_range(v1_env):
+    for bad in (True, "2 mm", 0.05, -0.02, float("nan")):
+        with pytest.raises(ValueError, match="min_hold_height"):
+            ScriptedDemonstratorV1(v1_env, min_hold_height=bad)
+
+
+def test_a_hold_at_the_pads_tips_is_grasped_again(v1_env, monkeypatch):
+    base = v1_env.unwrapped
+    obs, _ = v1_env.reset(seed=1)
+    plain = ScriptedDemonstratorV1(v1_env, style="clean", seed=1)
+    plain.reset(seed=1)
+    assert "hold" not in plain._checks.values()
+    demonstrator = ScriptedDemonstratorV1(v1_env, style="clean", seed=1, min_hold_height=0.0015)
+    demonstrator.reset(seed=1)
+    checks = sorted(demonstrator._checks.items())
+    assert [name for _, name in checks] == ["grasp", "hold", "carry", "release"]
+    hold_at = checks[1][0]
+    monkeypatch.setattr(type(base), "gripper_opening", property(lambda self: 0.01))
+    monkeypatch.setattr(base, "garment_contacts", lambda: (True, True))
+    # Held well on the left, by the very tip on the right: the mean of the lower pad counts.
+    monkeypatch.setattr(
+        base, "garment_hold_heights", lambda: (np.array([0.004, 0.006]), np.array([0.001, 0.0015]))
+    )
+    for _ in range(hold_at):
+        last = demonstrator.act(obs)
+    after = demonstrator.act(obs)
+    assert [name for _, name in demonstrator.events] == ["hold failed"]
+    np.testing.assert_allclose(after[:8], last[:8], atol=0.01)  # one step down, no jump
+    # It lays the cloth down closed, opens, backs off, and only then picks the next pinch.
+    put_down = demonstrator.plan
+    assert list(demonstrator._checks.values()) == ["settled"]
+    settled_at = next(iter(demonstrator._checks))
+    assert put_down[0, 8] == pytest.approx(0.0) and put_down[settled_at - 1, 8] > 0.05
+    assert demonstrator.attempts == 1
+    for _ in range(settled_at - 1):
+        last = demonstrator.act(obs)
+    after = demonstrator.act(obs)
+    assert demonstrator.attempts == 2
+    assert [name for _, name in demonstrator.events] == ["hold failed"]
+    assert "grasp" in demonstrator._checks.values()
+    np.testing.assert_allclose(after[:8], last[:8], atol=0.01)  # one step of a move, no jump
+    assert after[8] > 0.05  # still open on the way to the new pinch point
+    # The same plan with the cloth higher up both pads goes on to the carry.
+    demonstrator.reset(seed=1)
+    planned = demonstrator.plan
+    monkeypatch.setattr(
+        base, "garment_hold_heights", lambda: (np.array([0.004]), np.array([0.0016]))
+    )
+    rows = [demonstrator.act(obs) for _ in range(hold_at + 1)]
+    np.testing.assert_array_equal(np.array(rows), planned[: hold_at + 1].astype(np.float32))
+    assert demonstrator.events == []
+
+
+def test_hold_heights_are_measured_from_each_pads_tip_along_the_finger():
+    env = gym.make(V1_ENV_ID, obs_mode="state")
+    base = env.unwrapped
+    env.reset(seed=1)
+    demonstrator = ScriptedDemonstratorV1(env, style="clean", seed=1)
+    demonstrator.reset(seed=1)
+    grasp_at = next(i for i, name in demonstrator._checks.items() if name == "grasp")
+    assert base.garment_hold_heights()[0].size == 0  # open hand, away from the cloth
+    for _ in range(grasp_at):
+        env.step(demonstrator.act())
+    assert all(base.garment_contacts())
+    heights = base.garment_hold_heights()
+    data, model = base.data, base.model
+    n = data.ncon
+    for pad, measured in zip(base.finger_pad_geoms, heights, strict=True):
+        on_pad = (data.contact.geom[:n] == pad).any(axis=1) & (
+            data.contact.flex[:n] == base._garment_flex
+        ).any(axis=1)
+        along = data.geom_xmat[pad].reshape(3, 3)[:, 2]
+        tip = data.geom_xpos[pad] - model.geom_size[pad, 2] * along
+        expected = (data.contact.pos[:n][on_pad] - tip) @ along
+        assert measured.size == on_pad.sum() > 0
+        np.testing.assert_allclose(measured, expected, atol=1e-12)
+        assert np.all((measured > -0.01) & (measured < 2 * model.geom_size[pad, 2]))
+    env.close()

@@ -127,6 +127,32 @@ def add_checkpoint(p: argparse.ArgumentParser, *aliases: str) -> None:
     )
 
 
+def add_hold_check(p: argparse.ArgumentParser) -> None:
+    """Add ``--min-hold-mm MM``: the v1 demonstrator's hold check, in millimetres."""
+    p.add_argument(
+        "--min-hold-mm",
+        type=_number,
+        metavar="MM",
+        help="v1's demonstrator: after lifting the garment inside the drum, lay it down and "
+        "grasp again if the cloth sits lower than MM above either pad's tip (e.g. 1.5); "
+        "default: no such check",
+    )
+
+
+def hold_check_height(args: argparse.Namespace) -> float | None:
+    """Return ``--min-hold-mm`` in metres (None without it); refuse it for a learned policy."""
+    value = getattr(args, "min_hold_mm", None)
+    if value is None:
+        return None
+    policy = getattr(args, "policy", "expert")
+    if policy not in ("expert", "expert-clean"):
+        raise ValueError(
+            f"--min-hold-mm is a check of the scripted demonstrator (--policy expert or "
+            f"expert-clean); policy {policy!r} has none"
+        )
+    return value / 1000.0
+
+
 def add_episodes(p: argparse.ArgumentParser, default: int, what: str = "episodes") -> None:
     """Add ``--episodes N``."""
     p.add_argument("--episodes", type=positive_int, default=default, help=what)

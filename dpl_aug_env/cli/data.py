@@ -15,7 +15,9 @@ from typing import Any
 from dpl_aug_env.cli.args import (
     HelpFormatter,
     add_env,
+    add_hold_check,
     add_json,
+    hold_check_height,
     key_value,
     positive_float,
     positive_int,
@@ -119,9 +121,14 @@ def _add_source(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_demos(args: argparse.Namespace) -> int:
+    from dpl_aug_env.rollout import NamedPolicy
+
     if args.dataset_id is None:
         args.dataset_id = demos_dataset_id(args.env)
-    return _collect(args, policy=args.policy)
+    height = hold_check_height(args)
+    if height is None:
+        return _collect(args, policy=args.policy)
+    return _collect(args, policy=NamedPolicy(args.policy, min_hold_height=height))
 
 
 def _cmd_takeover(args: argparse.Namespace) -> int:
@@ -242,6 +249,7 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
         help="dataset id (default: the env's, dpl_aug_env/demos-v1 for v1, "
         "dpl_aug_env/demos-v0 for v0)",
     )
+    add_hold_check(p)
     _add_common(p)
     p.set_defaults(func=_cmd_demos)
 

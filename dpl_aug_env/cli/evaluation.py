@@ -13,11 +13,13 @@ from dpl_aug_env.cli.args import (
     add_env,
     add_episodes,
     add_garment_resolution,
+    add_hold_check,
     add_json,
     add_policy,
     add_seed,
     add_workers,
     check_policy_checkpoint,
+    hold_check_height,
     key_value,
     positive_int,
     speed,
@@ -44,6 +46,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         replay_seed=args.replay_seed,
         max_steps=args.max_steps,
         smoothing=smoothing,
+        min_hold_height=hold_check_height(args),
     )
     print(result.summary())
     write_json(args.json, result.to_json())
@@ -226,7 +229,8 @@ def register(sub: Any) -> None:
         "{policy, success_rate, success_ci95, mean_task_time_s, episodes, "
         "episodes_without_arm_washer_contact, stages, env_id, pixels, "
         "checkpoint, first_seed, kernels, per_episode} (and speed, smoother, preview, "
-        "smoother_options with --speed or --smoother); kernels names the CPU and the "
+        "smoother_options with --speed or --smoother, min_hold_height [m] with --min-hold-mm); "
+        "kernels names the CPU and the "
         "numerical kernels the run used (dpl_aug_env.machine); stages counts the episodes "
         "by the furthest stage reached (not_grasped, grasped, out_of_drum, in_basket, "
         "success), and the printed summary names where the failures stopped. With --speed "
@@ -237,6 +241,7 @@ def register(sub: Any) -> None:
     add_seed(p)
     add_garment_resolution(p)
     add_checkpoint(p)
+    add_hold_check(p)
     p.add_argument(
         "--pixels",
         choices=PIXEL_MODES,

@@ -12,9 +12,11 @@ It stands in for the paper's teleoperator, from the simulator's privileged state
 - **Closed loop** on the garment's vertices: the pinch point is chosen on the garment as it
   lies; after the fingers close the demonstrator checks that both pads hold cloth, and after
   the garment is out of the drum that it is still held; otherwise it opens, picks a new pinch
-  point from where the cloth now lies and tries again (at most ``max_attempts`` grasps). After
-  the release it checks that neither pad still touches the garment; a garment caught on a finger
-  is laid on the basket's floor and shaken off with the wrist (at most ``MAX_UNHOOKS`` times).
+  point from where the cloth now lies and tries again (at most ``max_attempts`` grasps); with
+  ``min_hold_height`` it also lays down and grasps again a garment lifted by the pads' very
+  tips. After the release it checks that neither pad still touches the garment; a garment
+  caught on a finger is laid on the basket's floor and shaken off with the wrist (at most
+  ``MAX_UNHOOKS`` times).
 
 ``style="human"`` adds a person's hesitations before delicate moves and a slow jitter of the
 targets; ``style="clean"`` moves without either. The planned rows are what :meth:`act` and
@@ -121,6 +123,8 @@ RELEASE_HEIGHT = 0.60
 """Height of the pinch point when the garment is let go over the basket [m] (floor: 0.39)."""
 UNHOOK_HEIGHT = 0.50
 """Height of the pinch point while shaking off a garment caught on a finger [m]."""
+SETTLE_TIME = 0.5
+"""Wait [s] after laying down a garment held by the pads' tips, before choosing a new pinch."""
 MAX_UNHOOKS = 2
 """Times the demonstrator shakes off a garment still caught on a finger after the release."""
 RELEASE_ORIENTATION_COST = 0.02
@@ -144,6 +148,14 @@ class ScriptedDemonstratorV1:
         Hand and joint speeds at ``speed=1``.
     max_attempts : int
         Grasps tried before the demonstrator gives up and returns home.
+    min_hold_height : float, optional
+        With a value [m]: once the garment is lifted inside the drum, the demonstrator also
+        checks that the cloth sits at least this high above both pads' tips (the mean of each
+        pad's contacts, :meth:`GarmentPickPlaceEnv.garment_hold_heights`), as a person would
+        who feels the cloth held by the very tips of the fingers. Otherwise it lays the garment
+        back down where it pinched it, lets go, backs off, waits :data:`SETTLE_TIME` and grasps
+        again from where the cloth then lies (one of the ``max_attempts`` grasps). None (the
+        default): no such check.
 
     Notes
     -----
@@ -159,6 +171,7 @@ class ScriptedDemonstratorV1:
         speed: float = 1.0,
         pace: DemonstratorPace | None = None,
         max_attempts: int = 5,
+        min_hold_height: float | None = None,
     ) -> None:
         if style not in STYLES:
             raise ValueError(f"style must be one of {STYLES}, got {style!r}")
@@ -166,6 +179,15 @@ class ScriptedDemonstratorV1:
             raise ValueError(f"speed must be a positive number, got {speed!r}")
         if isinstance(max_attempts, bool) or not isinstance(max_attempts, int) or max_attempts < 1:
             raise ValueError(f"max_attempts must be an int >= 1, got {max_attempts!r}")
+        if min_hold_height is not None and not (
+            isinstance(min_hold_height, int | float)
+            and not isinstance(min_hold_height, bool)
+            and -0.01 <= min_hold_height <= 0.03
+        ):
+            raise ValueError(
+                "min_hold_height must be None or a height above the pads' tips in "
+                f"[-0.01, 0.03] m (the pads are 0.052 m long), got {min_hold_height!r}"
+            )
         base = env.unwrapped
         if not isinstance(base, GarmentPickPlaceEnv):
             raise ValueError(
@@ -176,6 +198,7 @@ class ScriptedDemonstratorV1:
         self.speed = float(speed)
         self.pace = pace or DemonstratorPace()
         self.max_attempts = max_attempts
+        self.min_hold_height = None if min_hold_height is None else float(min_hold_height)
         self.ik = CollisionFreeIK()
         self._velocity_limit = arm_limits().velocity_max
         self._rng = np.random.default_rng(seed)
@@ -230,6 +253,7 @@ class ScriptedDemonstratorV1:
     def _moves(self, pinch: np.ndarray, from_outside: bool) -> list[_Move]:
         """List the moves from the current pose to the garment, out and into the basket."""
         human = self.style == "human"
+        hold = None if self.min_hold_height is None else "hold"
         jitter = self._rng.uniform(-0.01, 0.01, size=2) if human else np.zeros(2)
         axis_y = scene.DRUM_AXIS_Y
         outside = OUTSIDE_DOOR
@@ -253,7 +277,7 @@ class ScriptedDemonstratorV1:
             _Move(above, GRIPPER_OPEN, careful=True),
             _Move(at, GRIPPER_OPEN, careful=True, clearance=PINCH_CLEARANCE),
             _Move(None, GRIPPER_CLOSED, hold_time=0.3, check="grasp"),
-            _Move(lifted, GRIPPER_CLOSED, carry=True, clearance=PINCH_CLEARANCE),
+            _Move(lifted, GRIPPER_CLOSED, carry=True, clearance=PINCH_CLEARANCE, check=hold),
             _Move(out_inside, GRIPPER_CLOSED),
             _Move(out, GRIPPER_CLOSED, check="carry"),
             # Up before across: the cloth still on the drum's floor is pulled up over the door's
@@ -350,8 +374,14 @@ class ScriptedDemonstratorV1:
         self._tried.append(pinch)
         self._plan_from(q, gripper, self._moves(pinch, from_outside))
 
-    def _plan_retry(self, q: np.ndarray, gripper: float, inside: bool) -> None:
-        """Open, back off and grasp again from where the garment lies now (or give up)."""
+    def _plan_retry(
+        self, q: np.ndarray, gripper: float, inside: bool, backed_off: bool = False
+    ) -> None:
+        """Open, back off and grasp again from where the garment lies now (or give up).
+
+        ``backed_off``: the hand is already open above the cloth inside the drum; go straight
+        to above the new pinch point.
+        """
         if self.attempts >= self.max_attempts:
             self.events.append((self._steps, "give up"))
             self._plan_home(q, gripper)
@@ -361,7 +391,9 @@ class ScriptedDemonstratorV1:
         self.pinch_target = pinch
         self._tried.append(pinch)
         moves = self._moves(pinch, from_outside=True)
-        if inside:
+        if backed_off:
+            moves = moves[1:]
+        elif inside:
             position, _ = self.ik.pose(q)
             back = PoseTarget((position[0] - 0.02, position[1], position[2] + 0.07),
                               rotation=GRASP_ROTATION)  # fmt: skip
@@ -371,6 +403,29 @@ class ScriptedDemonstratorV1:
                 _Move(back, GRIPPER_OPEN, careful=True, clearance=PINCH_CLEARANCE),
                 *moves[1:],
             ]
+        self._plan_from(q, gripper, moves)
+
+    def _plan_put_down(self, q: np.ndarray, gripper: float) -> None:
+        """Lay a garment held by the pads' tips back where it was pinched, let go, back off.
+
+        The next pinch point is chosen once the cloth has settled (the ``settled`` step), not
+        while it still hangs from the fingers.
+        """
+        pinch = self.pinch_target if self.pinch_target is not None else self.ik.pose(q)[0]
+        down = PoseTarget((pinch[0], pinch[1], pinch[2] + 0.01), rotation=GRASP_ROTATION)
+        back = PoseTarget((pinch[0] - 0.02, pinch[1], pinch[2] + 0.08), rotation=GRASP_ROTATION)
+        moves = [
+            _Move(down, GRIPPER_CLOSED, careful=True, clearance=PINCH_CLEARANCE),
+            _Move(None, GRIPPER_OPEN),
+            _Move(
+                back,
+                GRIPPER_OPEN,
+                careful=True,
+                clearance=PINCH_CLEARANCE,
+                hold_time=SETTLE_TIME,
+                check="settled",
+            ),
+        ]
         self._plan_from(q, gripper, moves)
 
     def _plan_unhook(self, q: np.ndarray, gripper: float) -> None:
@@ -493,6 +548,10 @@ class ScriptedDemonstratorV1:
         contacts = env.garment_contacts()
         if name == "release":
             passed = not any(contacts)
+        elif name == "settled":  # the cloth lies where it was put down: choose the next pinch
+            q = self._plan[self._index - 1, :N_ARM_JOINTS].copy()
+            self._plan_retry(q, float(self._plan[self._index - 1, -1]), True, backed_off=True)
+            return
         else:
             passed = all(contacts)
         if name == "grasp":
@@ -500,6 +559,12 @@ class ScriptedDemonstratorV1:
             # garment too. Cloth between them keeps the fingers apart (while they close on it;
             # carried, a pinch squeezes thinner).
             passed = passed and env.gripper_opening > HELD_OPENING
+        if name == "hold":
+            passed = passed and env.gripper_opening > HELD_OPENING
+            if passed:
+                left, right = env.garment_hold_heights()
+                lowest = min(float(left.mean()), float(right.mean()))
+                passed = lowest >= self.min_hold_height
         if passed:
             return
         # Re-plan from the last row sent (checks come after at least one move).
@@ -508,6 +573,8 @@ class ScriptedDemonstratorV1:
         self.events.append((self._steps, f"{name} failed"))
         if name == "release":
             self._plan_unhook(q, gripper)
+        elif name == "hold":
+            self._plan_put_down(q, gripper)
         else:
             self._plan_retry(q, gripper, inside=(name == "grasp"))
 

@@ -672,6 +672,11 @@ class GarmentPickPlaceEnv(gym.Env):
         """Positions of the garment's vertices, shape (n, 3) [m] (a copy)."""
         return self.data.xpos[self._garment_bodies].copy()
 
+    @property
+    def finger_pad_geoms(self) -> tuple[int, int]:
+        """Geom ids of the left and right finger pads (boxes, each tip at local z = -size[2])."""
+        return int(self._pad_geoms[0]), int(self._pad_geoms[1])
+
     def gripper_position(self) -> np.ndarray:
         """Position of the pinch point between the finger pads (3,) [m] (a copy)."""
         return self.data.site_xpos[self._pinch_site].copy()
@@ -688,6 +693,35 @@ class GarmentPickPlaceEnv(gym.Env):
         touching = geom[on_garment]
         pad_left, pad_right = self._pad_geoms
         return bool((touching == pad_left).any()), bool((touching == pad_right).any())
+
+    def garment_hold_heights(self) -> tuple[np.ndarray, np.ndarray]:
+        """Heights of the garment's contacts on the left and right finger pads above their tips.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            For the left and the right pad, the height [m] of each of its contacts with the
+            garment above the pad's lower end (its tip), along the finger; shape (k,), k >= 0
+            contacts per pad. A contact below the tip (negative height) is cloth bulging under
+            it: the hold that lets go first.
+        """
+        d = self.data
+        n = d.ncon
+        if n == 0:
+            return np.empty(0), np.empty(0)
+        contacts = d.contact
+        on_garment = (contacts.flex[:n] == self._garment_flex).any(axis=1)
+        geoms = contacts.geom[:n]
+        heights = []
+        for pad in self._pad_geoms:
+            on_pad = on_garment & (geoms == pad).any(axis=1)
+            if not on_pad.any():
+                heights.append(np.empty(0))
+                continue
+            rotation = d.geom_xmat[pad].reshape(3, 3)
+            local = (contacts.pos[:n][on_pad] - d.geom_xpos[pad]) @ rotation
+            heights.append(local[:, 2] + self.model.geom_size[pad, 2])
+        return heights[0], heights[1]
 
     def _reward_terms(self) -> dict[str, Any]:
         cfg = self.config.reward
