@@ -99,6 +99,20 @@ def _episode(env: gym.Env, policy_name: str, checkpoint: str | None, seed: int) 
     }
 
 
+def add_seed_arguments(parser: argparse.ArgumentParser, first_seed: int, what: str) -> None:
+    """Add ``--seeds N`` (``what`` counts them), ``--first-seed`` and ``--workers``."""
+    parser.add_argument("--seeds", type=int, default=20, help=what)
+    parser.add_argument("--first-seed", type=int, default=first_seed)
+    parser.add_argument("--workers", type=int, default=1)
+
+
+def seeds_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> range:
+    """Return the seeds of ``args`` (from :func:`add_seed_arguments`); refuse counts below 1."""
+    if args.seeds < 1 or args.workers < 1:
+        parser.error("--seeds and --workers must be >= 1")
+    return range(args.first_seed, args.first_seed + args.seeds)
+
+
 def rate(flags: list[bool]) -> str | None:
     """``k of n, 9 % [4, 17]`` (Wilson 95 %), or None for no episodes."""
     if not flags:

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
-from grasp_hold import payload, rate
+from grasp_hold import add_seed_arguments, payload, rate, seeds_of
 from scipy.stats import fisher_exact
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
@@ -145,19 +145,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--policy", choices=("expert", "expert-clean", "sarnn"), default="sarnn")
     parser.add_argument("--checkpoint", help="SARNN weights (default: the packaged one)")
-    parser.add_argument("--seeds", type=int, default=20, help="episodes")
-    parser.add_argument("--first-seed", type=int, default=0)
-    parser.add_argument("--workers", type=int, default=1)
+    add_seed_arguments(parser, 0, "episodes")
     parser.add_argument(
         "--flat-mm", type=float, default=13.0,
         help="cloth height under the pinch below which it counts as flat [mm] (13: two radii)",
     )  # fmt: skip
     parser.add_argument("--json", metavar="PATH")
     args = parser.parse_args()
-    if args.seeds < 1 or args.workers < 1:
-        parser.error("--seeds and --workers must be >= 1")
+    seeds = seeds_of(parser, args)
     start = time.perf_counter()
-    seeds = range(args.first_seed, args.first_seed + args.seeds)
     episodes = run_episodes(PlaceTask(args.policy, args.checkpoint), seeds, workers=args.workers)
     for e in episodes:
         print(f"seed {e['seed']}: {'success' if e['success'] else e['stage']}, {e['close']}")

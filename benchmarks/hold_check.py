@@ -28,12 +28,12 @@ from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
-from grasp_hold import rate
+from grasp_hold import add_seed_arguments, rate, seeds_of
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env._jsonio import write_json
 from dpl_aug_env._registration import V1_ENV_ID
-from dpl_aug_env.envs.expert_v1 import ScriptedDemonstratorV1
+from dpl_aug_env.envs.expert_v1 import ScriptedDemonstratorV1, check_min_hold_height
 from dpl_aug_env.evaluation import StageObserver
 from dpl_aug_env.rollout import run_episode, run_episodes
 from dpl_aug_env.stats import paired_success_test
@@ -90,26 +90,30 @@ def main() -> None:
         "--min-hold-mm", type=float, default=1.5,
         help="the hold check's least cloth height above the pads' tips [mm]",
     )  # fmt: skip
-    parser.add_argument("--seeds", type=int, default=20, help="episodes per arm")
-    parser.add_argument("--first-seed", type=int, default=4000)
-    parser.add_argument("--workers", type=int, default=1)
+    add_seed_arguments(parser, 4000, "episodes per arm")
     parser.add_argument(
         "--reuse-plain", metavar="PATH", help="the plain arm from this earlier run's JSON"
     )
     parser.add_argument("--json", metavar="PATH")
     args = parser.parse_args()
-    if args.seeds < 1 or args.workers < 1:
-        parser.error("--seeds and --workers must be >= 1")
+    seeds = seeds_of(parser, args)
+    try:
+        height = check_min_hold_height(args.min_hold_mm / 1000.0)
+    except ValueError as error:
+        parser.error(f"--min-hold-mm: {error}")
     start = time.perf_counter()
-    seeds = range(args.first_seed, args.first_seed + args.seeds)
     if args.reuse_plain:
-        with open(args.reuse_plain) as file:
-            plain = json.load(file)["per_episode"]["plain"]
-        if [e["seed"] for e in plain] != list(seeds):
-            parser.error(f"{args.reuse_plain} holds other seeds than {seeds}")
+        try:
+            with open(args.reuse_plain) as file:
+                plain = json.load(file)["per_episode"]["plain"]
+            reused = [e["seed"] for e in plain]
+        except (OSError, ValueError, KeyError, TypeError) as error:
+            parser.error(f"--reuse-plain {args.reuse_plain}: not a JSON of this script ({error!r})")
+        if reused != list(seeds):
+            parser.error(f"--reuse-plain {args.reuse_plain} holds other seeds than {seeds}")
     else:
         plain = run_episodes(DemonstratorTask(None), seeds, workers=args.workers)
-    checked = run_episodes(DemonstratorTask(args.min_hold_mm / 1000.0), seeds, workers=args.workers)
+    checked = run_episodes(DemonstratorTask(height), seeds, workers=args.workers)
     for a, b in zip(plain, checked, strict=True):
         print(f"seed {a['seed']}: plain {a['stage']} {a['events']}; checked {b['stage']} "
               f"{b['events']}")  # fmt: skip

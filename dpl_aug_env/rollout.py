@@ -52,6 +52,8 @@ POLICIES = ("expert", "expert-clean", "sarnn", "replay")
 ``checkpoint=``), and ``replay``: the demonstrator's actions on one source seed
 (:data:`REPLAY_SEED`), replayed open loop on every seed (:class:`ReplayPolicy`), the baseline
 that a task which needs perception must defeat."""
+DEMONSTRATOR_POLICIES = ("expert", "expert-clean")
+"""The named policies that are the scripted demonstrator (the only ones with a hold check)."""
 REPLAY_SEED = 1000
 """Default source seed of the ``replay`` policy (the first demonstration seed)."""
 PIXEL_POLICIES = frozenset({"sarnn"})
@@ -103,11 +105,7 @@ def make_policy(
     """
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; known policies: {', '.join(POLICIES)}")
-    if min_hold_height is not None and name in ("sarnn", "replay"):
-        raise ValueError(
-            f"policy {name!r} takes no hold check (only the demonstrator, 'expert' or "
-            "'expert-clean', does)"
-        )
+    check_hold_check(name, min_hold_height)
     if name == "sarnn":
         from dpl_aug_env.policies import SARNNPolicy
 
@@ -123,6 +121,27 @@ def make_policy(
         return ReplayPolicy(recorded_actions(env, replay_seed))
     style = "human" if name == "expert" else "clean"
     return make_demonstrator(env, style, seed, min_hold_height=min_hold_height)
+
+
+def check_hold_check(name: str, min_hold_height: float | None) -> None:
+    """Refuse a hold check [m] out of range, or for a policy that is not the demonstrator.
+
+    Raises
+    ------
+    ValueError
+        ``min_hold_height`` is not None and ``name`` is not in :data:`DEMONSTRATOR_POLICIES`,
+        or it is out of :func:`~dpl_aug_env.envs.expert_v1.check_min_hold_height`'s range.
+    """
+    if min_hold_height is None:
+        return
+    if name not in DEMONSTRATOR_POLICIES:
+        raise ValueError(
+            f"policy {name!r} takes no hold check (only the scripted demonstrator, "
+            f"{' or '.join(DEMONSTRATOR_POLICIES)}, does)"
+        )
+    from dpl_aug_env.envs.expert_v1 import check_min_hold_height
+
+    check_min_hold_height(min_hold_height)
 
 
 def env_id_of(env: gym.Env) -> str | None:
@@ -283,11 +302,7 @@ class NamedPolicy:
             raise ValueError(f"unknown policy {self.name!r}; known policies: {', '.join(POLICIES)}")
         if self.checkpoint is not None and self.name != "sarnn":
             raise ValueError(f"policy {self.name!r} takes no checkpoint (only 'sarnn' does)")
-        if self.min_hold_height is not None and self.name in ("sarnn", "replay"):
-            raise ValueError(
-                f"policy {self.name!r} takes no hold check (only the demonstrator, 'expert' or "
-                "'expert-clean', does)"
-            )
+        check_hold_check(self.name, self.min_hold_height)
 
     @property
     def fingerprint(self) -> dict[str, Any]:
@@ -815,6 +830,7 @@ def resolve_checkpoint(path: str | os.PathLike | None) -> str | None:
 
 
 __all__ = [
+    "DEMONSTRATOR_POLICIES",
     "PIXEL_MODES",
     "PIXEL_POLICIES",
     "POLICIES",
@@ -826,6 +842,7 @@ __all__ = [
     "NamedPolicy",
     "ReplayPolicy",
     "Transition",
+    "check_hold_check",
     "check_pixel_mode",
     "check_workers",
     "default_checkpoint_for",

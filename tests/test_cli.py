@@ -270,7 +270,10 @@ def test_evaluate_names_the_smoothers_it_knows(capsys):
 
 def test_the_hold_check_is_the_v1_demonstrators_and_recorded(tmp_path, capsys):
     assert main(["evaluate", "--policy", "sarnn", "--min-hold-mm", "1.5"]) == 2
-    assert "--min-hold-mm is a check of the scripted demonstrator" in capsys.readouterr().err
+    assert "policy 'sarnn' takes no hold check" in capsys.readouterr().err
+    assert main(["evaluate", "--policy", "expert", "--min-hold-mm", "nan"]) == 2
+    err = capsys.readouterr().err
+    assert "min_hold_height must be None or a height" in err and "evaluate expert" not in err
     assert main(["demos", "--min-hold-mm", "50", "--env", "dpl_aug_env/GarmentPickPlace-v1",
                  "--episodes", "1", "--out", str(tmp_path / "d")]) == 2  # fmt: skip
     assert "min_hold_height must be None or a height" in capsys.readouterr().err

@@ -141,16 +141,12 @@ def add_hold_check(p: argparse.ArgumentParser) -> None:
 
 def hold_check_height(args: argparse.Namespace) -> float | None:
     """Return ``--min-hold-mm`` in metres (None without it); refuse it for a learned policy."""
+    from dpl_aug_env.rollout import check_hold_check
+
     value = getattr(args, "min_hold_mm", None)
-    if value is None:
-        return None
-    policy = getattr(args, "policy", "expert")
-    if policy not in ("expert", "expert-clean"):
-        raise ValueError(
-            f"--min-hold-mm is a check of the scripted demonstrator (--policy expert or "
-            f"expert-clean); policy {policy!r} has none"
-        )
-    return value / 1000.0
+    height = None if value is None else value / 1000.0
+    check_hold_check(getattr(args, "policy", "expert"), height)
+    return height
 
 
 def add_episodes(p: argparse.ArgumentParser, default: int, what: str = "episodes") -> None:

@@ -131,6 +131,22 @@ RELEASE_ORIENTATION_COST = 0.02
 """Orientation weight over the basket: the hand tilts to reach a basket far from the shoulder."""
 
 
+def check_min_hold_height(value: float | None) -> float | None:
+    """Return the hold check's height [m] as a float (None: no check), or raise ValueError.
+
+    The height is above the pads' tips, in [-0.01, 0.03] m (the pads are 0.052 m long).
+    """
+    if value is None:
+        return None
+    number = isinstance(value, int | float) and not isinstance(value, bool)
+    if not (number and -0.01 <= value <= 0.03):
+        raise ValueError(
+            "min_hold_height must be None or a height above the pads' tips in "
+            f"[-0.01, 0.03] m (the pads are 0.052 m long), got {value!r}"
+        )
+    return float(value)
+
+
 class ScriptedDemonstratorV1:
     """A policy that solves ``GarmentPickPlace-v1`` from the simulator's privileged state.
 
@@ -179,15 +195,7 @@ class ScriptedDemonstratorV1:
             raise ValueError(f"speed must be a positive number, got {speed!r}")
         if isinstance(max_attempts, bool) or not isinstance(max_attempts, int) or max_attempts < 1:
             raise ValueError(f"max_attempts must be an int >= 1, got {max_attempts!r}")
-        if min_hold_height is not None and not (
-            isinstance(min_hold_height, int | float)
-            and not isinstance(min_hold_height, bool)
-            and -0.01 <= min_hold_height <= 0.03
-        ):
-            raise ValueError(
-                "min_hold_height must be None or a height above the pads' tips in "
-                f"[-0.01, 0.03] m (the pads are 0.052 m long), got {min_hold_height!r}"
-            )
+        min_hold_height = check_min_hold_height(min_hold_height)
         base = env.unwrapped
         if not isinstance(base, GarmentPickPlaceEnv):
             raise ValueError(
@@ -198,7 +206,7 @@ class ScriptedDemonstratorV1:
         self.speed = float(speed)
         self.pace = pace or DemonstratorPace()
         self.max_attempts = max_attempts
-        self.min_hold_height = None if min_hold_height is None else float(min_hold_height)
+        self.min_hold_height = min_hold_height
         self.ik = CollisionFreeIK()
         self._velocity_limit = arm_limits().velocity_max
         self._rng = np.random.default_rng(seed)
@@ -545,31 +553,27 @@ class ScriptedDemonstratorV1:
     def _check(self, name: str) -> None:
         """Run a due check on the simulator's state; re-plan the rest if it fails."""
         env = self.env
+        # Re-plan from the last row sent (checks come after at least one move).
+        q = self._plan[self._index - 1, :N_ARM_JOINTS].copy()
+        gripper = float(self._plan[self._index - 1, -1])
+        if name == "settled":  # the cloth lies where it was put down: choose the next pinch
+            self._plan_retry(q, gripper, inside=True, backed_off=True)
+            return
         contacts = env.garment_contacts()
         if name == "release":
             passed = not any(contacts)
-        elif name == "settled":  # the cloth lies where it was put down: choose the next pinch
-            q = self._plan[self._index - 1, :N_ARM_JOINTS].copy()
-            self._plan_retry(q, float(self._plan[self._index - 1, -1]), True, backed_off=True)
-            return
         else:
             passed = all(contacts)
-        if name == "grasp":
+        if name in ("grasp", "hold"):
             # Both pads on cloth is not enough: closed on nothing, their outer faces touch the
             # garment too. Cloth between them keeps the fingers apart (while they close on it;
             # carried, a pinch squeezes thinner).
             passed = passed and env.gripper_opening > HELD_OPENING
-        if name == "hold":
-            passed = passed and env.gripper_opening > HELD_OPENING
-            if passed:
-                left, right = env.garment_hold_heights()
-                lowest = min(float(left.mean()), float(right.mean()))
-                passed = lowest >= self.min_hold_height
+        if name == "hold" and passed:
+            left, right = env.garment_hold_heights()
+            passed = min(float(left.mean()), float(right.mean())) >= self.min_hold_height
         if passed:
             return
-        # Re-plan from the last row sent (checks come after at least one move).
-        q = self._plan[self._index - 1, :N_ARM_JOINTS].copy()
-        gripper = float(self._plan[self._index - 1, -1])
         self.events.append((self._steps, f"{name} failed"))
         if name == "release":
             self._plan_unhook(q, gripper)
