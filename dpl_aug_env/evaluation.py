@@ -28,6 +28,7 @@ from dpl_aug_env.rollout import (
     Transition,
     check_pixel_mode,
     check_workers,
+    checkpoint_identity,
     make_policy,
     resolve_checkpoint,
     run_episode,
@@ -414,7 +415,7 @@ def evaluate(
         settings={
             "env_id": env_id,
             "pixels": pixels,
-            "checkpoint": spec.checkpoint,
+            **checkpoint_identity(spec.checkpoint),
             "first_seed": first_seed,
             "kernels": cpu_kernels(),
             **({"replay_seed": replay_seed} if policy == "replay" else {}),

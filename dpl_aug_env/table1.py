@@ -50,6 +50,7 @@ from dpl_aug_env.rollout import (
     Transition,
     check_pixel_mode,
     check_workers,
+    checkpoint_identity,
     resolve_checkpoint,
     run_episode,
     run_episodes,
@@ -900,7 +901,7 @@ def _result(
     speeds = sorted({row["speed"] for row in rows})
     return {
         **{key: settings[key] for key in ("env_id", "policy", "episodes", "seeds", "preview")},
-        "checkpoint": checkpoint,
+        **checkpoint_identity(checkpoint),
         "settings": settings,
         "control_period_s": 0.005,
         "metrics_scheme": "measured joint angles every control period; central differences "

@@ -193,6 +193,20 @@ def test_a_checkpoint_for_the_demonstrator_is_refused(capsys):
     assert "--checkpoint is for --policy sarnn" in capsys.readouterr().err
 
 
+def test_a_packaged_checkpoint_named_as_results_name_it_parses_from_any_directory(
+    tmp_path, monkeypatch, capsys
+):
+    from dpl_aug_env.policies.checkpoint import default_checkpoint_path
+
+    packaged = default_checkpoint_path("dpl_aug_env/GarmentPickPlace-v1")
+    monkeypatch.chdir(tmp_path)
+    argv = ["evaluate", "--checkpoint", f"dpl_aug_env/policies/checkpoints/{packaged.name}"]
+    assert build_parser().parse_args(argv).checkpoint == str(packaged)
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["evaluate", "--checkpoint", "dpl_aug_env/policies/x.pt"])
+    assert "no such file: dpl_aug_env/policies/x.pt" in capsys.readouterr().err
+
+
 def test_bad_values_name_the_valid_range(capsys):
     for argv, text in (
         (["table1", "--speeds", "9"], "must be a speed in [0.25, 8]"),

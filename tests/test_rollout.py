@@ -448,3 +448,35 @@ def test_the_hold_check_reaches_only_v1s_demonstrator():
     with pytest.raises(ValueError, match="no hold check"):
         make_demonstrator(v0, "human", 0, min_hold_height=0.0015)
     v0.close()
+
+
+def test_checkpoint_identity_names_a_packaged_checkpoint_the_same_on_every_machine(
+    tmp_path, monkeypatch
+):
+    import hashlib
+
+    from dpl_aug_env.policies.checkpoint import default_checkpoint_path
+    from dpl_aug_env.rollout import checkpoint_identity, resolve_checkpoint
+
+    packaged = default_checkpoint_path("dpl_aug_env/GarmentPickPlace-v1")
+    identity = checkpoint_identity(packaged)
+    assert identity == {
+        "checkpoint": f"dpl_aug_env/policies/checkpoints/{packaged.name}",
+        "checkpoint_sha256": hashlib.sha256(packaged.read_bytes()).hexdigest(),
+    }
+    # Passed back from a directory that holds no such relative path, it is the packaged file.
+    monkeypatch.chdir(tmp_path)
+    assert Path(resolve_checkpoint(identity["checkpoint"])) == packaged
+    # Another file keeps the path it was given; its digest is of its own bytes.
+    copy = tmp_path / "mine.pt"
+    copy.write_bytes(packaged.read_bytes()[:100])
+    assert checkpoint_identity("mine.pt") == {
+        "checkpoint": "mine.pt",
+        "checkpoint_sha256": hashlib.sha256(copy.read_bytes()).hexdigest(),
+    }
+    assert checkpoint_identity(None) == {"checkpoint": None}
+    # The packaged form reaches only files directly in the package's checkpoint folder.
+    for outside in ("dpl_aug_env/policies/checkpoints/../sarnn.py",
+                    "dpl_aug_env/policies/checkpoints/missing.pt"):  # fmt: skip
+        with pytest.raises(ValueError, match="does not exist"):
+            resolve_checkpoint(outside)

@@ -1,5 +1,6 @@
 """The Table I protocol on short real rollouts, and the table1 command's arguments."""
 
+import hashlib
 import math
 
 import numpy as np
@@ -380,4 +381,6 @@ def test_a_table_names_the_packaged_checkpoint_it_ran():
         env_id="dpl_aug_env/GarmentPickPlace-v1",
     )
     assert result["settings"]["checkpoint"] is None  # as given: resuming compares this
-    assert result["checkpoint"] == str(default_checkpoint_path("dpl_aug_env/GarmentPickPlace-v1"))
+    packaged = default_checkpoint_path("dpl_aug_env/GarmentPickPlace-v1")
+    assert result["checkpoint"] == f"dpl_aug_env/policies/checkpoints/{packaged.name}"
+    assert result["checkpoint_sha256"] == hashlib.sha256(packaged.read_bytes()).hexdigest()

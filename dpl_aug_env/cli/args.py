@@ -98,6 +98,18 @@ def existing_file(text: str) -> str:
     return text
 
 
+def existing_checkpoint(text: str) -> str:
+    """Parse the path of a checkpoint file, or a packaged one named as results name it."""
+    if Path(text).expanduser().is_file():
+        return text
+    from dpl_aug_env.rollout import resolve_checkpoint
+
+    try:
+        return resolve_checkpoint(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"no such file: {text}") from None
+
+
 def key_value(text: str) -> tuple[str, Any]:
     """Parse ``KEY=VALUE``, the value parsed as JSON when it can be (else kept as a string)."""
     key, sep, value = text.partition("=")
@@ -120,9 +132,10 @@ def add_checkpoint(p: argparse.ArgumentParser, *aliases: str) -> None:
         "--checkpoint",
         *aliases,
         dest="checkpoint",
-        type=existing_file,
+        type=existing_checkpoint,
         metavar="CKPT",
-        help="SARNN weights (.pt); default: the packaged checkpoint of --env "
+        help="SARNN weights (.pt), or a packaged checkpoint as results name it "
+        "(dpl_aug_env/policies/checkpoints/NAME); default: the packaged checkpoint of --env "
         "(v1: sarnn_garment_v1_points240.pt, v0: sarnn_garment_v0.pt)",
     )
 

@@ -244,7 +244,12 @@ def measure_attention(
     """
     from dpl_aug_env._registration import DEFAULT_ENV_ID
     from dpl_aug_env.policies.policy import SARNNPolicy
-    from dpl_aug_env.rollout import default_checkpoint_for, resolve_checkpoint, run_episode
+    from dpl_aug_env.rollout import (
+        checkpoint_identity,
+        default_checkpoint_for,
+        resolve_checkpoint,
+        run_episode,
+    )
 
     env_id = env_id or DEFAULT_ENV_ID
     path = resolve_checkpoint(checkpoint) or default_checkpoint_for(env_id)
@@ -277,7 +282,7 @@ def measure_attention(
     return {
         **summarise_attention(records, radius),
         "env_id": env_id,
-        "checkpoint": path,
+        **checkpoint_identity(path),
         "seeds": [int(s) for s in seeds],
         "pixels": pixels,
         "per_episode": episodes,

@@ -27,6 +27,7 @@ from dpl_aug_env.policies.checkpoint import Checkpoint, default_checkpoint_path,
 from dpl_aug_env.policies.normalization import JointNormalizer
 from dpl_aug_env.policies.policy import SARNNPolicy
 from dpl_aug_env.policies.sarnn import SARNN, SARNNConfig
+from dpl_aug_env.rollout import checkpoint_identity
 
 
 class PlainEagerSARNN:
@@ -217,8 +218,9 @@ def run_policy_benchmark(
         ``reference_image_median_s`` (fast path, image mode), ``plain_act_median_s``,
         ``plain_reference_median_s`` (plain eager), ``act_speedup``, ``reference_speedup``,
         ``act_p90_s``, ``reference_p90_s``, ``max_abs_diff_act`` (fast vs plain outputs, physical
-        units), ``threads``, ``horizon``, ``repeats``, ``checkpoint``, ``loadavg`` (1, 5, 15 min
-        before the run), ``torch_version`` and, with ``drift_episodes``, ``drift``.
+        units), ``threads``, ``horizon``, ``repeats``, ``checkpoint`` and ``checkpoint_sha256``
+        (:func:`~dpl_aug_env.rollout.checkpoint_identity`), ``loadavg`` (1, 5, 15 min before the
+        run), ``torch_version`` and, with ``drift_episodes``, ``drift``.
     """
     path = Path(checkpoint) if checkpoint is not None else default_checkpoint_path()
     if checkpoint is None and not path.is_file():
@@ -226,10 +228,10 @@ def run_policy_benchmark(
         model = SARNN()
         norm = JointNormalizer(np.full(9, -1.0), np.full(9, 1.0))
         ckpt = Checkpoint(model.config, model.state_dict(), norm, {}, None)
-        source = "random weights (no packaged checkpoint)"
+        source = {"checkpoint": "random weights (no packaged checkpoint)"}
     else:
         ckpt = load_checkpoint(path)
-        source = str(path)
+        source = checkpoint_identity(path)
     loadavg = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     previous = torch.get_num_threads()
     torch.set_num_threads(threads)
@@ -287,7 +289,7 @@ def run_policy_benchmark(
         "threads": threads,
         "horizon": horizon,
         "repeats": repeats,
-        "checkpoint": source,
+        **source,
         "loadavg": loadavg,
         "torch_version": torch.__version__,
     }
