@@ -135,6 +135,14 @@ def test_every_option_has_help_text():
     assert missing == []
 
 
+def test_demos_offers_exactly_the_demonstrators_the_runner_knows():
+    from dpl_aug_env.rollout import DEMONSTRATOR_POLICIES
+
+    demos = next(p for p in _all_parsers(build_parser()) if p.prog.endswith(" demos"))
+    policy = next(a for a in demos._actions if "--policy" in a.option_strings)
+    assert tuple(policy.choices) == DEMONSTRATOR_POLICIES
+
+
 def test_the_command_line_package_registers_every_documented_command():
     parser = build_parser()
     top = {name for p in [parser] for a in p._actions if hasattr(a, "choices") and a.choices
