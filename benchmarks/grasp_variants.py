@@ -34,6 +34,7 @@ from dataclasses import dataclass, replace
 import gymnasium as gym
 import numpy as np
 from grasp_hold import add_seed_arguments, rate, seeds_of
+from hold_check import DemonstratorTask
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env._jsonio import write_json
@@ -42,8 +43,7 @@ from dpl_aug_env.envs import expert_v1, scene
 from dpl_aug_env.envs.expert import _pitch
 from dpl_aug_env.envs.expert_v1 import GRASP_ROTATION, PINCH_CLEARANCE, ScriptedDemonstratorV1
 from dpl_aug_env.envs.path_ik import PoseTarget
-from dpl_aug_env.evaluation import StageObserver
-from dpl_aug_env.rollout import run_episode, run_episodes
+from dpl_aug_env.rollout import run_episodes
 from dpl_aug_env.stats import paired_success_test
 
 VARIANTS = {
@@ -156,32 +156,19 @@ class VariantDemonstrator(ScriptedDemonstratorV1):
 
 
 @dataclass(frozen=True)
-class VariantTask:
+class VariantTask(DemonstratorTask):
     """One episode per seed of the demonstrator with ``variant`` (picklable)."""
 
-    variant: str
+    variant: str = "plain"
 
-    def make_env(self) -> gym.Env:
-        """Build the v1 env without the camera (the demonstrator does not look)."""
-        return gym.make(V1_ENV_ID, obs_mode="state")
+    def demonstrator(self, env: gym.Env, seed: int) -> VariantDemonstrator:
+        """Build the episode's demonstrator with the variant."""
+        return VariantDemonstrator(env, self.variant, style="human", seed=seed)
 
-    def env_key(self) -> str:
-        """Identify the env."""
-        return f"{V1_ENV_ID} state"
-
-    def run(self, env: gym.Env, seed: int) -> dict:
-        """Run the episode of ``seed``; return its outcome, checks and holds."""
-        demonstrator = VariantDemonstrator(env, self.variant, style="human", seed=seed)
-        stage = StageObserver(env.unwrapped.config.success_fraction)
-        outcome = run_episode(env, demonstrator, seed, observers=[stage])
+    def details(self, demonstrator: VariantDemonstrator) -> dict:
+        """Record the holds after each lift [mm] and the largest inverse-kinematics error [m]."""
         errors = demonstrator.ik_errors
         return {
-            "seed": seed,
-            "success": outcome.success,
-            "stage": stage.stage(outcome.success),
-            "task_time_s": round(outcome.task_time_s, 2) if outcome.success else None,
-            "attempts": demonstrator.attempts,
-            "events": [name for _, name in demonstrator.events],
             "holds_mm": demonstrator.holds,
             "ik_error_max_m": round(max(errors), 4) if errors else None,
         }
@@ -235,7 +222,7 @@ def main() -> None:
     start = time.perf_counter()
     for name in names:
         if name not in arms:
-            arms[name] = run_episodes(VariantTask(name), seeds, workers=args.workers)
+            arms[name] = run_episodes(VariantTask(variant=name), seeds, workers=args.workers)
             print(f"{name}: {rate([e['success'] for e in arms[name]])}", flush=True)
     plain = arms.get("plain")
     summary = {

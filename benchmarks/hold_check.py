@@ -53,11 +53,19 @@ class DemonstratorTask:
         """Identify the env."""
         return f"{V1_ENV_ID} state"
 
-    def run(self, env: gym.Env, seed: int) -> dict:
-        """Run the episode of ``seed``; return its outcome and the demonstrator's checks."""
-        demonstrator = ScriptedDemonstratorV1(
+    def demonstrator(self, env: gym.Env, seed: int) -> ScriptedDemonstratorV1:
+        """Build the episode's demonstrator (``human`` style, seeded with the episode)."""
+        return ScriptedDemonstratorV1(
             env, style="human", seed=seed, min_hold_height=self.min_hold_height
         )
+
+    def details(self, demonstrator: ScriptedDemonstratorV1) -> dict:
+        """Return what else to record of an episode, from its demonstrator (nothing here)."""
+        return {}
+
+    def run(self, env: gym.Env, seed: int) -> dict:
+        """Run the episode of ``seed``; return its outcome and the demonstrator's checks."""
+        demonstrator = self.demonstrator(env, seed)
         stage = StageObserver(env.unwrapped.config.success_fraction)
         outcome = run_episode(env, demonstrator, seed, observers=[stage])
         return {
@@ -67,6 +75,7 @@ class DemonstratorTask:
             "task_time_s": round(outcome.task_time_s, 2) if outcome.success else None,
             "attempts": demonstrator.attempts,
             "events": [name for _, name in demonstrator.events],
+            **self.details(demonstrator),
         }
 
 
