@@ -1,0 +1,157 @@
+"""The v1 demonstrator under changes of the grasp's physics, against the holds that let go.
+
+On ``GarmentPickPlace-v1``, from the simulator's state. Usage::
+
+    python benchmarks/grasp_physics.py --arms v1,grip20 --seeds 100 --first-seed 4000 \
+        --workers 2 --json PATH
+    python benchmarks/grasp_physics.py --arms friction2 --reuse PATH --seeds 100 \
+        --first-seed 4000 --workers 2 --json PATH
+
+``benchmarks/grasp_variants.py`` changes the demonstrator's motion and leaves the physics; this
+script leaves the motion (the ``plain`` demonstrator of that script, which records the hold
+after each lift inside the drum) and changes one property of the compiled model in place after
+``gym.make`` (:data:`ARMS`): the gripper's force limit, the finger pads' friction or the cloth's
+contact radius (its half thickness; set through the env's ``config``). None of these is a
+registered env: the figures say what a task version with that physics would give the
+demonstrator. Per arm: success (Wilson 95 %), the first lift's holds lower than 0.5 mm above a
+pad's tip, the median first hold, the failures, and the exact McNemar test against ``v1`` on the
+same seeds when both ran. ``--reuse PATH`` keeps the arms of an earlier JSON of this script on the
+same seeds and runs only the ones it lacks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass, replace
+
+import gymnasium as gym
+from grasp_hold import add_seed_arguments, seeds_of
+from grasp_variants import VariantTask, summarise
+
+import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+from dpl_aug_env._jsonio import write_json
+from dpl_aug_env._registration import V1_ENV_ID
+from dpl_aug_env.envs.garment_pick_place_v1 import V1_CONFIG
+from dpl_aug_env.rollout import run_episodes
+
+V1_GRIP_FORCE = 8.0
+"""v1's gripper force limit (``robot.xml``, the ``gripper`` actuator's ``forcerange``) [N]."""
+V1_PAD_FRICTION = 1.2
+"""v1's sliding friction of the finger pads (``robot.xml``, class ``finger_pad``)."""
+
+
+@dataclass(frozen=True)
+class Physics:
+    """One arm's grasp physics.
+
+    Attributes
+    ----------
+    grip_force : float
+        Largest force the gripper's position actuator applies [N].
+    pad_friction : float
+        Sliding friction coefficient of both finger pads (a contact takes the larger of its two
+        geoms' coefficients: the cloth's is 0.3).
+    cloth_radius : float
+        Contact radius of the cloth's vertices, its half thickness [m].
+    """
+
+    grip_force: float = V1_GRIP_FORCE
+    pad_friction: float = V1_PAD_FRICTION
+    cloth_radius: float = V1_CONFIG.garment.radius
+
+
+ARMS = {
+    "v1": ("v1's physics", Physics()),
+    "grip20": ("the gripper squeezes with up to 20 N (not 8)", Physics(grip_force=20.0)),
+    "grip40": ("the gripper squeezes with up to 40 N (not 8)", Physics(grip_force=40.0)),
+    "friction2": ("finger pads' friction 2.0 (not 1.2)", Physics(pad_friction=2.0)),
+    "radius4": ("the cloth 8 mm thick in contact (vertex radius 4 mm, not 6.5)",
+                Physics(cloth_radius=0.004)),
+}  # fmt: skip
+"""Each arm's description and physics, by name."""
+
+
+@dataclass(frozen=True)
+class PhysicsTask(VariantTask):
+    """One episode per seed of the plain demonstrator in v1 with ``physics`` (picklable)."""
+
+    physics: Physics = Physics()
+
+    def make_env(self) -> gym.Env:
+        """Build the v1 env without the camera, its grasp physics changed in place."""
+        config = replace(V1_CONFIG, garment=replace(V1_CONFIG.garment,
+                                                    radius=self.physics.cloth_radius))  # fmt: skip
+        env = gym.make(V1_ENV_ID, obs_mode="state", config=config)
+        base = env.unwrapped
+        for pad in base.finger_pad_geoms:
+            base.model.geom_friction[pad, 0] = self.physics.pad_friction
+        actuator = base._gripper_actuator
+        base.model.actuator_forcerange[actuator] = (-self.physics.grip_force,
+                                                    self.physics.grip_force)  # fmt: skip
+        return env
+
+    def env_key(self) -> str:
+        """Identify the env and its physics."""
+        return f"{V1_ENV_ID} state {self.physics}"
+
+
+def main() -> None:
+    """Run the arms, print the summary and write the JSON."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--arms", default="v1,grip20", help=f"comma-separated, of {', '.join(ARMS)}"
+    )
+    add_seed_arguments(parser, 4000, "episodes per arm")
+    parser.add_argument("--reuse", metavar="PATH", help="keep the arms of this earlier JSON")
+    parser.add_argument("--json", metavar="PATH")
+    args = parser.parse_args()
+    seeds = seeds_of(parser, args)
+    names = [name for name in args.arms.split(",") if name]
+    unknown = [name for name in names if name not in ARMS]
+    if unknown or not names:
+        parser.error(f"--arms: unknown {unknown}; use some of {', '.join(ARMS)}")
+    arms: dict[str, list[dict]] = {}
+    if args.reuse:
+        try:
+            with open(args.reuse) as file:
+                arms = json.load(file)["per_episode"]
+        except (OSError, ValueError, KeyError, TypeError) as error:
+            parser.error(f"--reuse {args.reuse}: not a JSON of this script ({error!r})")
+        for name, episodes in arms.items():
+            if name not in ARMS or [e["seed"] for e in episodes] != list(seeds):
+                parser.error(f"--reuse {args.reuse}: {name!r} is not an arm on seeds {seeds}")
+    start = time.perf_counter()
+    for name in names:
+        if name not in arms:
+            task = PhysicsTask(variant="plain", physics=ARMS[name][1])
+            arms[name] = run_episodes(task, seeds, workers=args.workers)
+            print(f"{name}: {sum(e['success'] for e in arms[name])} of {len(seeds)}", flush=True)
+    v1 = arms.get("v1")
+    summary = {
+        name: {
+            "change": ARMS[name][0],
+            "physics": vars(ARMS[name][1]),
+            **summarise(episodes, None if name == "v1" else v1),
+        }
+        for name, episodes in arms.items()
+    }
+    print(json.dumps(summary, indent=2))
+    if args.json:
+        write_json(
+            args.json,
+            {
+                "env_id": V1_ENV_ID,
+                "policy": "expert",
+                "first_seed": args.first_seed,
+                "reused_from": args.reuse,
+                "wall_s": round(time.perf_counter() - start, 1),
+                "summary": summary,
+                "per_episode": arms,
+            },
+        )
+
+
+if __name__ == "__main__":
+    main()
