@@ -10,6 +10,11 @@ its success higher (``benchmarks/grasp_variants.py``); with the same motion and 
 (``benchmarks/grasp_physics.py``). v2 is v1 with that grip (:class:`GripperPhysics`); everything
 else (what is drawn per reset, the camera, the time bases, the reward, success, the spaces) is
 v1's, and v1 stays registered unchanged so that its figures stay reproducible.
+
+The firmer grip is not better for every policy: squeezed with up to 20 N, a single layer can
+slip out from between the pads as they close. The demonstrator checks each close and grasps
+again; a SARNN trained on v2's demonstrations succeeds less often on v2 than v1's SARNN on v1
+(README, the SARNN section), so v1 stays the default env.
 """
 
 from __future__ import annotations
