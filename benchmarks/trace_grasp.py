@@ -2,8 +2,8 @@
 
 Usage::
 
-    python benchmarks/trace_grasp.py --env dpl_aug_env/GarmentPickPlace-v2 --policy sarnn \
-        --checkpoint runs/v2/sarnn_v2.pt --seed 5 --every 10
+    python benchmarks/trace_grasp.py --env dpl_aug_env/GarmentPickPlace-v1 --policy sarnn \
+        --seed 5 --every 10
 
 Every ``--every`` policy steps (100 ms each): simulated time [s], the pinch point (x, y, z) [m],
 the measured gripper opening and its target [mm], whether the left and right pads touch the

@@ -6,14 +6,11 @@ V0_ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
 """The garment task as first published (its figures stay reproducible)."""
 V1_ENV_ID = "dpl_aug_env/GarmentPickPlace-v1"
 """The garment task with its look, build and place drawn per reset."""
-V2_ENV_ID = "dpl_aug_env/GarmentPickPlace-v2"
-"""v1's task with a gripper that squeezes with up to 20 N (v1: 8 N)."""
 V0_SMOOTH_ENV_ID = "dpl_aug_env/GarmentPickPlaceSmooth-v0"
 """v0 played at a speed multiplier through a smoother."""
 ENV_IDS = (
     V0_ENV_ID,
     V1_ENV_ID,
-    V2_ENV_ID,
     V0_SMOOTH_ENV_ID,
     "dpl_aug_env/GarmentReachGrasp-v0",
 )
@@ -44,13 +41,6 @@ def register_envs() -> None:
         gym.register(
             id=V1_ENV_ID,
             entry_point="dpl_aug_env.envs.garment_pick_place_v1:GarmentPickPlaceV1Env",
-            max_episode_steps=600,
-        )
-    if V2_ENV_ID not in registry:
-        # v1 with a firmer grip: the cloth held near the pads' tips stays held.
-        gym.register(
-            id=V2_ENV_ID,
-            entry_point="dpl_aug_env.envs.garment_pick_place_v2:GarmentPickPlaceV2Env",
             max_episode_steps=600,
         )
     if V0_SMOOTH_ENV_ID not in registry:

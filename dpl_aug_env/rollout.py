@@ -43,7 +43,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
-from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID, V1_ENV_ID, V2_ENV_ID
+from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID, V1_ENV_ID
 from dpl_aug_env.validation import check_positive_int
 
 POLICIES = ("expert", "expert-clean", "sarnn", "replay")
@@ -147,8 +147,7 @@ def check_hold_check(name: str, min_hold_height: float | None) -> None:
 def env_id_of(env: gym.Env) -> str | None:
     """Return the registered id of ``env`` (through its wrappers), or None for a bare instance.
 
-    A bare :class:`~dpl_aug_env.envs.GarmentPickPlaceV2Env`,
-    :class:`~dpl_aug_env.envs.GarmentPickPlaceV1Env` or
+    A bare :class:`~dpl_aug_env.envs.GarmentPickPlaceV1Env` or
     :class:`~dpl_aug_env.envs.GarmentPickPlaceEnv` counts as its own version's id.
     """
     spec = getattr(env, "spec", None)
@@ -156,11 +155,8 @@ def env_id_of(env: gym.Env) -> str | None:
         return spec.id
     from dpl_aug_env.envs.garment_pick_place import GarmentPickPlaceEnv
     from dpl_aug_env.envs.garment_pick_place_v1 import GarmentPickPlaceV1Env
-    from dpl_aug_env.envs.garment_pick_place_v2 import GarmentPickPlaceV2Env
 
     base = env.unwrapped
-    if isinstance(base, GarmentPickPlaceV2Env):
-        return V2_ENV_ID
     if isinstance(base, GarmentPickPlaceV1Env):
         return V1_ENV_ID
     if type(base) is GarmentPickPlaceEnv:
@@ -189,10 +185,10 @@ def make_demonstrator(
 ) -> Any:
     """Return the scripted demonstrator of the env's task version.
 
-    v1 (:class:`~dpl_aug_env.envs.GarmentPickPlaceV1Env`) and v2, its subclass, get the
-    collision-free, closed-loop :class:`~dpl_aug_env.envs.expert_v1.ScriptedDemonstratorV1`;
-    v0 and the other garment envs keep :class:`~dpl_aug_env.envs.expert.ScriptedDemonstrator`,
-    so their figures stay reproducible. ``min_hold_height`` [m] turns on v1's hold check (see
+    v1 (:class:`~dpl_aug_env.envs.GarmentPickPlaceV1Env`) gets the collision-free, closed-loop
+    :class:`~dpl_aug_env.envs.expert_v1.ScriptedDemonstratorV1`; v0 and the other garment envs
+    keep :class:`~dpl_aug_env.envs.expert.ScriptedDemonstrator`, so their figures stay
+    reproducible. ``min_hold_height`` [m] turns on v1's hold check (see
     :class:`~dpl_aug_env.envs.expert_v1.ScriptedDemonstratorV1`); v0's demonstrator has none.
     """
     from dpl_aug_env.envs.garment_pick_place_v1 import GarmentPickPlaceV1Env
@@ -337,13 +333,11 @@ class NamedPolicy:
         FileNotFoundError, dpl_aug_env.policies.checkpoint.CheckpointError
             For a missing or unreadable checkpoint.
         ValueError
-            No packaged checkpoint for ``env_id``, or a hold check on an env other than v1 or v2.
+            No packaged checkpoint for ``env_id``, or a hold check on an env other than v1.
         """
-        checked = (V1_ENV_ID, V2_ENV_ID)
-        if self.min_hold_height is not None and env_id is not None and env_id not in checked:
+        if self.min_hold_height is not None and env_id is not None and env_id != V1_ENV_ID:
             raise ValueError(
-                f"min_hold_height is a check of the demonstrator of {V1_ENV_ID} and "
-                f"{V2_ENV_ID}; {env_id}'s "
+                f"min_hold_height is a check of {V1_ENV_ID}'s demonstrator; {env_id}'s "
                 "demonstrator has no hold check"
             )
         if self.name != "sarnn":

@@ -301,8 +301,7 @@ def test_the_hold_check_is_the_v1_demonstrators_and_recorded(tmp_path, capsys):
     assert "min_hold_height must be None or a height" in capsys.readouterr().err
     v0 = "dpl_aug_env/GarmentPickPlace-v0"
     assert main(["evaluate", "--env", v0, "--policy", "expert", "--min-hold-mm", "1.5"]) == 2
-    err = capsys.readouterr().err  # v0's demonstrator has none; v1's and v2's have it
-    assert "demonstrator of dpl_aug_env/GarmentPickPlace-v1 and" in err and "v2;" in err
+    assert "GarmentPickPlace-v1's demonstrator" in capsys.readouterr().err  # v0 has none
     path = tmp_path / "eval.json"
     code = main(["evaluate", "--env", "dpl_aug_env/GarmentPickPlace-v1", "--policy", "expert",
                  "--min-hold-mm", "1.5", "--episodes", "1", "--max-steps", "2",

@@ -362,15 +362,13 @@ def test_the_packaged_points_checkpoint_is_the_supervised_encoder_with_a_new_rec
     assert SARNNPolicy(ckpt).act(obs).shape == (9,)
 
 
-def _check_wider_recurrent_half(
-    name, dataset_ids, train_episodes, env_id="dpl_aug_env/GarmentPickPlace-v1"
-):
+def _check_wider_recurrent_half(name, dataset_ids, train_episodes):
     """Check that packaged ``name`` is a 100-unit recurrent half around the supervised encoder."""
     from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
 
     ckpt = load_checkpoint(CHECKPOINT_DIR / name)
     encoder = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1_supervised.pt")
-    assert ckpt.env_id == env_id
+    assert ckpt.env_id == "dpl_aug_env/GarmentPickPlace-v1"
     assert ckpt.metadata["attention_init"].endswith("sarnn_garment_v1_supervised.pt")
     assert ckpt.metadata["points_computed_once"] is True
     assert ckpt.metadata["data"]["dataset_ids"] == dataset_ids
@@ -406,19 +404,10 @@ def test_the_packaged_default_is_the_same_recipe_on_three_v1_datasets():
     _check_wider_recurrent_half(path.name, datasets, 192)
 
 
-def test_v2_s_default_is_the_same_recipe_on_v2_s_demonstrations():
-    from dpl_aug_env._registration import V2_ENV_ID
-    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR, default_checkpoint_path
-
-    path = CHECKPOINT_DIR / "sarnn_garment_v2.pt"
-    assert default_checkpoint_path(V2_ENV_ID) == path
-    _check_wider_recurrent_half(path.name, ["dpl_aug_env/demos-v2"], 192, env_id=V2_ENV_ID)
-
-
 def test_a_sarnn_without_checkpoint_is_the_packaged_one_of_its_env():
     import gymnasium as gym
 
-    from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID, V1_ENV_ID, V2_ENV_ID
+    from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID, V1_ENV_ID
     from dpl_aug_env.envs import GarmentPickPlaceV1Env
     from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR, default_checkpoint_path
     from dpl_aug_env.rollout import NamedPolicy, env_id_of, make_policy
@@ -427,7 +416,7 @@ def test_a_sarnn_without_checkpoint_is_the_packaged_one_of_its_env():
     assert default_checkpoint_path() == default_checkpoint_path(V1_ENV_ID)
     with pytest.raises(ValueError, match="no packaged SARNN checkpoint for 'other/Task-v0'"):
         default_checkpoint_path("other/Task-v0")
-    for env_id in (V0_ENV_ID, V1_ENV_ID, V2_ENV_ID):
+    for env_id in (V0_ENV_ID, V1_ENV_ID):
         env = gym.make(env_id, obs_mode="pixels", garment_resolution=5)
         try:
             policy = make_policy("sarnn", env)  # warnings are errors here: it must match

@@ -146,9 +146,9 @@ def add_hold_check(p: argparse.ArgumentParser) -> None:
         "--min-hold-mm",
         type=_number,
         metavar="MM",
-        help="v1's and v2's demonstrator: after lifting the garment inside the drum, lay it "
-        "down and grasp again if the cloth sits lower than MM above either pad's tip (e.g. "
-        "1.5); default: no such check",
+        help="v1's demonstrator: after lifting the garment inside the drum, lay it down and "
+        "grasp again if the cloth sits lower than MM above either pad's tip (e.g. 1.5); "
+        "default: no such check",
     )
 
 

@@ -247,7 +247,7 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
     p.add_argument(
         "--dataset-id",
         help="dataset id (default: the env's, dpl_aug_env/demos-v1 for v1, "
-        "dpl_aug_env/demos-v2 for v2, dpl_aug_env/demos-v0 for v0)",
+        "dpl_aug_env/demos-v0 for v0)",
     )
     add_hold_check(p)
     _add_common(p)

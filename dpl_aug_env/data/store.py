@@ -44,12 +44,11 @@ from typing import Any
 
 import numpy as np
 
-from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID, V1_ENV_ID, V2_ENV_ID
+from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID, V1_ENV_ID
 
 DEMOS_DATASET_IDS: dict[str, str] = {
     V0_ENV_ID: "dpl_aug_env/demos-v0",
     V1_ENV_ID: "dpl_aug_env/demos-v1",
-    V2_ENV_ID: "dpl_aug_env/demos-v2",
 }
 """The dataset id ``dpl-aug demos`` writes each garment env's demonstrations under."""
 DEMOS_DATASET_ID = DEMOS_DATASET_IDS[DEFAULT_ENV_ID]

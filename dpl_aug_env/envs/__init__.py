@@ -4,8 +4,6 @@
   dataclasses :class:`GarmentPickPlaceConfig`, :class:`RewardConfig`, :class:`GarmentConfig`;
 * :class:`GarmentPickPlaceV1Env` (``dpl_aug_env/GarmentPickPlace-v1``), with what it draws per
   reset (:class:`TaskVariation`) and its camera (:class:`HeadCamera`);
-* :class:`GarmentPickPlaceV2Env` (``dpl_aug_env/GarmentPickPlace-v2``), v1 with a firmer grip
-  (:class:`GripperPhysics`);
 * :class:`ScriptedDemonstrator`, the privileged-state expert that stands in for teleoperation;
 * :class:`ArmIK`, damped-least-squares inverse kinematics of the arm.
 """
@@ -23,7 +21,6 @@ from dpl_aug_env.envs.garment_pick_place_v1 import (
     HeadCamera,
     TaskVariation,
 )
-from dpl_aug_env.envs.garment_pick_place_v2 import GarmentPickPlaceV2Env, GripperPhysics
 from dpl_aug_env.envs.kinematics import ArmIK
 from dpl_aug_env.envs.scene import GarmentConfig
 
@@ -35,8 +32,6 @@ __all__ = [
     "GarmentPickPlaceConfig",
     "GarmentPickPlaceEnv",
     "GarmentPickPlaceV1Env",
-    "GarmentPickPlaceV2Env",
-    "GripperPhysics",
     "HeadCamera",
     "RewardConfig",
     "ScriptedDemonstrator",

@@ -21,13 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from dpl_aug_env._registration import (
-    DEFAULT_ENV_ID,
-    V0_ENV_ID,
-    V0_SMOOTH_ENV_ID,
-    V1_ENV_ID,
-    V2_ENV_ID,
-)
+from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID, V0_SMOOTH_ENV_ID, V1_ENV_ID
 from dpl_aug_env.policies.normalization import JointNormalizer
 from dpl_aug_env.policies.sarnn import SARNN, SARNNConfig
 
@@ -38,7 +32,6 @@ PACKAGED_CHECKPOINTS: dict[str, str] = {
     V0_ENV_ID: "sarnn_garment_v0.pt",
     V0_SMOOTH_ENV_ID: "sarnn_garment_v0.pt",
     V1_ENV_ID: "sarnn_garment_v1_points240.pt",
-    V2_ENV_ID: "sarnn_garment_v2.pt",
 }
 """The packaged checkpoint (file name in :data:`CHECKPOINT_DIR`) each env id defaults to."""
 _COMPILED_PREFIX = "_orig_mod."
