@@ -27,14 +27,13 @@ import time
 from dataclasses import dataclass, replace
 
 import gymnasium as gym
-from grasp_hold import add_seed_arguments, seeds_of
-from grasp_variants import VariantTask, summarise
+from grasp_hold import add_seed_arguments
+from grasp_variants import VariantTask, play_arms, summarise
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env._jsonio import write_json
 from dpl_aug_env._registration import V1_ENV_ID
 from dpl_aug_env.envs.garment_pick_place_v1 import V1_CONFIG
-from dpl_aug_env.rollout import run_episodes
 
 V1_GRIP_FORCE = 8.0
 """v1's gripper force limit (``robot.xml``, the ``gripper`` actuator's ``forcerange``) [N]."""
@@ -107,27 +106,10 @@ def main() -> None:
     parser.add_argument("--reuse", metavar="PATH", help="keep the arms of this earlier JSON")
     parser.add_argument("--json", metavar="PATH")
     args = parser.parse_args()
-    seeds = seeds_of(parser, args)
-    names = [name for name in args.arms.split(",") if name]
-    unknown = [name for name in names if name not in ARMS]
-    if unknown or not names:
-        parser.error(f"--arms: unknown {unknown}; use some of {', '.join(ARMS)}")
-    arms: dict[str, list[dict]] = {}
-    if args.reuse:
-        try:
-            with open(args.reuse) as file:
-                arms = json.load(file)["per_episode"]
-        except (OSError, ValueError, KeyError, TypeError) as error:
-            parser.error(f"--reuse {args.reuse}: not a JSON of this script ({error!r})")
-        for name, episodes in arms.items():
-            if name not in ARMS or [e["seed"] for e in episodes] != list(seeds):
-                parser.error(f"--reuse {args.reuse}: {name!r} is not an arm on seeds {seeds}")
     start = time.perf_counter()
-    for name in names:
-        if name not in arms:
-            task = PhysicsTask(variant="plain", physics=ARMS[name][1])
-            arms[name] = run_episodes(task, seeds, workers=args.workers)
-            print(f"{name}: {sum(e['success'] for e in arms[name])} of {len(seeds)}", flush=True)
+    arms = play_arms(
+        parser, args, "arms", ARMS, lambda name: PhysicsTask(variant="plain", physics=ARMS[name][1])
+    )
     v1 = arms.get("v1")
     summary = {
         name: {

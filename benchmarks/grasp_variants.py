@@ -29,7 +29,9 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -193,6 +195,41 @@ def summarise(episodes: list[dict], plain: list[dict] | None) -> dict:
     return summary
 
 
+def play_arms(
+    parser: argparse.ArgumentParser,
+    args: argparse.Namespace,
+    names_option: str,
+    known: Mapping[str, Any],
+    task_of: Callable[[str], Any],
+) -> dict[str, list[dict]]:
+    """Run the arms named by ``names_option`` (``--variants``, ``--arms``) that ``--reuse`` lacks.
+
+    ``known`` holds the valid names; ``task_of(name)`` builds an arm's picklable episode task.
+    Returns every arm's episodes by name (those reused first), in the order of ``args.seeds``.
+    """
+    seeds = seeds_of(parser, args)
+    flag = "--" + names_option
+    names = [name for name in getattr(args, names_option).split(",") if name]
+    unknown = [name for name in names if name not in known]
+    if unknown or not names:
+        parser.error(f"{flag}: unknown {unknown}; use some of {', '.join(known)}")
+    arms: dict[str, list[dict]] = {}
+    if args.reuse:
+        try:
+            with open(args.reuse) as file:
+                arms = json.load(file)["per_episode"]
+        except (OSError, ValueError, KeyError, TypeError) as error:
+            parser.error(f"--reuse {args.reuse}: not a JSON of this script ({error!r})")
+        for name, episodes in arms.items():
+            if name not in known or [e["seed"] for e in episodes] != list(seeds):
+                parser.error(f"--reuse {args.reuse}: {name!r} is not one of {flag} on {seeds}")
+    for name in names:
+        if name not in arms:
+            arms[name] = run_episodes(task_of(name), seeds, workers=args.workers)
+            print(f"{name}: {rate([e['success'] for e in arms[name]])}", flush=True)
+    return arms
+
+
 def main() -> None:
     """Run the variants, print the summary and write the JSON."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -204,26 +241,8 @@ def main() -> None:
     parser.add_argument("--reuse", metavar="PATH", help="keep the variants of this earlier JSON")
     parser.add_argument("--json", metavar="PATH")
     args = parser.parse_args()
-    seeds = seeds_of(parser, args)
-    names = [name for name in args.variants.split(",") if name]
-    unknown = [name for name in names if name not in VARIANTS]
-    if unknown or not names:
-        parser.error(f"--variants: unknown {unknown}; use some of {', '.join(VARIANTS)}")
-    arms: dict[str, list[dict]] = {}
-    if args.reuse:
-        try:
-            with open(args.reuse) as file:
-                arms = json.load(file)["per_episode"]
-        except (OSError, ValueError, KeyError, TypeError) as error:
-            parser.error(f"--reuse {args.reuse}: not a JSON of this script ({error!r})")
-        for name, episodes in arms.items():
-            if name not in VARIANTS or [e["seed"] for e in episodes] != list(seeds):
-                parser.error(f"--reuse {args.reuse}: {name!r} is not a variant on seeds {seeds}")
     start = time.perf_counter()
-    for name in names:
-        if name not in arms:
-            arms[name] = run_episodes(VariantTask(variant=name), seeds, workers=args.workers)
-            print(f"{name}: {rate([e['success'] for e in arms[name]])}", flush=True)
+    arms = play_arms(parser, args, "variants", VARIANTS, lambda name: VariantTask(variant=name))
     plain = arms.get("plain")
     summary = {
         name: {"change": VARIANTS[name], **summarise(episodes, None if name == "plain" else plain)}
