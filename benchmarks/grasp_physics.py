@@ -22,16 +22,14 @@ same seeds and runs only the ones it lacks.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from dataclasses import dataclass, replace
 
 import gymnasium as gym
 from grasp_hold import add_seed_arguments
-from grasp_variants import VariantTask, play_arms, summarise
+from grasp_variants import VariantTask, play_arms, report_arms, summarise
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
-from dpl_aug_env._jsonio import write_json
 from dpl_aug_env._registration import V1_ENV_ID
 from dpl_aug_env.envs.garment_pick_place_v1 import V1_CONFIG
 
@@ -86,7 +84,7 @@ class PhysicsTask(VariantTask):
         base = env.unwrapped
         for pad in base.finger_pad_geoms:
             base.model.geom_friction[pad, 0] = self.physics.pad_friction
-        actuator = base._gripper_actuator
+        actuator = base.model.actuator("gripper").id
         base.model.actuator_forcerange[actuator] = (-self.physics.grip_force,
                                                     self.physics.grip_force)  # fmt: skip
         return env
@@ -119,20 +117,7 @@ def main() -> None:
         }
         for name, episodes in arms.items()
     }
-    print(json.dumps(summary, indent=2))
-    if args.json:
-        write_json(
-            args.json,
-            {
-                "env_id": V1_ENV_ID,
-                "policy": "expert",
-                "first_seed": args.first_seed,
-                "reused_from": args.reuse,
-                "wall_s": round(time.perf_counter() - start, 1),
-                "summary": summary,
-                "per_episode": arms,
-            },
-        )
+    report_arms(args, start, summary, arms)
 
 
 if __name__ == "__main__":

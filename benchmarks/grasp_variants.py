@@ -230,6 +230,26 @@ def play_arms(
     return arms
 
 
+def report_arms(
+    args: argparse.Namespace, start: float, summary: dict, arms: dict[str, list[dict]]
+) -> None:
+    """Print ``summary``; with ``--json``, write it, every arm's episodes and the wall time."""
+    print(json.dumps(summary, indent=2))
+    if args.json:
+        write_json(
+            args.json,
+            {
+                "env_id": V1_ENV_ID,
+                "policy": "expert",
+                "first_seed": args.first_seed,
+                "reused_from": args.reuse,
+                "wall_s": round(time.perf_counter() - start, 1),
+                "summary": summary,
+                "per_episode": arms,
+            },
+        )
+
+
 def main() -> None:
     """Run the variants, print the summary and write the JSON."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -248,20 +268,7 @@ def main() -> None:
         name: {"change": VARIANTS[name], **summarise(episodes, None if name == "plain" else plain)}
         for name, episodes in arms.items()
     }
-    print(json.dumps(summary, indent=2))
-    if args.json:
-        write_json(
-            args.json,
-            {
-                "env_id": V1_ENV_ID,
-                "policy": "expert",
-                "first_seed": args.first_seed,
-                "reused_from": args.reuse,
-                "wall_s": round(time.perf_counter() - start, 1),
-                "summary": summary,
-                "per_episode": arms,
-            },
-        )
+    report_arms(args, start, summary, arms)
 
 
 if __name__ == "__main__":
