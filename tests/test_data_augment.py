@@ -248,7 +248,7 @@ def test_a_sarnn_checkpoint_collects_the_same_dataset_with_one_or_two_workers(tm
         np.testing.assert_array_equal(x.observations["pixels"], y.observations["pixels"])
         np.testing.assert_array_equal(x.observations["agent_pos"], y.observations["agent_pos"])
     policy = episode_metadata(a)[0]["policy"]
-    assert policy["checkpoint"] == str(path.resolve()) and len(policy["sha256"]) == 64
+    assert policy["checkpoint"] == "tiny.pt" and len(policy["sha256"]) == 64
 
 
 def test_the_default_augmented_id_is_a_valid_id_at_any_speed():
@@ -259,3 +259,55 @@ def test_the_default_augmented_id_is_a_valid_id_at_any_speed():
     assert default_augmented_id(1.5, "mpc") == "dpl_aug_env/augmented-1p5x-mpc-v0"
     for speed in (1.5, 0.75, 2.25):
         check_dataset_id(default_augmented_id(speed, "mpc"))
+
+
+def test_a_checkpoint_collection_resumes_from_another_directory_and_a_legacy_fingerprint(
+    tmp_path,
+):
+    torch = pytest.importorskip("torch")
+    import hashlib
+    import shutil
+
+    from dpl_aug_env.data.store import METADATA_KEY, DatasetError, fingerprint_digest
+    from dpl_aug_env.policies.checkpoint import save_checkpoint
+    from dpl_aug_env.policies.normalization import JointNormalizer
+    from dpl_aug_env.policies.sarnn import SARNN, SARNNConfig
+
+    env = gym.make(ENV_ID, obs_mode="pixels", **SMALL)
+    low, high = env.action_space.low, env.action_space.high
+    env.close()
+    config = SARNNConfig(k_dim=3, rec_dim=8, image_size=(32, 32), channels=(4, 6))
+    torch.manual_seed(0)
+    normalizer = JointNormalizer(low, high)
+    first = save_checkpoint(tmp_path / "here" / "tiny.pt", SARNN(config), normalizer)
+    moved = tmp_path / "there" / "tiny.pt"
+    moved.parent.mkdir()
+    shutil.copyfile(first, moved)
+    settings = {"root": tmp_path / "data", "max_steps": 3, **FAST}
+    dataset_id = "dpl_aug_env/sarnn-v0"
+    collect(str(first), dataset_id, episodes=1, **settings)
+    policy = episode_metadata(open_dataset(dataset_id, tmp_path / "data"))[0]["policy"]
+    assert policy == {
+        "checkpoint": "tiny.pt",
+        "sha256": hashlib.sha256(first.read_bytes()).hexdigest(),
+    }
+    result = collect(str(moved), dataset_id, episodes=2, **settings)
+    assert (result.resumed_from, result.episodes) == (1, 2)
+
+    # A dataset whose settings name the checkpoint's absolute path (as written before) resumes.
+    dataset = open_dataset(dataset_id, tmp_path / "data")
+    ours = dict(dataset.storage.metadata[METADATA_KEY])
+    legacy = dict(ours["collection"])
+    legacy["policy"] = {**legacy["policy"], "checkpoint": str(first.resolve())}
+    ours.update(collection=legacy, fingerprint=fingerprint_digest(legacy))
+    dataset.storage.update_metadata({METADATA_KEY: ours})
+    result = collect(str(moved), dataset_id, episodes=3, **settings)
+    assert (result.resumed_from, result.episodes) == (2, 3)
+    stored = open_dataset(dataset_id, tmp_path / "data").storage.metadata[METADATA_KEY]
+    assert stored["fingerprint"] == ours["fingerprint"]
+
+    # Other bytes under the same name are another policy.
+    torch.manual_seed(1)
+    save_checkpoint(moved, SARNN(config), normalizer)
+    with pytest.raises(DatasetError, match="other settings"):
+        collect(str(moved), dataset_id, episodes=4, **settings)

@@ -51,11 +51,36 @@ def _json_ready(value: Any, what: str) -> Any:
         ) from None
 
 
+def _checkpoint_identity(path: Path) -> dict[str, str]:
+    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
+    from dpl_aug_env.rollout import PACKAGED_CHECKPOINT_PREFIX
+
+    packaged = path.resolve().parent == CHECKPOINT_DIR
+    name = PACKAGED_CHECKPOINT_PREFIX + path.name if packaged else path.name
+    return {"checkpoint": name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+
+
+def portable_fingerprint(fingerprint: Mapping[str, Any]) -> dict[str, Any]:
+    """Return ``fingerprint`` with its policy's checkpoint named by the file name alone.
+
+    Datasets written before checkpoints were named without their directory recorded the
+    absolute path; this view of both fingerprints lets such a dataset resume (the SHA-256 still
+    has to match).
+    """
+    out = dict(fingerprint)
+    policy = out.get("policy")
+    if isinstance(policy, Mapping) and isinstance(policy.get("checkpoint"), str):
+        out["policy"] = {**policy, "checkpoint": Path(policy["checkpoint"]).name}
+    return out
+
+
 def policy_identity(policy: PolicySpec, env_id: str | None = None) -> Any:
     """Return what identifies a policy in a dataset's fingerprint.
 
-    A name is itself (``"sarnn"`` with the SHA-256 of the packaged checkpoint of ``env_id``,
-    default the default env's); a checkpoint is its absolute path and SHA-256; a factory is its
+    A name is itself (``"sarnn"`` with the packaged checkpoint of ``env_id``, default the
+    default env's); a checkpoint file is its name and SHA-256, with no directory, so that a
+    dataset resumes from another clone, install or working directory (a packaged checkpoint is
+    named ``dpl_aug_env/policies/checkpoints/NAME``, as results name it); a factory is its
     ``fingerprint`` attribute if it has one, else its qualified name (so a rerun resumes).
     """
     if isinstance(policy, str | os.PathLike):
@@ -66,8 +91,7 @@ def policy_identity(policy: PolicySpec, env_id: str | None = None) -> Any:
 
                 packaged = default_checkpoint_path(env_id)
                 if packaged.is_file():
-                    digest = hashlib.sha256(packaged.read_bytes()).hexdigest()
-                    return {"name": text, "checkpoint": str(packaged), "sha256": digest}
+                    return {"name": text, **_checkpoint_identity(packaged)}
             return text
         path = Path(text).expanduser()
         if not path.is_file():
@@ -75,8 +99,7 @@ def policy_identity(policy: PolicySpec, env_id: str | None = None) -> Any:
                 f"unknown policy {text!r}: use one of {', '.join(POLICIES)} or the path of a "
                 "SARNN checkpoint file"
             )
-        digest = hashlib.sha256(path.read_bytes()).hexdigest()
-        return {"checkpoint": str(path.resolve()), "sha256": digest}
+        return _checkpoint_identity(path)
     if callable(policy):
         custom = getattr(policy, "fingerprint", None)
         if custom is not None:
@@ -313,4 +336,5 @@ __all__ = [
     "build_policy",
     "make_env",
     "policy_identity",
+    "portable_fingerprint",
 ]

@@ -623,6 +623,17 @@ class DatasetWriter:
             "runs": [],
         }
 
+    def _same_but_for_paths(self, ours: Mapping[str, Any]) -> bool:
+        """Whether the dataset's settings equal ours but for a checkpoint's directory."""
+        from dpl_aug_env.data.config import portable_fingerprint
+
+        theirs = ours.get("collection")
+        if not isinstance(theirs, Mapping) or not isinstance(ours.get("fingerprint"), str):
+            return False
+        if fingerprint_digest(theirs) != ours["fingerprint"]:
+            return False
+        return portable_fingerprint(theirs) == portable_fingerprint(self.fingerprint)
+
     def _check_existing(self):
         from minari.serialization import serialize_space
 
@@ -639,6 +650,9 @@ class DatasetWriter:
                 f"{path} holds another dataset (not written by dpl_aug_env.data); pass "
                 "overwrite=True (--overwrite) to replace it, or choose another dataset id"
             )
+        if ours.get("fingerprint") != self.digest and self._same_but_for_paths(ours):
+            self.digest = ours["fingerprint"]  # its staged records and ledger carry this one
+            self.fingerprint = ours["collection"]
         if ours.get("fingerprint") != self.digest:
             theirs = ours.get("collection", {})
             keys = sorted(set(theirs) | set(self.fingerprint))
