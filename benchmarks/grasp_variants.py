@@ -59,8 +59,14 @@ VARIANTS = {
     "pitch0": "fingers straight down at the garment",
     "lift20": "the garment lifted 20 cm inside the drum before it is carried out (not 14)",
     "slowclose": "the fingers close in 1.6 s (not 0.8)",
+    "light": "the pinch point no lower than 10 mm above the drum's floor (not 6): on a lying "
+    "layer the pads press less into the cloth",
+    "hover": "the pinch point no lower than 14 mm above the drum's floor (not 6): on a lying "
+    "layer the fingertips close at about its top",
 }
 """What each variant changes, by name."""
+LOWEST_PINCH = {"light": 0.010, "hover": 0.014}
+"""Lowest pinch point above the drum's floor of the variants that press less [m] (plain: 6 mm)."""
 TIP_HOLD_MM = 0.5
 """A first hold lower than this above either pad's tip counts as a hold at the tips [mm]."""
 
@@ -94,6 +100,9 @@ class VariantDemonstrator(ScriptedDemonstratorV1):
             floor = float(scene.drum_floor_height(point[1]))
             top = point[2] + expert_v1.PINCH_DEPTH
             point[2] = max(floor + 0.002, top - 0.03)
+        elif self.variant in LOWEST_PINCH:
+            floor = float(scene.drum_floor_height(point[1]))
+            point[2] = max(point[2], floor + LOWEST_PINCH[self.variant])
         self._roll = self._ridge_roll(vertices, point) if self.variant == "roll" else 0.0
         return point
 
