@@ -3,7 +3,9 @@
 SARNN's LSTM sees the image only through its k attention points. This study replaces them by
 the points a perfect attention would find, projected from the simulator's privileged state into
 the policy's 64 x 64 head-camera image: the garment's centroid, four of its vertices (the
-corners of the flat cloth) and the gripper's pinch point, (x, y) in [0, 1] like SARNN's points.
+corners of the flat cloth), the gripper's pinch point and the basket's centre, (x, y) in
+[0, 1] like SARNN's points; ``--targets ... fold`` adds where the v1 demonstrator would pinch
+the garment as it lies in each frame.
 The recurrent half is SARNN's (an LSTM cell of 50 units over the points and the 9 joints, a
 linear joint head), trained on the same demonstrations, split, targets and joint noise as the
 shipped v1 model, then run closed loop on unseen seeds with
@@ -46,13 +48,15 @@ import numpy as np
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env.data.loader import load_sequences
+from dpl_aug_env.envs.expert_v1 import choose_pinch_point
 from dpl_aug_env.policies.attention import project_to_image
 
 IMAGE_SIZE = (64, 64)
 CORNERS = (0, 8, 72, 80)
 """Vertex indices of the flat 9 x 9 cloth's corners."""
 POINT_MODES = ("live", "frozen")
-TARGETS = ("garment", "pinch", "basket")
+TARGETS = ("garment", "pinch", "basket", "fold")
+DEFAULT_TARGETS = ("garment", "pinch", "basket")
 
 
 def garment_and_pinch(base: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -61,7 +65,7 @@ def garment_and_pinch(base: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def image_points(
-    base: Any, vertices: np.ndarray, pinch: np.ndarray, targets: tuple[str, ...] = TARGETS
+    base: Any, vertices: np.ndarray, pinch: np.ndarray, targets: tuple[str, ...] = DEFAULT_TARGETS
 ) -> np.ndarray:
     """Return the oracle's points in [0, 1], (x right, y down), for one frame or many.
 
@@ -75,7 +79,10 @@ def image_points(
         (3,) or (T, 3) pinch point [m, world].
     targets : tuple of str
         Which of :data:`TARGETS`, in that order: ``garment`` the centroid and the four corners
-        (5 points), ``pinch`` the pinch point, ``basket`` the basket floor's centre.
+        (5 points), ``pinch`` the pinch point, ``basket`` the basket floor's centre, ``fold``
+        where a fresh v1 demonstrator would pinch the garment as it lies in that frame
+        (:func:`~dpl_aug_env.envs.expert_v1.choose_pinch_point`: below the top of its highest
+        reachable fold).
 
     Returns
     -------
@@ -94,6 +101,8 @@ def image_points(
             parts.append(pinch)
         elif target == "basket":
             parts.append(np.broadcast_to(base.basket_centre, (len(vertices), 1, 3)))
+        elif target == "fold":
+            parts.append(np.stack([choose_pinch_point(v) for v in vertices])[:, None])
         else:
             raise ValueError(f"unknown target {target!r}; choose from {TARGETS}")
     world = np.concatenate(parts, axis=1)
@@ -422,7 +431,7 @@ def main() -> None:
                         help="report: only write --json from the out-dir's report")  # fmt: skip
     parser.add_argument("--data", nargs="+", default=["dpl_aug_env/demos-v1"])
     parser.add_argument("--root", default="out/data")
-    parser.add_argument("--targets", nargs="+", default=list(TARGETS), choices=TARGETS)
+    parser.add_argument("--targets", nargs="+", default=list(DEFAULT_TARGETS), choices=TARGETS)
     parser.add_argument("--max-episodes", type=int, help="only the dataset's first N")
     parser.add_argument("--states-dir", default="runs/oracle/states",
                         help="cache of the rerun states, per dataset")  # fmt: skip

@@ -296,3 +296,33 @@ def test_hold_heights_are_measured_from_each_pads_tip_along_the_finger():
         np.testing.assert_allclose(measured, expected, atol=1e-12)
         assert np.all((measured > -0.01) & (measured < 2 * model.geom_size[pad, 2]))
     env.close()
+
+
+def test_the_pinch_point_is_below_the_highest_reachable_fold_and_avoids_tried_points():
+    from dpl_aug_env.envs import scene
+    from dpl_aug_env.envs.expert_v1 import (
+        PINCH_DEPTH,
+        REACHABLE_X,
+        TRIED_RADIUS,
+        choose_pinch_point,
+    )
+
+    axis_y = scene.DRUM_AXIS_Y
+    floor = float(scene.drum_floor_height(axis_y))
+    xs = np.linspace(REACHABLE_X[0] + 0.01, REACHABLE_X[1] - 0.01, 9)
+    grid = np.array([(x, axis_y + dy, floor + 0.0065) for x in xs for dy in (-0.02, 0.0, 0.02)])
+    top, second = 12, 21  # two folds, 45 and 35 mm high, 5 cm apart
+    grid[top, 2], grid[second, 2] = floor + 0.045, floor + 0.035
+    point = choose_pinch_point(grid)
+    np.testing.assert_allclose(point, grid[top] - (0.0, 0.0, PINCH_DEPTH))
+    # The top fold slipped once: the next grasp goes to the other one.
+    again = choose_pinch_point(grid, [point])
+    np.testing.assert_allclose(again, grid[second] - (0.0, 0.0, PINCH_DEPTH))
+    assert np.linalg.norm(again[:2] - point[:2]) >= TRIED_RADIUS
+    # A flat layer is pinched no lower than 6 mm above the floor; a point past the reachable
+    # patch is brought into it.
+    flat = grid.copy()
+    flat[:, 2] = floor + 0.0065
+    flat[:, 0] += 0.2
+    low = choose_pinch_point(flat)
+    assert low[2] == pytest.approx(floor + 0.006) and low[0] == pytest.approx(REACHABLE_X[1])

@@ -25,6 +25,7 @@ targets; ``style="clean"`` moves without either. The planned rows are what :meth
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -147,6 +148,45 @@ def check_min_hold_height(value: float | None) -> float | None:
     return float(value)
 
 
+def choose_pinch_point(vertices: np.ndarray, tried: Sequence[np.ndarray] = ()) -> np.ndarray:
+    """Choose where to pinch a garment: 2 cm below the top of its highest fold [m].
+
+    Parameters
+    ----------
+    vertices : numpy.ndarray
+        The garment's vertex positions (n, 3) [m] (``env.garment_vertices()``).
+    tried : sequence of numpy.ndarray
+        Pinch points (3,) [m] tried before in the episode: points within
+        :data:`TRIED_RADIUS` of them score lower.
+
+    Returns
+    -------
+    numpy.ndarray
+        The pinch point (3,) [m], in the reachable part of the drum, at least 6 mm above its
+        floor.
+    """
+    axis_y = scene.DRUM_AXIS_Y
+    floor = scene.drum_floor_height
+    reachable = (
+        (vertices[:, 0] > REACHABLE_X[0])
+        & (vertices[:, 0] < REACHABLE_X[1])
+        & (np.abs(vertices[:, 1] - axis_y) < REACHABLE_LATERAL)
+    )
+    candidates = vertices[reachable] if reachable.any() else vertices
+    height = candidates[:, 2] - floor(candidates[:, 1])
+    centroid = vertices.mean(axis=0)
+    score = height - 0.3 * np.abs(candidates[:, 1] - axis_y)
+    score -= 0.1 * np.linalg.norm(candidates[:, :2] - centroid[:2], axis=1)
+    for point in tried:  # a point that slipped once is likely to slip again
+        near = np.linalg.norm(candidates[:, :2] - point[:2], axis=1) < TRIED_RADIUS
+        score[near] -= 1.0
+    point = candidates[np.argmax(score)].copy()
+    point[0] = np.clip(point[0], *REACHABLE_X)
+    point[1] = np.clip(point[1], axis_y - REACHABLE_LATERAL, axis_y + REACHABLE_LATERAL)
+    point[2] = max(float(floor(point[1])) + 0.006, point[2] - PINCH_DEPTH)
+    return point
+
+
 class ScriptedDemonstratorV1:
     """A policy that solves ``GarmentPickPlace-v1`` from the simulator's privileged state.
 
@@ -224,39 +264,8 @@ class ScriptedDemonstratorV1:
 
     # ------------------------------------------------------------------ choosing
     def pinch_point(self, vertices: np.ndarray) -> np.ndarray:
-        """Choose where to pinch: 2 cm below the top of the garment's highest fold [m].
-
-        Parameters
-        ----------
-        vertices : numpy.ndarray
-            The garment's vertex positions (n, 3) [m] (``env.garment_vertices()``).
-
-        Returns
-        -------
-        numpy.ndarray
-            The pinch point (3,) [m], in the reachable part of the drum, at least 6 mm above its
-            floor; points near those already tried this episode score lower.
-        """
-        axis_y = scene.DRUM_AXIS_Y
-        floor = scene.drum_floor_height
-        reachable = (
-            (vertices[:, 0] > REACHABLE_X[0])
-            & (vertices[:, 0] < REACHABLE_X[1])
-            & (np.abs(vertices[:, 1] - axis_y) < REACHABLE_LATERAL)
-        )
-        candidates = vertices[reachable] if reachable.any() else vertices
-        height = candidates[:, 2] - floor(candidates[:, 1])
-        centroid = vertices.mean(axis=0)
-        score = height - 0.3 * np.abs(candidates[:, 1] - axis_y)
-        score -= 0.1 * np.linalg.norm(candidates[:, :2] - centroid[:2], axis=1)
-        for tried in self._tried:  # a point that slipped once is likely to slip again
-            near = np.linalg.norm(candidates[:, :2] - tried[:2], axis=1) < TRIED_RADIUS
-            score[near] -= 1.0
-        point = candidates[np.argmax(score)].copy()
-        point[0] = np.clip(point[0], *REACHABLE_X)
-        point[1] = np.clip(point[1], axis_y - REACHABLE_LATERAL, axis_y + REACHABLE_LATERAL)
-        point[2] = max(float(floor(point[1])) + 0.006, point[2] - PINCH_DEPTH)
-        return point
+        """Choose where to pinch (:func:`choose_pinch_point`, away from the points tried)."""
+        return choose_pinch_point(vertices, self._tried)
 
     def _moves(self, pinch: np.ndarray, from_outside: bool) -> list[_Move]:
         """List the moves from the current pose to the garment, out and into the basket."""
