@@ -311,3 +311,23 @@ def test_a_checkpoint_collection_resumes_from_another_directory_and_a_legacy_fin
     save_checkpoint(moved, SARNN(config), normalizer)
     with pytest.raises(DatasetError, match="other settings"):
         collect(str(moved), dataset_id, episodes=4, **settings)
+
+
+def test_the_packaged_checkpoint_is_named_as_results_name_it():
+    import hashlib
+
+    from dpl_aug_env._registration import V1_ENV_ID
+    from dpl_aug_env.data.config import policy_identity
+    from dpl_aug_env.policies.checkpoint import default_checkpoint_path
+
+    packaged = default_checkpoint_path(V1_ENV_ID)
+    assert policy_identity("sarnn", V1_ENV_ID) == {
+        "name": "sarnn",
+        "checkpoint": f"dpl_aug_env/policies/checkpoints/{packaged.name}",
+        "sha256": hashlib.sha256(packaged.read_bytes()).hexdigest(),
+    }
+    # Given by its path, it is the same file: the same identity but for the name "sarnn".
+    assert policy_identity(str(packaged), V1_ENV_ID) == {
+        "checkpoint": f"dpl_aug_env/policies/checkpoints/{packaged.name}",
+        "sha256": hashlib.sha256(packaged.read_bytes()).hexdigest(),
+    }

@@ -8,7 +8,6 @@ name of :data:`dpl_aug_env.rollout.POLICIES`, a SARNN checkpoint path, or a pick
 
 from __future__ import annotations
 
-import hashlib
 import inspect
 import json
 import numbers
@@ -52,12 +51,13 @@ def _json_ready(value: Any, what: str) -> Any:
 
 
 def _checkpoint_identity(path: Path) -> dict[str, str]:
-    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
-    from dpl_aug_env.rollout import PACKAGED_CHECKPOINT_PREFIX
+    from dpl_aug_env.rollout import PACKAGED_CHECKPOINT_PREFIX, checkpoint_identity
 
-    packaged = path.resolve().parent == CHECKPOINT_DIR
-    name = PACKAGED_CHECKPOINT_PREFIX + path.name if packaged else path.name
-    return {"checkpoint": name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    identity = checkpoint_identity(path)  # a packaged file already has its portable name
+    name = identity["checkpoint"]
+    if not name.startswith(PACKAGED_CHECKPOINT_PREFIX):
+        name = path.name
+    return {"checkpoint": name, "sha256": identity["checkpoint_sha256"]}
 
 
 def portable_fingerprint(fingerprint: Mapping[str, Any]) -> dict[str, Any]:
