@@ -63,8 +63,15 @@ VARIANTS = {
     "layer the pads press less into the cloth",
     "hover": "the pinch point no lower than 14 mm above the drum's floor (not 6): on a lying "
     "layer the fingertips close at about its top",
+    "turn": "out of the door and up over its rim the hand is turned a quarter turn about the "
+    "fingers: the closing axis tilts 52 degrees from the horizontal, so the lower pad bears "
+    "most of the garment's weight instead of the pads' friction",
 }
 """What each variant changes, by name."""
+QUARTER_TURN = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+"""A quarter turn about the pinch site's z axis (the fingers)."""
+OUT_OF_DOOR_ROTATION = _pitch(-0.9)
+"""The plain demonstrator's orientation of the pinch site out of the door and over its rim."""
 LOWEST_PINCH = {"light": 0.010, "hover": 0.014}
 """Lowest pinch point above the drum's floor of the variants that press less [m] (plain: 6 mm)."""
 TIP_HOLD_MM = 0.5
@@ -141,6 +148,15 @@ class VariantDemonstrator(ScriptedDemonstratorV1):
             )
             if rotation is not None and at_garment:
                 move = _with_target(move, PoseTarget(target.position, rotation=rotation))
+            out_of_door = (
+                target is not None
+                and target.rotation is not None
+                and np.allclose(target.rotation, OUT_OF_DOOR_ROTATION)
+            )
+            if self.variant == "turn" and out_of_door:
+                turned = PoseTarget(target.position, rotation=OUT_OF_DOOR_ROTATION @ QUARTER_TURN,
+                                    orientation_cost=target.orientation_cost)  # fmt: skip
+                move = _with_target(move, turned)
             if self.variant == "squeeze" and move.target is None and move.check == "grasp":
                 above = out[-1].target
                 x, y, z = above.position
