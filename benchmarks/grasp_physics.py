@@ -10,9 +10,9 @@ On ``GarmentPickPlace-v1``, from the simulator's state. Usage::
 ``benchmarks/grasp_variants.py`` changes the demonstrator's motion and leaves the physics; this
 script leaves the motion (the ``plain`` demonstrator of that script, which records the hold
 after each lift inside the drum) and changes one property of the compiled model in place after
-``gym.make`` (:data:`ARMS`): the gripper's force limit, the finger pads' friction or the cloth's
-contact radius (its half thickness; set through the env's ``config``). None of these is a
-registered env: the figures say what a task version with that physics would give the
+``gym.make`` (:data:`ARMS`): the gripper's force limit, the finger pads' friction or width, or
+the cloth's contact radius (its half thickness; set through the env's ``config``). None of these
+is a registered env: the figures say what a task version with that physics would give the
 demonstrator. Per arm: success (Wilson 95 %), the first lift's holds lower than 0.5 mm above a
 pad's tip, the median first hold, the failures, and the exact McNemar test against ``v1`` on the
 same seeds when both ran. ``--reuse PATH`` keeps the arms of an earlier JSON of this script on the
@@ -26,6 +26,7 @@ import time
 from dataclasses import dataclass, replace
 
 import gymnasium as gym
+import numpy as np
 from grasp_hold import add_seed_arguments
 from grasp_variants import VariantTask, play_arms, report_arms, summarise
 
@@ -37,6 +38,21 @@ V1_GRIP_FORCE = 8.0
 """v1's gripper force limit (``robot.xml``, the ``gripper`` actuator's ``forcerange``) [N]."""
 V1_PAD_FRICTION = 1.2
 """v1's sliding friction of the finger pads (``robot.xml``, class ``finger_pad``)."""
+V1_PAD_HALF_WIDTH = 0.012
+"""v1's half width of a finger pad across the fingers (``robot.xml``, the pads' x size) [m]."""
+
+
+def set_pad_half_width(env: gym.Env, half_width: float) -> None:
+    """Make both finger pads of ``env`` ``half_width`` [m] wide across the fingers, in place.
+
+    The bounds the collision phases test against (``geom_rbound``, ``geom_aabb``) follow.
+    """
+    base = env.unwrapped
+    model = base.model
+    for pad in base.finger_pad_geoms:
+        model.geom_size[pad, 0] = half_width
+        model.geom_rbound[pad] = float(np.linalg.norm(model.geom_size[pad]))
+        model.geom_aabb[pad, 3:] = model.geom_size[pad]
 
 
 @dataclass(frozen=True)
@@ -52,11 +68,18 @@ class Physics:
         geoms' coefficients: the cloth's is 0.3).
     cloth_radius : float
         Contact radius of the cloth's vertices, its half thickness [m].
+    pad_half_width : float
+        Half width of each finger pad across the fingers, along the hand's x axis [m] (the
+        pads' depth and length, and so the pinch point, stay v1's).
+    cloth_resolution : int
+        Vertices per side of the cloth (v1: 9, 27.5 mm apart on the 22 cm garment).
     """
 
     grip_force: float = V1_GRIP_FORCE
     pad_friction: float = V1_PAD_FRICTION
     cloth_radius: float = V1_CONFIG.garment.radius
+    pad_half_width: float = V1_PAD_HALF_WIDTH
+    cloth_resolution: int = V1_CONFIG.garment.resolution
 
 
 ARMS = {
@@ -66,6 +89,10 @@ ARMS = {
     "friction2": ("finger pads' friction 2.0 (not 1.2)", Physics(pad_friction=2.0)),
     "radius4": ("the cloth 8 mm thick in contact (vertex radius 4 mm, not 6.5)",
                 Physics(cloth_radius=0.004)),
+    "wide40": ("finger pads 40 mm wide across the fingers (not 24)",
+               Physics(pad_half_width=0.020)),
+    "fine13": ("a finer cloth: 13 x 13 vertices 18 mm apart (not 9 x 9, 27.5 mm), 9 mm thick "
+               "in contact (not 13)", Physics(cloth_resolution=13, cloth_radius=0.0045)),
 }  # fmt: skip
 """Each arm's description and physics, by name."""
 
@@ -78,12 +105,14 @@ class PhysicsTask(VariantTask):
 
     def make_env(self) -> gym.Env:
         """Build the v1 env without the camera, its grasp physics changed in place."""
-        config = replace(V1_CONFIG, garment=replace(V1_CONFIG.garment,
-                                                    radius=self.physics.cloth_radius))  # fmt: skip
+        garment = replace(V1_CONFIG.garment, radius=self.physics.cloth_radius,
+                          resolution=self.physics.cloth_resolution)  # fmt: skip
+        config = replace(V1_CONFIG, garment=garment)
         env = gym.make(V1_ENV_ID, obs_mode="state", config=config)
         base = env.unwrapped
         for pad in base.finger_pad_geoms:
             base.model.geom_friction[pad, 0] = self.physics.pad_friction
+        set_pad_half_width(env, self.physics.pad_half_width)
         actuator = base.model.actuator("gripper").id
         base.model.actuator_forcerange[actuator] = (-self.physics.grip_force,
                                                     self.physics.grip_force)  # fmt: skip
