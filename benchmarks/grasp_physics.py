@@ -73,6 +73,9 @@ class Physics:
         pads' depth and length, and so the pinch point, stay v1's).
     cloth_resolution : int
         Vertices per side of the cloth (v1: 9, 27.5 mm apart on the 22 cm garment).
+    pad_rolling : float or None
+        Rolling friction of the finger pads [m], with ``condim`` 6 on them; None: v1's ``condim``
+        4 (sliding and torsional friction only).
     """
 
     grip_force: float = V1_GRIP_FORCE
@@ -80,6 +83,7 @@ class Physics:
     cloth_radius: float = V1_CONFIG.garment.radius
     pad_half_width: float = V1_PAD_HALF_WIDTH
     cloth_resolution: int = V1_CONFIG.garment.resolution
+    pad_rolling: float | None = None
 
 
 ARMS = {
@@ -91,6 +95,8 @@ ARMS = {
                 Physics(cloth_radius=0.004)),
     "wide40": ("finger pads 40 mm wide across the fingers (not 24)",
                Physics(pad_half_width=0.020)),
+    "roll": ("finger pads that resist rolling too: condim 6, rolling friction 0.01 m (v1: "
+             "condim 4, none)", Physics(pad_rolling=0.01)),
     "fine13": ("a finer cloth: 13 x 13 vertices 18 mm apart (not 9 x 9, 27.5 mm), 9 mm thick "
                "in contact (not 13)", Physics(cloth_resolution=13, cloth_radius=0.0045)),
 }  # fmt: skip
@@ -112,6 +118,9 @@ class PhysicsTask(VariantTask):
         base = env.unwrapped
         for pad in base.finger_pad_geoms:
             base.model.geom_friction[pad, 0] = self.physics.pad_friction
+            if self.physics.pad_rolling is not None:
+                base.model.geom_condim[pad] = 6
+                base.model.geom_friction[pad, 2] = self.physics.pad_rolling
         set_pad_half_width(env, self.physics.pad_half_width)
         actuator = base.model.actuator("gripper").id
         base.model.actuator_forcerange[actuator] = (-self.physics.grip_force,
