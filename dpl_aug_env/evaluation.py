@@ -3,13 +3,12 @@
 Episodes run through :func:`dpl_aug_env.rollout.run_episode`, in this process or in
 ``workers`` processes (:func:`dpl_aug_env.rollout.run_episodes`: the same results either way),
 on the bare env or through :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`
-(:class:`Smoothing`: a speed, a smoother and its preview).
+(:class:`~dpl_aug_env.playback.Playback`: a speed, a smoother and its preview).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -18,6 +17,7 @@ import numpy as np
 
 from dpl_aug_env._registration import DEFAULT_ENV_ID
 from dpl_aug_env.machine import cpu_kernels
+from dpl_aug_env.playback import Playback
 from dpl_aug_env.rollout import (
     PIXEL_POLICIES,
     POLICIES,
@@ -35,7 +35,7 @@ from dpl_aug_env.rollout import (
     run_episodes,
 )
 from dpl_aug_env.stats import format_rate, success_summary
-from dpl_aug_env.validation import check_positive_int, check_speed
+from dpl_aug_env.validation import check_positive_int
 
 STAGES: tuple[str, ...] = (
     "not_grasped",
@@ -178,94 +178,6 @@ class EvaluationResult:
 
 
 @dataclass(frozen=True)
-class Smoothing:
-    """Run the episodes through :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`.
-
-    Attributes
-    ----------
-    speed : float
-        Speed multiplier of the waypoints (1: the policy's own pace).
-    smoother : str
-        Smoother name (:func:`dpl_aug_env.smoothing.list_smoothers`).
-    preview : int
-        Waypoints per step: with ``preview > 1`` a policy with ``reference`` (the SARNN) gives
-        its recursive prediction, which the MPC tracks.
-    options : dict
-        Keyword options of the smoother (e.g. ``{"solver": "osqp"}`` for ``mpc``).
-    """
-
-    speed: float = 1.0
-    smoother: str = "mpc"
-    preview: int = 5
-    options: Mapping[str, Any] = field(default_factory=dict)
-
-    @classmethod
-    def resolve(
-        cls,
-        speed: float = 1.0,
-        smoother: str | None = None,
-        preview: int | None = None,
-        options: Mapping[str, Any] | None = None,
-    ) -> Smoothing | None:
-        """Return the smoothing of ``dpl-aug evaluate --speed --smoother --preview``, or None.
-
-        No smoother at speed 1 is the bare env (None); another speed without a smoother is
-        linear interpolation; the preview defaults to 5 waypoints for ``mpc``, else 1.
-
-        Raises
-        ------
-        ValueError
-            Options, or a preview at 1x, without a smoother; a speed outside the wrapper's
-            range; an unknown smoother (the message lists the known ones); a preview below 1.
-        """
-        from dpl_aug_env.smoothing import list_smoothers
-
-        speed = check_speed(speed)
-        if smoother is None:
-            if options:
-                raise ValueError("smoother options need a smoother (e.g. smoother='mpc')")
-            if preview is not None and speed == 1.0:
-                raise ValueError("a preview needs a smoother (e.g. smoother='mpc')")
-            if speed == 1.0:
-                return None
-            smoother = "linear"
-        if smoother not in list_smoothers():
-            raise ValueError(
-                f"unknown smoother {smoother!r}; known smoothers: {', '.join(list_smoothers())}"
-            )
-        if preview is None:
-            preview = 5 if smoother == "mpc" else 1
-        check_positive_int(preview, "preview")
-        return cls(float(speed), smoother, int(preview), dict(options or {}))
-
-    def wrap(self, env: gym.Env) -> gym.Env:
-        """Return ``env`` inside the wrapper (closing ``env`` if the wrapper cannot be built)."""
-        from dpl_aug_env.wrappers import SpeedSmoothingWrapper
-
-        try:
-            return SpeedSmoothingWrapper(
-                env,
-                speed=self.speed,
-                smoother=self.smoother,
-                preview=self.preview,
-                record_ticks=False,
-                **dict(self.options),
-            )
-        except Exception:
-            env.close()
-            raise
-
-    def settings(self) -> dict[str, Any]:
-        """``speed``, ``smoother``, ``preview`` and ``smoother_options``, for the JSON."""
-        return {
-            "speed": self.speed,
-            "smoother": self.smoother,
-            "preview": self.preview,
-            "smoother_options": dict(self.options),
-        }
-
-
-@dataclass(frozen=True)
 class EvaluationTask:
     """One evaluation episode per seed (picklable: what a worker process runs).
 
@@ -279,7 +191,7 @@ class EvaluationTask:
         One of :data:`dpl_aug_env.rollout.PIXEL_MODES`.
     max_steps : int or None
         Policy steps per episode at most (None: the env's own limit).
-    smoothing : Smoothing or None
+    smoothing : Playback or None
         The wrapper the episodes run through (None: the bare env).
     """
 
@@ -287,7 +199,7 @@ class EvaluationTask:
     policy: NamedPolicy
     pixels: str = "live"
     max_steps: int | None = None
-    smoothing: Smoothing | None = None
+    smoothing: Playback | None = None
 
     def make_env(self) -> gym.Env:
         """Build the env (inside the smoothing wrapper if there is one)."""
@@ -333,7 +245,7 @@ def evaluate(
     pixels: str = "live",
     replay_seed: int = REPLAY_SEED,
     max_steps: int | None = None,
-    smoothing: Smoothing | None = None,
+    smoothing: Playback | None = None,
     min_hold_height: float | None = None,
 ) -> EvaluationResult:
     """Evaluate a policy over ``episodes`` seeds ``first_seed, first_seed + 1, ...``.
@@ -363,7 +275,7 @@ def evaluate(
     max_steps : int, optional
         Policy steps per episode at most (default: the env's limit); an episode cut short
         counts as a failure unless it succeeded by then.
-    smoothing : Smoothing, optional
+    smoothing : Playback, optional
         Run the episodes through the speed-and-smoothing wrapper (default: the bare env, whose
         servo interpolates each 10 Hz target linearly).
     min_hold_height : float, optional
@@ -506,7 +418,7 @@ __all__ = [
     "EpisodeResult",
     "EvaluationResult",
     "EvaluationTask",
-    "Smoothing",
+    "Playback",
     "compare_results",
     "evaluate",
     "format_comparison",

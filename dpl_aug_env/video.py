@@ -178,13 +178,13 @@ def record_rollout(
     import imageio.v2 as imageio
 
     from dpl_aug_env.envs.garment_pick_place import GarmentPickPlaceConfig
-    from dpl_aug_env.evaluation import Smoothing
+    from dpl_aug_env.playback import Playback
 
     path = Path(path)
     if path.suffix.lower() != ".mp4":
         raise ValueError(f"the video must be an .mp4 file, got {path.name!r}")
     checkpoint = NamedPolicy(policy, resolve_checkpoint(checkpoint)).validate(env_id).checkpoint
-    smoothing = Smoothing.resolve(speed, smoother, preview)
+    smoothing = Playback.resolve(speed, smoother, preview)
     smoother = None if smoothing is None else smoothing.smoother
     preview = 1 if smoothing is None else smoothing.preview
     size = (240, 320) if fast else (480, 640)

@@ -364,34 +364,35 @@ def test_evaluation_counts_episodes_by_stage():
 
 
 def test_smoothing_resolves_the_command_line_defaults_and_refuses_bad_settings():
-    from dpl_aug_env.evaluation import Smoothing
+    from dpl_aug_env.playback import Playback
 
-    assert Smoothing.resolve() is None  # 1x without a smoother: the bare env
-    assert Smoothing.resolve(2.0) == Smoothing(2.0, "linear", 1, {})
-    assert Smoothing.resolve(1.0, "mpc") == Smoothing(1.0, "mpc", 5, {})
-    assert Smoothing.resolve(1.0, "mpc", 3, {"solver": "osqp"}).options == {"solver": "osqp"}
+    assert Playback.resolve() is None  # 1x without a smoother: the bare env
+    assert Playback.resolve(2.0) == Playback(2.0, "linear", 1, {})
+    assert Playback.resolve(1.0, "mpc") == Playback(1.0, "mpc", 5, {})
+    assert Playback.resolve(1.0, "mpc", 3, {"solver": "osqp"}).options == {"solver": "osqp"}
     with pytest.raises(ValueError, match=r"known smoothers: .*mpc"):
-        Smoothing.resolve(1.0, "spline")
+        Playback.resolve(1.0, "spline")
     with pytest.raises(ValueError, match="smoother options need a smoother"):
-        Smoothing.resolve(1.0, None, None, {"solver": "osqp"})
+        Playback.resolve(1.0, None, None, {"solver": "osqp"})
     with pytest.raises(ValueError, match="a preview needs a smoother"):
-        Smoothing.resolve(1.0, None, 5)
-    assert Smoothing.resolve(2.0, None, 3) == Smoothing(2.0, "linear", 3, {})
+        Playback.resolve(1.0, None, 5)
+    assert Playback.resolve(2.0, None, 3) == Playback(2.0, "linear", 3, {})
     with pytest.raises(ValueError, match="speed must be"):
-        Smoothing.resolve(float("nan"), "mpc")
+        Playback.resolve(float("nan"), "mpc")
     with pytest.raises(ValueError, match="preview must be an int >= 1"):
-        Smoothing.resolve(1.0, "linear", 0)
+        Playback.resolve(1.0, "linear", 0)
 
 
 def test_evaluate_through_the_wrapper_plays_the_policy_at_its_speed():
-    from dpl_aug_env.evaluation import Smoothing, evaluate
+    from dpl_aug_env.evaluation import evaluate
+    from dpl_aug_env.playback import Playback
     from dpl_aug_env.rollout import make_policy, run_episode
     from dpl_aug_env.wrappers import SpeedSmoothingWrapper
 
     settings = dict(episodes=1, first_seed=3, progress=False, max_steps=30,
                     env_kwargs={"garment_resolution": 5})  # fmt: skip
     bare = evaluate("expert", **settings).to_json()
-    fast = evaluate("expert", smoothing=Smoothing.resolve(2.0, "mpc"), **settings).to_json()
+    fast = evaluate("expert", smoothing=Playback.resolve(2.0, "mpc"), **settings).to_json()
     assert "smoother" not in bare
     assert (fast["speed"], fast["smoother"], fast["preview"]) == (2.0, "mpc", 5)
     # 30 steps of 10 Hz waypoints: 3 s at 1x, 1.5 s at 2x (no success in 30 steps).
@@ -409,11 +410,12 @@ def test_evaluate_through_the_wrapper_plays_the_policy_at_its_speed():
 
 @pytest.mark.slow
 def test_a_replay_through_the_wrapper_replays_the_bare_env_s_demonstration():
-    from dpl_aug_env.evaluation import Smoothing, evaluate
+    from dpl_aug_env.evaluation import evaluate
+    from dpl_aug_env.playback import Playback
 
     settings = dict(episodes=1, first_seed=4, progress=False, max_steps=12, replay_seed=4,
                     env_kwargs={"garment_resolution": 5})  # fmt: skip
-    smoothed = evaluate("replay", smoothing=Smoothing.resolve(1.0, "mpc"), **settings).to_json()
+    smoothed = evaluate("replay", smoothing=Playback.resolve(1.0, "mpc"), **settings).to_json()
     episode = smoothed["per_episode"][0]
     assert (episode["steps"], smoothed["smoother"], smoothed["replay_seed"]) == (12, "mpc", 4)
     assert episode["task_time_s"] == pytest.approx(1.2)

@@ -28,10 +28,11 @@ from dpl_aug_env.cli.args import (
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from dpl_aug_env.evaluation import Smoothing, evaluate
+    from dpl_aug_env.evaluation import evaluate
+    from dpl_aug_env.playback import Playback
 
     check_policy_checkpoint(args)
-    smoothing = Smoothing.resolve(
+    smoothing = Playback.resolve(
         args.speed, args.smoother, args.preview, dict(args.smoother_option or [])
     )
     result = evaluate(
