@@ -12,6 +12,8 @@ it loads with ``torch.load(weights_only=True)``: no pickled code runs on load. L
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -34,6 +36,19 @@ PACKAGED_CHECKPOINTS: dict[str, str] = {
     V1_ENV_ID: "sarnn_garment_v1_points240.pt",
 }
 """The packaged checkpoint (file name in :data:`CHECKPOINT_DIR`) each env id defaults to."""
+MANIFEST_PATH = CHECKPOINT_DIR / "manifest.json"
+"""What each packaged checkpoint is: its env id, SHA-256, commands and headline figure."""
+MANIFEST_FORMAT = "dpl_aug_env.checkpoints"
+_MANIFEST_FIELDS: dict[str, type | tuple[type, ...]] = {
+    "name": str,
+    "env_id": str,
+    "sha256": str,
+    "role": str,
+    "commands": list,
+    "commands_as_run": (list, type(None)),
+    "wall_time_min": dict,
+    "headline": dict,
+}
 _COMPILED_PREFIX = "_orig_mod."
 
 
@@ -98,6 +113,170 @@ class Checkpoint:
         model = SARNN(self.model_config)
         model.load_state_dict(self.state_dict)
         return model.eval()
+
+
+class ManifestError(ValueError):
+    """The checkpoint manifest is missing, malformed, or disagrees with the packaged files."""
+
+
+@dataclass(frozen=True)
+class PackagedCheckpoint:
+    """One entry of the manifest (:data:`MANIFEST_PATH`): a checkpoint the package ships.
+
+    Attributes
+    ----------
+    name : str
+        File name in :data:`CHECKPOINT_DIR`.
+    env_id : str
+        The env id its training data were recorded on.
+    sha256 : str
+        SHA-256 of the file (64 lower-case hex digits).
+    role : str
+        What the package uses it for.
+    commands : list of str
+        The commands that make it, in order (with this version of the package).
+    commands_as_run : list of str or None
+        The commands as they were run when it was made, where they differ; None: the same.
+    wall_time_min : dict of str to float or None
+        Measured wall time of each step [min] (None: not measured).
+    headline : dict
+        Its headline figure: ``text``, the ``result_file`` it comes from (relative to the
+        repository's root), the ``key`` of the value in that JSON (dot-separated, list indices
+        as numbers) and the ``value``.
+    notes : str
+        Anything the commands do not say.
+    """
+
+    name: str
+    env_id: str
+    sha256: str
+    role: str
+    commands: list[str]
+    commands_as_run: list[str] | None
+    wall_time_min: dict[str, float | None]
+    headline: dict[str, Any]
+    notes: str = ""
+
+    @property
+    def path(self) -> Path:
+        """Where the file is (:data:`CHECKPOINT_DIR` / :attr:`name`)."""
+        return CHECKPOINT_DIR / self.name
+
+    def verify(self) -> Path:
+        """Check that the file exists and that its SHA-256 is the manifest's; return its path.
+
+        Raises
+        ------
+        ManifestError
+            The file is missing or its bytes differ from those the manifest records.
+        """
+        if not self.path.is_file():
+            raise ManifestError(f"the manifest lists {self.name}, but {self.path} is missing")
+        found = file_sha256(self.path)
+        if found != self.sha256:
+            raise ManifestError(
+                f"{self.path}: SHA-256 {found} differs from the manifest's {self.sha256} (the "
+                "file changed: record the new file in the manifest with its commands and figure)"
+            )
+        return self.path
+
+
+def file_sha256(path: str | Path) -> str:
+    """Return the SHA-256 of a file's bytes (64 lower-case hex digits)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _manifest_entry(entry: Any, where: str) -> PackagedCheckpoint:
+    if not isinstance(entry, dict):
+        raise ManifestError(f"{where}: an entry must be an object, got {type(entry).__name__}")
+    label = f"{where}: entry {entry.get('name', '?')!r}"
+    missing = [key for key in _MANIFEST_FIELDS if key not in entry]
+    if missing:
+        raise ManifestError(f"{label} lacks {missing} (required: {list(_MANIFEST_FIELDS)})")
+    for key, kind in _MANIFEST_FIELDS.items():
+        if not isinstance(entry[key], kind):
+            found = type(entry[key]).__name__
+            raise ManifestError(f"{label}: {key!r} has the wrong type ({found})")
+    sha = entry["sha256"]
+    if len(sha) != 64 or any(c not in "0123456789abcdef" for c in sha):
+        raise ManifestError(f"{label}: sha256 must be 64 lower-case hex digits, got {sha!r}")
+    if not entry["name"].endswith(".pt") or "/" in entry["name"]:
+        raise ManifestError(f"{label}: name must be a .pt file name in {CHECKPOINT_DIR.name}/")
+    headline = entry["headline"]
+    for key in ("text", "result_file", "key", "value"):
+        if key not in headline:
+            raise ManifestError(f"{label}: headline lacks {key!r} (text, result_file, key, value)")
+    known = set(_MANIFEST_FIELDS) | {"notes"}
+    return PackagedCheckpoint(**{k: v for k, v in entry.items() if k in known})
+
+
+def load_manifest(path: str | Path | None = None) -> dict[str, PackagedCheckpoint]:
+    """Read and check the checkpoint manifest; return its entries by file name.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path, optional
+        The manifest; default :data:`MANIFEST_PATH`.
+
+    Raises
+    ------
+    ManifestError
+        The file is missing or not JSON, another format, an entry lacks a field or has one of
+        the wrong type, or two entries share a name. (The files themselves are checked by
+        :meth:`PackagedCheckpoint.verify`.)
+    """
+    path = Path(path) if path is not None else MANIFEST_PATH
+    try:
+        payload = json.loads(path.read_text())
+    except FileNotFoundError as error:
+        raise ManifestError(f"no checkpoint manifest at {path}") from error
+    except json.JSONDecodeError as error:
+        raise ManifestError(f"{path} is not valid JSON: {error}") from error
+    if not isinstance(payload, dict) or payload.get("format") != MANIFEST_FORMAT:
+        raise ManifestError(f"{path} is not a checkpoint manifest (format {MANIFEST_FORMAT!r})")
+    entries = payload.get("checkpoints")
+    if not isinstance(entries, list):
+        raise ManifestError(f"{path}: 'checkpoints' must be a list of entries")
+    out: dict[str, PackagedCheckpoint] = {}
+    for raw in entries:
+        entry = _manifest_entry(raw, str(path))
+        if entry.name in out:
+            raise ManifestError(f"{path}: {entry.name} is listed twice")
+        out[entry.name] = entry
+    return out
+
+
+def packaged_checkpoints() -> tuple[PackagedCheckpoint, ...]:
+    """Return the manifest's entries (:func:`load_manifest`), in its order."""
+    return tuple(load_manifest().values())
+
+
+def packaged_checkpoint(name: str) -> PackagedCheckpoint:
+    """Return the manifest entry of one packaged checkpoint, its file checked against it.
+
+    Parameters
+    ----------
+    name : str
+        File name in :data:`CHECKPOINT_DIR`, e.g. ``"sarnn_garment_v1_fast.pt"``.
+
+    Raises
+    ------
+    ManifestError
+        No entry of that name (the message lists the packaged ones), or the file is missing
+        or differs from its entry's SHA-256.
+    """
+    manifest = load_manifest()
+    entry = manifest.get(name)
+    if entry is None:
+        raise ManifestError(
+            f"no packaged checkpoint {name!r} in the manifest; packaged: {', '.join(manifest)}"
+        )
+    entry.verify()
+    return entry
 
 
 def default_checkpoint_path(env_id: str | None = None) -> Path:
