@@ -137,35 +137,39 @@ def test_missing_demonstrations_are_reported(tmp_path):
                       progress=False)  # fmt: skip
 
 
-@pytest.mark.parametrize(
-    ("fast_name", "base_name", "env_id"),
-    [
-        ("sarnn_garment_v0_2x.pt", "sarnn_garment_v0.pt", "dpl_aug_env/GarmentPickPlace-v0"),
-        (
-            "sarnn_garment_v1_fast.pt",
-            "sarnn_garment_v1_supervised.pt",
-            "dpl_aug_env/GarmentPickPlace-v1",
-        ),
-    ],
-)
-def test_a_packaged_fast_checkpoint_is_a_fine_tune_of_the_one_it_started_from(
-    fast_name, base_name, env_id
-):
+def test_the_packaged_fast_checkpoint_is_a_continual_round_of_the_supervised_v1_model():
     from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
 
-    base = load_checkpoint(CHECKPOINT_DIR / base_name)
-    fast = load_checkpoint(CHECKPOINT_DIR / fast_name)
-    assert fast.metadata["continual_round"] >= 1
-    assert fast.env_id == base.env_id == env_id
-    assert fast.model_config == base.model_config
+    fast = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1_fast.pt")
+    default = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1_points240.pt")
+    assert fast.metadata["continual_round"] == 2 and fast.metadata["speed"] == 1.5
+    assert fast.env_id == default.env_id == "dpl_aug_env/GarmentPickPlace-v1"
+    # The supervised model's architecture (v1's default widened only its LSTM around it).
+    assert fast.model_config.to_dict() == {**default.model_config.to_dict(), "rec_dim": 50}
+    assert fast.metadata["train_config"]["freeze_attention"] is True
+
+
+def test_a_fine_tune_keeps_its_start_s_normalisation_and_changes_its_weights(demos, tmp_path):
+    from dpl_aug_env.data import load_training_episodes
+    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
+    from dpl_aug_env.policies.train import train_sarnn
+
+    base = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1_fast.pt")
+    train, _, _ = load_training_episodes(["test/demos-v0"], str(demos), 0.0, 0)
+    config = TrainConfig(epochs=1, lr=1e-3, threads=1, freeze_attention=True, val_fraction=0.0,
+                         image_loss_fraction=0.25)  # fmt: skip
+    result = train_sarnn(train, config, val_episodes=train, init=base, out=tmp_path / "ft.pt",
+                         plot=False, progress=False)  # fmt: skip
+    tuned = load_checkpoint(result.checkpoint)
+    assert tuned.model_config == base.model_config
     # Fine-tuning keeps the starting checkpoint's normalisation and changes the weights.
-    assert (fast.normalizer.low == base.normalizer.low).all()
-    assert (fast.normalizer.high == base.normalizer.high).all()
+    assert (tuned.normalizer.low == base.normalizer.low).all()
+    assert (tuned.normalizer.high == base.normalizer.high).all()
     changed = [
-        name for name, value in fast.state_dict.items()
+        name for name, value in tuned.state_dict.items()
         if not torch.equal(value, base.state_dict[name])
     ]  # fmt: skip
-    assert changed
+    assert changed and not any(name.startswith("pos_encoder.") for name in changed)
 
 
 def test_data_all_fine_tunes_on_the_demonstrations_too(demos, tmp_path):

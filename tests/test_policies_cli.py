@@ -171,25 +171,32 @@ def test_policy_drives_the_speed_smoothing_wrapper_with_its_reference(tmp_path, 
     assert info["n_ticks"] == 10  # 0.05 s per waypoint at 2x, 5 ms ticks
 
 
-def test_the_packaged_40_demonstration_checkpoint_loads_and_names_its_data():
+def test_the_packaged_v0_checkpoint_loads_and_names_its_20_demonstrations():
     from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
 
-    ckpt = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v0_40demos.pt")
+    ckpt = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v0.pt")
     names = ckpt.metadata["train_episodes"] + ckpt.metadata["val_episodes"]
-    assert len(names) == 40 and len(ckpt.metadata["val_episodes"]) == 8
+    assert len(names) == 20 and len(ckpt.metadata["val_episodes"]) == 4
+    assert len(set(names)) == 20 and all(n.startswith("dpl_aug_env/demos-v0#") for n in names)
     assert ckpt.metadata.get("init") is None  # trained from scratch
+    assert ckpt.metadata["best_epoch"] == 262 and ckpt.metadata["epochs_run"] == 300
     policy = SARNNPolicy(ckpt)
     obs = {"pixels": np.zeros((64, 64, 3), np.uint8), "agent_pos": np.zeros(9, np.float32)}
     assert policy.act(obs).shape == (9,)
 
 
-def test_the_packaged_v1_checkpoint_names_v1_and_its_80_demonstrations():
+def test_the_packaged_fast_checkpoint_names_v1_and_its_continual_round():
     from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
 
-    ckpt = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1.pt")
+    ckpt = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1_fast.pt")
     assert ckpt.env_id == "dpl_aug_env/GarmentPickPlace-v1"
-    assert len(ckpt.metadata["train_episodes"]) == 64 and len(ckpt.metadata["val_episodes"]) == 16
-    assert ckpt.metadata["train_config"]["conv_precision"] == "bfloat16"
+    assert ckpt.metadata["continual_round"] == 2 and ckpt.metadata["speed"] == 1.5
+    assert ckpt.metadata["data"]["dataset_ids"] == ["dpl_aug_env/continual-round2-v0"]
+    assert len(ckpt.metadata["train_episodes"]) == 16 and len(ckpt.metadata["val_episodes"]) == 4
+    assert ckpt.metadata["init"].endswith("continual_v1b/round1.pt")  # round 1 fine-tuned again
+    recipe = ckpt.metadata["train_config"]
+    assert recipe["conv_precision"] == "bfloat16"
+    assert recipe["epochs"] == 12 and recipe["lr"] == 1e-3
     obs = {"pixels": np.zeros((64, 64, 3), np.uint8), "agent_pos": np.zeros(9, np.float32)}
     assert SARNNPolicy(ckpt).act(obs).shape == (9,)
 
@@ -328,46 +335,33 @@ def test_every_packaged_checkpoint_records_the_env_its_name_says():
         v0.check_env_id("dpl_aug_env/GarmentPickPlace-v1")
 
 
-def test_the_packaged_supervised_attention_checkpoint_kept_its_encoder_fixed():
+def test_the_packaged_fast_checkpoint_kept_the_supervised_encoder_fixed():
     from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
 
-    ckpt = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1_supervised.pt")
-    assert ckpt.env_id == "dpl_aug_env/GarmentPickPlace-v1"
+    ckpt = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1_fast.pt")
     assert ckpt.metadata["train_config"]["freeze_attention"] is True
-    assert ckpt.metadata["init"] == "runs/attention_encoder.pt"
     assert ckpt.model_config.k_dim == 5 and ckpt.model_config.temperature == 1e-2
-    # The same 64 / 16 split of demos-v1 as the first v1 model: the two compare on equal data.
-    first = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1.pt")
-    assert ckpt.metadata["train_episodes"] == first.metadata["train_episodes"]
-    assert ckpt.metadata["val_episodes"] == first.metadata["val_episodes"]
-    obs = {"pixels": np.zeros((64, 64, 3), np.uint8), "agent_pos": np.zeros(9, np.float32)}
-    assert SARNNPolicy(ckpt).act(obs).shape == (9,)
-
-
-def test_the_packaged_points_checkpoint_is_the_supervised_encoder_with_a_new_recurrent_half():
-    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
-
-    ckpt = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1_points.pt")
-    encoder = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1_supervised.pt")
-    assert ckpt.env_id == "dpl_aug_env/GarmentPickPlace-v1"
-    assert ckpt.metadata["attention_init"].endswith("sarnn_garment_v1_supervised.pt")
-    assert ckpt.metadata["points_computed_once"] is True
-    recipe = ckpt.metadata["train_config"]
-    assert recipe["freeze_attention"] and recipe["image_weight"] == 0.0
-    assert ckpt.model_config == encoder.model_config
-    for key, value in encoder.state_dict.items():
-        same = torch.equal(ckpt.state_dict[key], value)
+    assert ckpt.model_config.rec_dim == 50
+    default = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1_points240.pt")
+    # Two recipes from the one supervised encoder: its weights are the same bit for bit in both,
+    # every other weight differs.
+    for key, value in ckpt.state_dict.items():
+        same = key in default.state_dict and torch.equal(default.state_dict[key], value)
         assert same == key.startswith("pos_encoder."), key
     obs = {"pixels": np.zeros((64, 64, 3), np.uint8), "agent_pos": np.zeros(9, np.float32)}
     assert SARNNPolicy(ckpt).act(obs).shape == (9,)
 
 
 def _check_wider_recurrent_half(name, dataset_ids, train_episodes):
-    """Check that packaged ``name`` is a 100-unit recurrent half around the supervised encoder."""
+    """Check that packaged ``name`` is a 100-unit recurrent half around the supervised encoder.
+
+    The supervised encoder is checked against the one the fast checkpoint carries
+    (:func:`test_the_packaged_fast_checkpoint_kept_the_supervised_encoder_fixed`).
+    """
     from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
 
     ckpt = load_checkpoint(CHECKPOINT_DIR / name)
-    encoder = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1_supervised.pt")
+    encoder = load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1_fast.pt")
     assert ckpt.env_id == "dpl_aug_env/GarmentPickPlace-v1"
     assert ckpt.metadata["attention_init"].endswith("sarnn_garment_v1_supervised.pt")
     assert ckpt.metadata["points_computed_once"] is True
@@ -375,20 +369,17 @@ def _check_wider_recurrent_half(name, dataset_ids, train_episodes):
     assert ckpt.metadata["data"]["train_episodes"] == train_episodes
     recipe = ckpt.metadata["train_config"]
     assert recipe["freeze_attention"] and recipe["image_weight"] == 0.0
+    assert recipe["image_augmentation"] is None and recipe["seed"] == 1
     assert ckpt.model_config.rec_dim == 100 and encoder.model_config.rec_dim == 50
     assert ckpt.model_config.k_dim == encoder.model_config.k_dim
-    for key, value in encoder.state_dict.items():
-        if key.startswith("pos_encoder."):
-            assert torch.equal(ckpt.state_dict[key], value), key
+    encoder_keys = [key for key in encoder.state_dict if key.startswith("pos_encoder.")]
+    assert encoder_keys
+    for key in encoder_keys:
+        assert torch.equal(ckpt.state_dict[key], encoder.state_dict[key]), key
     obs = {"pixels": np.zeros((64, 64, 3), np.uint8), "agent_pos": np.zeros(9, np.float32)}
     policy = SARNNPolicy(ckpt)
     assert policy.act(obs).shape == (9,)
     assert policy.reference(obs, horizon=5).shape == (5, 9)
-
-
-def test_the_160_demonstration_checkpoint_is_a_wider_recurrent_half_on_two_v1_datasets():
-    datasets = ["dpl_aug_env/demos-v1", "dpl_aug_env/demos-v1-more-v0"]
-    _check_wider_recurrent_half("sarnn_garment_v1_points160.pt", datasets, 128)
 
 
 def test_the_packaged_default_is_the_same_recipe_on_three_v1_datasets():
