@@ -15,6 +15,7 @@ import sys
 from typing import NoReturn
 
 from dpl_aug_env.cli import bench, continual, data, evaluation, policies, rl
+from dpl_aug_env.cli import recipe as recipe_cli
 from dpl_aug_env.cli.args import HelpFormatter
 
 
@@ -43,6 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     data.register(sub, bench_sub)  # demos, augment, bench collect
     policies.register(sub, bench_sub)  # train, bench policy
     rl.register(sub)  # rl train, rl evaluate, rl study
+    recipe_cli.register(sub)  # recipe
     return parser
 
 
