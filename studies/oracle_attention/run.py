@@ -27,11 +27,17 @@ Phases (each resumable; the states are cached per episode, the model as one file
 
 ``--json`` writes the out-dir's report (its training and evaluations) with the data's ids.
 
+The ``states`` phase is the package's
+(:func:`dpl_aug_env.policies.attention_targets.collect_states`, the first step of
+``dpl-aug recipe``); this study adds the oracle's points, its recurrent half
+and their closed-loop evaluation. See README.md beside this file.
+
 Run from the repository's root (measured on 2 cores: the states of 80 demonstrations in 9 min,
 the training in 1.5 min for 64 of them and 3 min for 128, a 50-seed evaluation in 3-6 min live
 and 1 min frozen)::
 
-    .venv/bin/python benchmarks/oracle_attention.py --json results/oracle_attention.json
+    .venv/bin/python studies/oracle_attention/run.py \
+        --json studies/oracle_attention/results/oracle_attention.json
 """
 
 from __future__ import annotations
@@ -50,18 +56,18 @@ import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env.data.loader import load_sequences
 from dpl_aug_env.envs.expert_v1 import choose_pinch_point
 from dpl_aug_env.policies.attention import project_to_image
+from dpl_aug_env.policies.attention_targets import (
+    IMAGE_SIZE,
+    collect_states,
+    garment_and_pinch,
+    state_path,
+)
 
-IMAGE_SIZE = (64, 64)
 CORNERS = (0, 8, 72, 80)
 """Vertex indices of the flat 9 x 9 cloth's corners."""
 POINT_MODES = ("live", "frozen")
 TARGETS = ("garment", "pinch", "basket", "fold")
 DEFAULT_TARGETS = ("garment", "pinch", "basket")
-
-
-def garment_and_pinch(base: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Return the garment's vertices (n, 3) and the pinch point (3,) [m, world]."""
-    return base.garment_vertices().copy(), base.data.site_xpos[base._pinch_site].copy()
 
 
 def image_points(
@@ -111,77 +117,6 @@ def image_points(
                               IMAGE_SIZE).reshape(frames, m, 2)  # fmt: skip
     points = np.nan_to_num(pixels / np.array(IMAGE_SIZE[::-1], dtype=float), nan=0.5)
     return points[0] if single else points
-
-
-# ------------------------------------------------------------------------------- states
-def replay_states(env_id: str, seed: int, steps: int, joints: np.ndarray) -> dict:
-    """Rerun one demonstration; return its per-frame garment vertices and pinch point.
-
-    The demonstrator is rerun on its seed rather than its recorded actions: the dataset's
-    actions are the servo's setpoints, which differ from the commands where the env's limits
-    bind, and their replay drifts from the recording. The rerun's joints are checked against
-    the recorded ones, bit for bit.
-    """
-    import gymnasium as gym
-
-    from dpl_aug_env.rollout import make_demonstrator
-
-    env = gym.make(env_id, obs_mode="state")
-    try:
-        obs, _ = env.reset(seed=seed)
-        demonstrator = make_demonstrator(env)
-        demonstrator.reset(seed=seed)
-        base = env.unwrapped
-        vertices, pinches = [], []
-
-        def keep(obs: dict, frame: int) -> None:
-            if not np.array_equal(obs["agent_pos"], joints[frame]):
-                raise RuntimeError(
-                    f"seed {seed}: rerun joints differ from the recorded ones at frame {frame}"
-                )
-            v, p = garment_and_pinch(base)
-            vertices.append(v.astype(np.float32))
-            pinches.append(p.astype(np.float32))
-
-        keep(obs, 0)
-        for t in range(steps):
-            obs, *_ = env.step(demonstrator.act(obs))
-            keep(obs, t + 1)
-    finally:
-        env.close()
-    return {"vertices": np.array(vertices), "pinch": np.array(pinches)}
-
-
-def _replay_job(job: tuple[str, int, int, np.ndarray, str]) -> str:
-    env_id, seed, steps, joints, path = job
-    states = replay_states(env_id, seed, steps, joints)
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(path).with_suffix(".tmp.npz")
-    np.savez_compressed(tmp, **states)
-    tmp.replace(path)
-    return path
-
-
-def state_path(cache: Path, sequence: Any) -> Path:
-    """Where one demonstration's rerun states are cached."""
-    return cache / sequence.dataset_id.replace("/", "__") / f"episode_{sequence.episode_id}.npz"
-
-
-def collect_states(sequences: list, env_id: str, cache: Path, workers: int) -> None:
-    """Cache each sequence's rerun states at :func:`state_path` (skips those cached)."""
-    from multiprocessing import get_context
-
-    jobs = [
-        (env_id, int(s.seed), len(s.joints) - 1, s.joints, str(path))
-        for s in sequences
-        if not (path := state_path(cache, s)).exists()
-    ]
-    print(f"states: {len(sequences) - len(jobs)} cached, {len(jobs)} to replay", flush=True)
-    start = time.perf_counter()
-    with get_context("spawn").Pool(workers) as pool:
-        for n, path in enumerate(pool.imap_unordered(_replay_job, jobs), 1):
-            print(f"  {n}/{len(jobs)} {Path(path).name} {time.perf_counter() - start:.0f} s",
-                  flush=True)  # fmt: skip
 
 
 # -------------------------------------------------------------------------------- model
