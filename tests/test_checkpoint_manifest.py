@@ -125,3 +125,14 @@ def test_a_file_whose_bytes_changed_fails_its_check(tmp_path, monkeypatch):
     (tmp_path / entry.name).unlink()
     with pytest.raises(ManifestError, match=r"lists sarnn_garment_v0\.pt, but .* is missing"):
         PackagedCheckpoint(**{**entry.__dict__}).verify()
+
+
+def test_a_checkpoint_no_longer_packaged_says_where_to_find_it():
+    from dpl_aug_env.policies.checkpoint import RETIRED_CHECKPOINTS
+
+    assert len(RETIRED_CHECKPOINTS) == 6
+    assert not set(RETIRED_CHECKPOINTS) & {e.name for e in packaged_checkpoints()}
+    where = r"bf52335:dpl_aug_env/policies/checkpoints/sarnn_garment_v1\.pt"
+    message = rf"no longer packaged; restore it with git show {where}"
+    with pytest.raises(FileNotFoundError, match=message):
+        load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1.pt")

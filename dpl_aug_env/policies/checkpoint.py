@@ -36,6 +36,18 @@ PACKAGED_CHECKPOINTS: dict[str, str] = {
     V1_ENV_ID: "sarnn_garment_v1_points240.pt",
 }
 """The packaged checkpoint (file name in :data:`CHECKPOINT_DIR`) each env id defaults to."""
+RETIRED_CHECKPOINTS: dict[str, str] = dict.fromkeys(
+    (
+        "sarnn_garment_v0_2x.pt",
+        "sarnn_garment_v0_40demos.pt",
+        "sarnn_garment_v1.pt",
+        "sarnn_garment_v1_points.pt",
+        "sarnn_garment_v1_points160.pt",
+        "sarnn_garment_v1_supervised.pt",
+    ),
+    "bf52335",
+)
+"""Checkpoints the package shipped before, with the last commit that holds them."""
 MANIFEST_PATH = CHECKPOINT_DIR / "manifest.json"
 """What each packaged checkpoint is: its env id, SHA-256, commands and headline figure."""
 MANIFEST_FORMAT = "dpl_aug_env.checkpoints"
@@ -434,7 +446,13 @@ def load_checkpoint(path: str | Path | None = None) -> Checkpoint:
     if not path.is_file():
         hint = ""
         if path.parent == CHECKPOINT_DIR and path.name in PACKAGED_CHECKPOINTS.values():
-            hint = " (the packaged checkpoint is missing: train one, see docs/policies.md)"
+            hint = " (the packaged checkpoint is missing: train one, see docs/checkpoints.md)"
+        elif path.parent.resolve() == CHECKPOINT_DIR and path.name in RETIRED_CHECKPOINTS:
+            commit = RETIRED_CHECKPOINTS[path.name]
+            hint = (
+                f" (no longer packaged; restore it with git show {commit}:dpl_aug_env/policies/"
+                f"checkpoints/{path.name} > {path}, see docs/checkpoints.md)"
+            )
         raise FileNotFoundError(f"no SARNN checkpoint at {path}{hint}")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
