@@ -149,6 +149,8 @@ def test_the_recipe_command_writes_a_sarnn_around_its_encoder(demos, tmp_path, c
     assert sarnn.metadata["attention_init"] == str(work / "attention_encoder.pt")
     assert sarnn.metadata["points_computed_once"] is True
     assert sarnn.metadata["train_config"]["seed"] == 1
+    assert sarnn.metadata["command"].startswith("dpl-aug recipe v1-default --data test/demos-v0")
+    assert f"--out {out}" in sarnn.metadata["command"]
     for key, value in sarnn.state_dict.items():  # the encoder held fixed, the rest trained
         if key.startswith("pos_encoder."):
             assert torch.equal(value, encoder.state_dict[key]), key
@@ -156,6 +158,16 @@ def test_the_recipe_command_writes_a_sarnn_around_its_encoder(demos, tmp_path, c
 
     obs = {"pixels": np.zeros((64, 64, 3), np.uint8), "agent_pos": np.zeros(9, np.float32)}
     assert SARNNPolicy(out).reference(obs, 5).shape == (5, 9)
+    # The recurrent half is what dpl-aug train makes around that encoder, bit for bit.
+    train = ["train", "--data", DATA, "--root", str(demos), "--attention-init",
+             str(work / "attention_encoder.pt"), "--freeze-attention", "--image-weight", "0",
+             "--no-image-augmentation", "--lstm-size", "100", "--epochs", "2", "--threads", "1",
+             "--seed", "1", "--out", str(tmp_path / "train.pt"), "--quiet"]  # fmt: skip
+    assert main(train) == 0
+    trained = load_checkpoint(tmp_path / "train.pt")
+    assert trained.metadata["train_config"] == sarnn.metadata["train_config"]
+    for key, value in trained.state_dict.items():
+        assert torch.equal(value, sarnn.state_dict[key]), key
     # Run again into the same work directory: the encoder is reused, not trained again.
     stamp = (work / "attention_encoder.pt").stat().st_mtime_ns
     assert main([*argv, "--out", str(tmp_path / "again.pt")]) == 0

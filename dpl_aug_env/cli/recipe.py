@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import sys
 from dataclasses import replace
 from typing import Any
 
@@ -19,6 +18,17 @@ def _dataset_ids(text: str) -> tuple[str, ...]:
     if not ids:
         raise argparse.ArgumentTypeError("give at least one dataset id")
     return ids
+
+
+def _command_line(args: argparse.Namespace) -> str:
+    """Rebuild the command from the parsed options (for the checkpoint's metadata)."""
+    words = ["dpl-aug", "recipe", args.name]
+    for key, value in sorted(vars(args).items()):
+        if key in ("func", "command", "name", "quiet", "json") or value in (None, False):
+            continue
+        text = ",".join(value) if isinstance(value, tuple) else str(value)
+        words += ["--" + key.replace("_", "-")] + ([] if value is True else [text])
+    return shlex.join(words)
 
 
 def _cmd_recipe(args: argparse.Namespace) -> int:
@@ -37,8 +47,10 @@ def _cmd_recipe(args: argparse.Namespace) -> int:
         }.items()
         if value is not None
     }
-    if args.encoder_epochs is not None:
-        changes["encoder"] = replace(base.encoder, epochs=args.encoder_epochs)
+    encoder = {"epochs": args.encoder_epochs, "threads": args.threads}
+    encoder = {key: value for key, value in encoder.items() if value is not None}
+    if encoder:
+        changes["encoder"] = replace(base.encoder, **encoder)
     config = replace(base, **changes)
     out = args.out or f"{args.work_dir}/sarnn.pt"
     result = run_recipe(
@@ -46,7 +58,7 @@ def _cmd_recipe(args: argparse.Namespace) -> int:
         out,
         root=args.root,
         work_dir=args.work_dir,
-        command=shlex.join(["dpl-aug", *sys.argv[1:]]) if sys.argv[1:2] == ["recipe"] else None,
+        command=_command_line(args),
         progress=not args.quiet,
         log=(lambda line: None) if args.quiet else print,
     )
@@ -88,7 +100,7 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--epochs", type=positive_int, help="recurrent half's epochs (default 300)")
     p.add_argument("--encoder-epochs", type=positive_int, help="encoder's epochs (default 8)")
-    p.add_argument("--threads", type=positive_int, help="torch threads (default 2)")
+    p.add_argument("--threads", type=positive_int, help="threads of both trainings (default 2)")
     p.add_argument("--workers", type=positive_int, help="processes of the rerun (default 2)")
     p.add_argument(
         "--max-episodes", type=positive_int, metavar="N", help="only each dataset's first N"

@@ -56,7 +56,8 @@ class RecipeConfig:
     seed : int
         Seed of the recurrent half's split, initialisation, order and noise.
     threads : int
-        Torch threads of both trainings (>= 1).
+        Torch threads of the recurrent half's training (>= 1; the encoder's are
+        ``encoder.threads``).
     workers : int
         Processes rerunning the demonstrations (>= 1).
     max_episodes : int or None
