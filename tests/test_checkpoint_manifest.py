@@ -136,3 +136,21 @@ def test_a_checkpoint_no_longer_packaged_says_where_to_find_it():
     message = rf"no longer packaged; restore it with git show {where}"
     with pytest.raises(FileNotFoundError, match=message):
         load_checkpoint(CHECKPOINT_DIR / "sarnn_garment_v1.pt")
+
+
+def test_every_command_of_the_manifest_parses_with_today_s_command_line():
+    """The commands are today's (a retired checkpoint they start from is restored first)."""
+    import shlex
+
+    from dpl_aug_env.cli import build_parser
+    from dpl_aug_env.policies.checkpoint import RETIRED_CHECKPOINTS
+
+    stand_in = str(CHECKPOINT_DIR / "sarnn_garment_v1_fast.pt")
+    for entry in packaged_checkpoints():
+        for command in entry.commands:
+            words = shlex.split(command)
+            assert words[0] == "dpl-aug", command
+            words = [
+                stand_in if Path(word).name in RETIRED_CHECKPOINTS else word for word in words[1:]
+            ]
+            build_parser().parse_args(words)  # exits (SystemExit) on an unknown option
