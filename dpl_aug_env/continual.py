@@ -712,7 +712,7 @@ def run_continual(
         state["rounds"] = [done[r] for r in sorted(done) if r <= config.rounds]
         state["baseline"] = [baselines[r] for r in sorted(baselines) if r <= config.rounds]
         state["wall_time_s"] = elapsed_before + time.perf_counter() - start
-        write_json(state_path, state)
+        write_json(state_path, state, env_id=env_id, checkpoint=initial_path)
         if on_update is not None:
             on_update(state)
 

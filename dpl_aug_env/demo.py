@@ -91,7 +91,7 @@ def run_demo(
         workers=workers,
         env_id=env_id,
     )
-    table_path = write_json(out / "table1.json", result)
+    table_path = write_json(out / "table1.json", result, env_id=env_id, checkpoint=checkpoint)
     save_traces(out / "table1.traces.npz", traces)
     figures = write_figures(traces, speeds, out, policy="sarnn", seed=first_seed)
     video = record_rollout(

@@ -56,6 +56,9 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of ``dpl-aug``; returns the exit status (2 for a user error)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    from dpl_aug_env.provenance import record_command
+
+    record_command(argv)  # the command in every result's provenance block
     try:
         return int(args.func(args))
     except _user_errors() as error:

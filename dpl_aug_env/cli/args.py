@@ -203,13 +203,32 @@ def add_garment_resolution(p: argparse.ArgumentParser) -> None:
     )
 
 
-def write_json(path: str | None, payload: dict[str, Any], quiet: bool = False) -> None:
-    """Write ``payload`` to ``path`` (if given) atomically, and say so unless ``quiet``."""
+def write_json(
+    path: str | None,
+    payload: dict[str, Any],
+    quiet: bool = False,
+    *,
+    args: argparse.Namespace | None = None,
+    env_id: str | None = None,
+    checkpoint: str | None = None,
+) -> None:
+    """Write ``payload`` to ``path`` (if given) atomically, and say so unless ``quiet``.
+
+    The file carries a ``provenance`` block (:mod:`dpl_aug_env.provenance`) with the command,
+    the env id and the SHA-256 of the checkpoint used. ``args`` supplies them when the others
+    are None: ``--env``, and ``--checkpoint`` (``--init``, ``--attention-init`` for training);
+    for a default checkpoint the payload's own ``checkpoint_sha256`` is used.
+    """
     if path is None:
         return
+    if args is not None:
+        env_id = env_id if env_id is not None else getattr(args, "env", None)
+        for name in ("checkpoint", "init", "attention_init"):
+            if checkpoint is None:
+                checkpoint = getattr(args, name, None)
     from dpl_aug_env._jsonio import write_json as write
 
-    target = write(path, payload)
+    target = write(path, payload, env_id=env_id, checkpoint=checkpoint)
     if not quiet:
         print(f"wrote {target}")
 

@@ -37,7 +37,7 @@ def _cmd_bench_env(args: argparse.Namespace) -> int:
     print(f"speedup of {result['env_id']} over {result['baseline_env_id']}: "
           f"{result['speedup_vs_v0']:.2f}x (one control stream, the demonstrator's on "
           f"{result['stream_env_id']}; same process)")  # fmt: skip
-    write_json(args.json, result)
+    write_json(args.json, result, args=args)
     return 0
 
 
@@ -54,7 +54,7 @@ def _cmd_bench_mpc(args: argparse.Namespace) -> int:
         baseline=not args.no_baseline,
     )
     print(format_mpc_benchmark(result))
-    write_json(args.json, result)
+    write_json(args.json, result, args=args)
     return 0
 
 
@@ -69,7 +69,7 @@ def _cmd_bench_workers(args: argparse.Namespace) -> int:
         env_id=args.env,
     )
     print(format_workers_benchmark(result))
-    write_json(args.json, result)
+    write_json(args.json, result, args=args)
     return 0
 
 

@@ -61,12 +61,12 @@ def _cmd_continual(args: argparse.Namespace) -> int:
         demos_root=args.demos_root,
         overwrite=args.overwrite,
         progress=not args.quiet,
-        on_update=lambda state: write_json(args.json, state, quiet=True),
+        on_update=lambda state: write_json(args.json, state, quiet=True, args=args),
         workers=args.workers,
         env_id=args.env,
     )
     print(format_continual(result))
-    write_json(args.json, result)
+    write_json(args.json, result, args=args)
     return 0
 
 

@@ -109,7 +109,7 @@ def _collect(args: argparse.Namespace, **settings: Any) -> int:
     if not result.complete:
         print(f"only {result.episodes} of {result.requested} episodes: --max-attempts ran out")
     print(f"load it with: MINARI_DATASETS_PATH={result.root} minari show {result.dataset_id}")
-    write_json(args.json, result.to_json())
+    write_json(args.json, result.to_json(), args=args)
     return 0 if result.complete else 1
 
 
@@ -184,7 +184,7 @@ def _cmd_downsample(args: argparse.Namespace) -> int:
         f"{result.source_id}), {result.dataset_steps} steps from {result.source_steps}"
         + (f"; resumed from {result.resumed_from}" if result.resumed_from else "")
     )
-    write_json(args.json, result.to_json())
+    write_json(args.json, result.to_json(), args=args)
     return 0
 
 
@@ -200,7 +200,7 @@ def _cmd_time_optimal(args: argparse.Namespace) -> int:
         f"arm path under the arm's limits: median {q['median']:.2f}x "
         f"(min {q['min']:.2f}x, 10 % {q['p10']:.2f}x, 90 % {q['p90']:.2f}x, max {q['max']:.2f}x)"
     )
-    write_json(args.json, result)
+    write_json(args.json, result, args=args)
     return 0
 
 
@@ -217,7 +217,7 @@ def _cmd_bench_collect(args: argparse.Namespace) -> int:
         env_id=args.env,
     )
     print(format_collect_benchmark(result))
-    write_json(args.json, result)
+    write_json(args.json, result, args=args)
     return 0
 
 

@@ -50,7 +50,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         min_hold_height=hold_check_height(args),
     )
     print(result.summary())
-    write_json(args.json, result.to_json())
+    write_json(args.json, result.to_json(), args=args)
     return 0
 
 
@@ -67,7 +67,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             raise ValueError(f"{path} is not a JSON file ({error})") from None
     comparison = compare_results(*results)
     print(format_comparison(comparison))
-    write_json(args.json, comparison)
+    write_json(args.json, comparison, args=args)
     return 0
 
 
@@ -96,7 +96,7 @@ def _cmd_table1(args: argparse.Namespace) -> int:
             previous_traces = load_traces(traces_path)
 
         def save(partial: dict[str, Any], traces: dict[str, Any]) -> None:
-            write_json(args.json, partial, quiet=True)
+            write_json(args.json, partial, quiet=True, args=args)
             save_traces(traces_path, traces)
 
     result, traces = run_table1(
@@ -126,7 +126,7 @@ def _cmd_table1(args: argparse.Namespace) -> int:
         for path in written:
             print(f"wrote {path}")
         result["figures"] = [str(path) for path in written]
-    write_json(args.json, result)
+    write_json(args.json, result, args=args)
     return 0
 
 
@@ -151,7 +151,7 @@ def _cmd_video(args: argparse.Namespace) -> int:
         f"{result['policy']} at {result['speed']:g}x ({result['smoother'] or 'env'}), seed "
         f"{result['seed']}: {status}, {result['steps']} steps; wrote {result['video']}"
     )
-    write_json(args.json, result)
+    write_json(args.json, result, args=args)
     return 0
 
 
@@ -163,7 +163,7 @@ def _cmd_attention(args: argparse.Namespace) -> int:
     result = record_attention(args.out, checkpoint=args.checkpoint, seed=args.seed, env_id=args.env)
     status = "success" if result["success"] else "failure"
     print(f"SARNN rollout, seed {args.seed}: {status}, {result['steps']} steps; wrote {args.out}")
-    write_json(args.json, result)
+    write_json(args.json, result, args=args)
     return 0
 
 
@@ -191,7 +191,7 @@ def _measure_attention(args: argparse.Namespace) -> int:
             f"{100 * entry['fraction_with_a_point_within']:.0f} %; median distance per point "
             f"[px]: {medians}"
         )
-    write_json(args.json, result)
+    write_json(args.json, result, args=args)
     return 0
 
 
@@ -213,7 +213,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         if result.get(name):
             print(f"{name}: {result[name]}")
     print(f"demo finished in {result['wall_time_s'] / 60:.1f} min")
-    write_json(args.json, result)
+    write_json(args.json, result, args=args)
     return 0
 
 

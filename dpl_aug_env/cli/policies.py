@@ -155,7 +155,7 @@ def _cmd_demos_curve(args: argparse.Namespace) -> int:
         print(f"open-loop replay: {format_rate(r['success_rate'], r['success_ci95'])}")
     if args.plot:
         print(f"wrote {plot_demos_curve(curve, args.plot)}")
-    write_json(args.json, curve)
+    write_json(args.json, curve, args=args)
     return 0
 
 
@@ -226,6 +226,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
             "targets": m["targets"],
             "history": result.history,
         },
+        args=args,
+        checkpoint=str(result.checkpoint),
     )
     return 0
 
@@ -249,7 +251,7 @@ def _cmd_bench_policy(args: argparse.Namespace) -> int:
         drift_episodes=drift,
     )
     print(format_policy_benchmark(result))
-    write_json(args.json, result)
+    write_json(args.json, result, args=args)
     return 0
 
 
@@ -261,7 +263,7 @@ def _cmd_bench_train(args: argparse.Namespace) -> int:
 
     result = run_training_benchmark(frames=args.frames, repeats=args.repeats, threads=args.threads)
     print(format_training_benchmark(result))
-    write_json(args.json, result)
+    write_json(args.json, result, args=args)
     return 0
 
 

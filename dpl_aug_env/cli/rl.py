@@ -35,7 +35,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         progress_bar=not args.quiet,
     )
     print(json.dumps(json_ready(record), indent=2))
-    write_json(args.json, record)
+    write_json(args.json, record, args=args)
     return 0
 
 
@@ -48,7 +48,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     )
     row = {"label": args.model, **row}
     print(summary_table([row]))
-    write_json(args.json, row)
+    write_json(args.json, row, args=args)
     return 0
 
 

@@ -16,6 +16,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from dpl_aug_env.provenance import stamp
+from dpl_aug_env.rl.envs import REACH_GRASP_ID
 from dpl_aug_env.rl.train import (
     ALGOS,
     agent_policy,
@@ -204,6 +206,6 @@ def run_study(
         "seed": seed,
         "speed": speed,
     }
-    out_json.write_text(json.dumps(study, indent=2, default=float))
+    out_json.write_text(json.dumps(stamp(study, env_id=REACH_GRASP_ID), indent=2, default=float))
     print(study["table"])
     return study

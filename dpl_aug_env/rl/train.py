@@ -28,6 +28,7 @@ import gymnasium as gym
 import numpy as np
 
 from dpl_aug_env.metrics import motion_metrics
+from dpl_aug_env.provenance import stamp
 from dpl_aug_env.rl.envs import REACH_GRASP_ID, REACH_GRASP_STEPS
 from dpl_aug_env.robot import N_ARM_JOINTS, PAPER_MPC_JOINTS
 from dpl_aug_env.rollout import EpisodeObserver, Transition, run_episode
@@ -208,7 +209,7 @@ def train(
             "wall_time_s_total", 0.0
         )
     record["wall_time_s_total"] = wall + record.get("wall_time_s_previous", 0.0)
-    previous.write_text(json.dumps(record, indent=2))
+    previous.write_text(json.dumps(stamp(record, env_id=REACH_GRASP_ID), indent=2))
     return record
 
 
