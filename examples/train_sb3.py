@@ -5,8 +5,8 @@ For each run (algorithm x smoother during training) the script trains within a w
 evaluates the trained agent and a random policy on the same held-out seeds, each executed through
 ``SpeedSmoothingWrapper`` with linear interpolation (the env's own execution, "without MPC") and
 with the MPC, and reports Table I's figures: success rate, mean |velocity|, |acceleration|,
-|jerk| of the measured joint angles at 5 ms. It writes ``results/rl_study.json`` and
-``results/rl_learning_curves.png``.
+|jerk| of the measured joint angles at 5 ms. It writes ``results/rl/rl_study.json`` and
+``results/rl/rl_learning_curves.png``.
 
 Run (one training process at a time; ``torch.set_num_threads(1)`` inside)::
 

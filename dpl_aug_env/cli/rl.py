@@ -122,7 +122,7 @@ def register(subparsers: Any) -> None:
         "--runs", nargs="+", default=["ppo:none", "ppo:mpc"], help="algo:smoother[:minutes]"
     )
     p.add_argument("--runs-dir", default="runs/rl", help="folder of the runs")
-    p.add_argument("--results", default="results", help="folder of the figures and JSON")
+    p.add_argument("--results", default="results/rl", help="folder of the figures and JSON")
     p.add_argument(
         "--budget-min", type=positive_float, default=12.0, help="wall-clock budget per run [min]"
     )

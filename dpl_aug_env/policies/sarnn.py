@@ -49,7 +49,7 @@ def native_bfloat16() -> bool:
 
     Without them bf16 convolutions are emulated: on an AVX2-only CPU a SARNN training step ran
     6.0x slower in bfloat16 than in float32 (``dpl-aug bench train --threads 1``,
-    ``results/bench_train_avx2.json``).
+    ``results/bench/train_avx2.json``).
     """
     check = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)
     if check is None:

@@ -71,7 +71,7 @@ def _machine() -> dict[str, Any]:
 def run_study(
     runs: Sequence[str] = ("ppo:none", "ppo:mpc"),
     runs_dir: str | Path = "runs/rl",
-    results_dir: str | Path = "results",
+    results_dir: str | Path = "results/rl",
     budget_min: float = 12.0,
     total_timesteps: int = 300_000,
     episodes: int = 30,
