@@ -197,8 +197,9 @@ def stamp(
     """Return a copy of ``payload`` with its ``provenance`` block (replacing any it had).
 
     Where the arguments leave a value open, the payload's own fields fill it: ``env_id`` from
-    its ``env_id``, the checkpoint's hash from its ``checkpoint_sha256`` (what
-    :func:`dpl_aug_env.rollout.checkpoint_identity` records, also for a default checkpoint).
+    its ``env_id``; the checkpoint from its ``checkpoint`` (a path, or ``{"name", "sha256"}``)
+    and its ``checkpoint_sha256`` (what :func:`dpl_aug_env.rollout.checkpoint_identity`
+    records, also for a default checkpoint).
 
     Parameters
     ----------
@@ -209,7 +210,12 @@ def stamp(
     """
     if env_id is None and isinstance(payload.get("env_id"), str):
         env_id = payload["env_id"]
+    named = payload.get("checkpoint")
     known = payload.get("checkpoint_sha256")
+    if isinstance(named, dict):  # {"name": ..., "sha256": ...}, as takeover records it
+        known = named.get("sha256", known)
+    elif checkpoint is None and isinstance(named, str):
+        checkpoint = named
     block = provenance(
         command=command,
         env_id=env_id,

@@ -42,6 +42,17 @@ def test_stamp_takes_env_and_checkpoint_hash_from_the_payload_when_not_given():
     assert block["env_id"] == V1 and block["checkpoint_sha256"] == "ab" * 32
     block = provenance.stamp({"env_id": 3})["provenance"]
     assert block["env_id"] is None and block["checkpoint_sha256"] is None
+    block = provenance.stamp({"checkpoint": {"name": "x.pt", "sha256": "cd" * 32}})["provenance"]
+    assert block["checkpoint_sha256"] == "cd" * 32
+
+
+def test_stamp_hashes_the_checkpoint_file_the_payload_names(tmp_path):
+    checkpoint = tmp_path / "model.pt"
+    checkpoint.write_bytes(b"weights")
+    block = provenance.stamp({"checkpoint": str(checkpoint)})["provenance"]
+    assert block["checkpoint_sha256"] == _sha256(checkpoint)
+    block = provenance.stamp({"checkpoint": "runs/gone.pt"})["provenance"]
+    assert block["checkpoint_sha256"] is None
 
 
 def test_a_packaged_checkpoint_is_found_by_the_name_results_give_it():
