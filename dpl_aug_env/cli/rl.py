@@ -35,7 +35,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         progress_bar=not args.quiet,
     )
     print(json.dumps(json_ready(record), indent=2))
-    write_json(args.json, record)
+    write_json(args.json, record, args=args)
     return 0
 
 
@@ -48,7 +48,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     )
     row = {"label": args.model, **row}
     print(summary_table([row]))
-    write_json(args.json, row)
+    write_json(args.json, row, args=args)
     return 0
 
 
@@ -122,7 +122,7 @@ def register(subparsers: Any) -> None:
         "--runs", nargs="+", default=["ppo:none", "ppo:mpc"], help="algo:smoother[:minutes]"
     )
     p.add_argument("--runs-dir", default="runs/rl", help="folder of the runs")
-    p.add_argument("--results", default="results", help="folder of the figures and JSON")
+    p.add_argument("--results", default="results/rl", help="folder of the figures and JSON")
     p.add_argument(
         "--budget-min", type=positive_float, default=12.0, help="wall-clock budget per run [min]"
     )
