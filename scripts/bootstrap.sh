@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 
 PYTHON="${PYTHON:-python3}"
 VENV="${VENV:-.venv}"
-EXTRAS="${EXTRAS:-all,dev}"
+EXTRAS="${EXTRAS:-all,dev,docs}"
 TORCH_SPEC="${TORCH_SPEC:-torch==2.13.0}"
 
 # 1. System packages: Mesa's software EGL for MUJOCO_GL=egl, and venv support for Python.
