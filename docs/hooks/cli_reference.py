@@ -51,7 +51,7 @@ def cli_reference() -> str:
     return "\n".join(usage + lines)
 
 
-def on_page_markdown(markdown: str, page, config, files) -> str:  # noqa: ARG001
+def on_page_markdown(markdown: str, page, config, files) -> str:
     """Replace the marker of the CLI reference page with the generated reference."""
     if page.file.src_uri != PAGE:
         return markdown

@@ -40,7 +40,7 @@ def fence_doctests(text: str) -> str:
 class DoctestFences(griffe.Extension):
     """Fence the doctest blocks of every docstring (see :func:`fence_doctests`)."""
 
-    def on_object(self, *, obj: griffe.Object, **kwargs: Any) -> None:  # noqa: ARG002
+    def on_object(self, *, obj: griffe.Object, **kwargs: Any) -> None:
         """Rewrite one object's docstring for rendering."""
         if obj.docstring is not None and ">>>" in obj.docstring.value:
             obj.docstring.value = fence_doctests(obj.docstring.value)
