@@ -53,7 +53,7 @@ plugins:
           paths: [.]
           options:
             extensions:
-              - docs/hooks/doctest_fences.py:DoctestFences
+              - docs/hooks/docstrings.py:MarkdownDocstrings
             docstring_style: numpy
             show_source: false
             show_root_heading: true

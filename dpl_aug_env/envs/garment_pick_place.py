@@ -211,10 +211,75 @@ class GarmentPickPlaceConfig:
 class GarmentPickPlaceEnv(gym.Env):
     """A humanoid takes a garment out of a washing machine's drum and drops it in a basket.
 
-    Parameters
-    ----------
+    Registered as ``dpl_aug_env/GarmentPickPlace-v0``; ``dpl_aug_env/GarmentPickPlace-v1``
+    (:class:`~dpl_aug_env.envs.garment_pick_place_v1.GarmentPickPlaceV1Env`) is this task with
+    the garment, the basket, the drum and the light drawn per reset.
+
+    Description
+    -----------
+    An upper body on a fixed pedestal with a head camera and a right arm of 8 revolute joints
+    (shoulder pitch, shoulder roll, upper-arm yaw, elbow, forearm yaw, wrist pitch, wrist yaw,
+    wrist roll) and a parallel gripper. A 9 x 9 ``flexcomp`` cloth (0.22 m square, 120 g) lies
+    in a drum of 16 steel panels behind the washing machine's door; the arm must pinch it
+    between its two finger pads (friction alone, no weld or adhesion), carry it out of the door
+    and drop it in the basket beside the body. Each joint is servoed by MuJoCo position and
+    velocity actuators on a setpoint (angle, speed) that changes every control tick.
+
+    Time bases (:class:`GarmentPickPlaceConfig`): MuJoCo steps every 2.5 ms; the servo gets a
+    new setpoint every 5 ms (200 Hz, one *tick*); one :meth:`step` is 100 ms (10 Hz, one
+    waypoint). The tick API (:meth:`measured_state`, :meth:`tick`, :meth:`finish_step`) lets a
+    smoother send its own setpoints; :meth:`step` is built on it.
+
+    Action Space
+    ------------
+    ``Box(float32, (9,))``: absolute targets for the 8 arm joints [rad] (their ranges from
+    :func:`dpl_aug_env.robot.arm_limits`) and the gripper opening [m, 0 to 0.12]. A step
+    reaches the target by linear interpolation at the control period, with the segment's
+    velocity as feed-forward. Out-of-range targets are clipped; NaN, inf or a wrong shape raise
+    ``ValueError`` naming the joint.
+
+    Observation Space
+    -----------------
+    ``Dict``, by ``obs_mode``:
+
+    * ``"pixels"`` (default): ``pixels`` uint8 (H, W, 3), the head camera (64 x 64 by
+      default); ``agent_pos`` float32 (9,), the 8 arm joint angles [rad] and the gripper
+      opening [m];
+    * ``"privileged"``: also ``garment_pos`` and ``gripper_pos``, float32 (3,), the garment's
+      centroid and the pinch point [m], and ``arm_vel``, float32 (8,), the joint speeds
+      [rad/s];
+    * ``"state"``: the privileged entries without the image (fast, for RL).
+
+    Rewards
+    -------
+    The sum of five shaped terms (weights and scales in :class:`RewardConfig`), each in
+    ``info``: ``reward_reach`` (the pinch point near the garment), ``reward_grasp`` (held
+    between both pads), ``reward_lift`` (the fraction of the garment out of the drum, while
+    held), ``reward_place`` (the centroid above the basket once out of the drum) and
+    ``reward_success`` (a bonus on the step of success). ``info`` also holds ``is_success``,
+    ``is_grasped``, ``garment_out_of_drum``, ``garment_in_basket`` (fractions of vertices),
+    ``task_time`` [s] (simulated since reset) and ``arm_washer_contacts`` (control ticks since
+    reset that ended with the arm or the hand touching the washing machine).
+
+    Starting State
+    --------------
+    The arm in its home posture, the gripper open; the garment spawned from the seed above the
+    drum's floor with a random yaw, an offset of up to 2 cm along x and y and, with probability
+    0.5, a fold, then settled for 0.8 s of simulated time (``task_time`` starts at 0 after it).
+
+    Episode End
+    -----------
+    Terminated on success: at least 90 % of the garment's vertices inside the basket, the cloth
+    at rest (every vertex slower than 0.25 m/s) and touching neither finger pad. Truncated by
+    the registered ``max_episode_steps``: 400 steps (40 s) on v0.
+
+    Arguments
+    ---------
+    ``gym.make("dpl_aug_env/GarmentPickPlace-v0", render_mode=None, obs_mode="pixels",
+    image_size=None, garment_resolution=None, config=None)``:
+
     render_mode : {None, "rgb_array"}
-        ``"rgb_array"``: :meth:`render` returns a frame of the scene camera.
+        ``"rgb_array"``: :meth:`render` returns a 480 x 640 frame of the scene camera.
     obs_mode : {"pixels", "privileged", "state"}
         What the observation holds; see :data:`OBS_MODES`.
     image_size : int or tuple of int, optional
@@ -222,27 +287,13 @@ class GarmentPickPlaceEnv(gym.Env):
     garment_resolution : int, optional
         Cloth vertices per side; overrides ``config.garment.resolution``.
     config : GarmentPickPlaceConfig, optional
-        Everything else.
+        Everything else (time bases, garment, spawn, success, rewards, physics settings).
 
-    Notes
-    -----
-    Observation (Dict):
-
-    * ``pixels``: uint8 (H, W, 3), the head camera (modes ``pixels`` and ``privileged``);
-    * ``agent_pos``: float32 (9,), the 8 arm joint angles [rad] and the gripper opening [m];
-    * ``garment_pos``, ``gripper_pos``: float32 (3,), the garment's centroid and the pinch
-      point [m]; ``arm_vel``: float32 (8,) joint speeds [rad/s] (modes ``privileged``, ``state``).
-
-    Action: float32 (9,), absolute targets for the 8 arm joints [rad] and the gripper opening
-    [m]. Targets outside the joint ranges (:func:`dpl_aug_env.robot.arm_limits`) or the gripper
-    range are clipped to them; NaN, inf or a wrong shape raise ``ValueError``.
-
-    ``info`` holds each reward term (``reward_reach``, ``reward_grasp``, ``reward_lift``,
-    ``reward_place``, ``reward_success``), ``is_success``, ``is_grasped``, ``task_time`` [s]
-    (simulated time since reset), ``garment_out_of_drum`` (fraction of vertices) and
-    ``arm_washer_contacts`` (control ticks since reset that ended with the arm or the hand
-    touching the washing machine).
-    The episode terminates on success; the registered ``max_episode_steps`` truncates it.
+    Version History
+    ---------------
+    * v0: the first version, unchanged since it was registered, so that its published figures
+      stay reproducible. One memorised trajectory solves it (a demonstration replayed open
+      loop succeeds on 89 % of seeds 0-99), which is why v1 exists.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}

@@ -204,14 +204,80 @@ adopted)."""
 class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
     """v0's task with the garment, the basket, the drum and the light varied per reset.
 
-    Parameters
-    ----------
+    Registered as ``dpl_aug_env/GarmentPickPlace-v1``, the default of every command and of
+    every function that takes an ``env_id``.
+
+    Description
+    -----------
+    The robot, the washing machine and the goal are v0's
+    (:class:`~dpl_aug_env.envs.GarmentPickPlaceEnv`). What a memorised trajectory could rely
+    on there is drawn from the seed at every reset (:class:`TaskVariation`, each range with its
+    unit): the garment's drop point (12 cm along the drum, from 10 cm nearer the door than v0's
+    to 2 cm deeper, and 6 cm either side), yaw, fold and crumple, its colour (7), size (0.18 to
+    0.26 m), mass (60 to 140 g) and the softness of its edge constraints; the basket's place
+    (its centre over the patch the hand reaches, within 0.52 m of the right shoulder and 2 cm
+    clear of the washer and of the arm at rest; 30 x 26 cm inside); the drum's rotation and the
+    lighting (0.75 to 1.25 times). The head camera sits above the right shoulder
+    (:class:`HeadCamera`), from where the drum's floor is seen past the door ring. The physics
+    (``V1_CONFIG``) runs MuJoCo's noslip pass only while a finger pad touches the cloth and
+    lets resting bodies sleep. A demonstration replayed open loop succeeds on 7 % of seeds
+    0-99 (v0: 89 %): the task needs the camera.
+
+    Action Space
+    ------------
+    v0's: ``Box(float32, (9,))``, absolute targets for the 8 arm joints [rad] and the gripper
+    opening [m, 0 to 0.12], clipped to their ranges.
+
+    Observation Space
+    -----------------
+    v0's ``Dict`` (``obs_mode`` ``"pixels"``, ``"privileged"`` or ``"state"``): ``pixels``
+    uint8 (64, 64, 3) from the v1 head camera, ``agent_pos`` float32 (9,) [rad, m], and in the
+    privileged modes ``garment_pos``, ``gripper_pos`` float32 (3,) [m] and ``arm_vel`` float32
+    (8,) [rad/s].
+
+    Rewards
+    -------
+    v0's five shaped terms (:class:`~dpl_aug_env.envs.garment_pick_place.RewardConfig`), with
+    the basket's drawn place as the goal. ``info`` holds v0's entries and, after
+    :meth:`reset`, ``info["task"]``: every value the reset drew.
+
+    Starting State
+    --------------
+    The arm in its home posture, the gripper open; the task drawn from the seed as described
+    above; the garment dropped at its drawn place and settled for 0.8 s of simulated time.
+
+    Episode End
+    -----------
+    As v0: terminated on success (at least 90 % of the garment's vertices inside the basket,
+    at rest, touching neither finger pad). Truncated after the registered 600 steps (60 s), time
+    for a person's pace and three grasps.
+
+    Arguments
+    ---------
+    ``gym.make("dpl_aug_env/GarmentPickPlace-v1", variation=None, camera=None, **kwargs)``:
+
     variation : TaskVariation, optional
         What is drawn per reset (default: :class:`TaskVariation`).
     camera : HeadCamera, optional
         The head camera's place and aim (default: :class:`HeadCamera`).
     **kwargs
-        As :class:`~dpl_aug_env.envs.GarmentPickPlaceEnv`.
+        As :class:`~dpl_aug_env.envs.GarmentPickPlaceEnv` (``render_mode``, ``obs_mode``,
+        ``image_size``, ``garment_resolution``; ``config`` defaults to ``V1_CONFIG``).
+
+    Version History
+    ---------------
+    * v1, first registered (commit bf5d4d6): the per-reset draws of garment, drum and light,
+      the head camera; the basket kept v0's size (44 x 36 cm inside), its place drawn within
+      4 x 10 cm around v0's. The physics settings of ``V1_CONFIG`` came next (commit 7f7e8d2).
+    * v1, the basket's range enlarged and the basket moved (commit c192ebc), after v1 was
+      first registered: its centre drawn over the whole patch the arm reaches instead of
+      4 x 10 cm, and the basket itself made smaller (30 x 26 cm inside instead of v0's 44 x 36),
+      so that a drop at a memorised place misses it. Figures made on v1 before this change are
+      dated as such in the documentation (the open-loop replay then succeeded on 80 % of seeds
+      0-49).
+    * v1 is frozen as of now: a test pins its reset states, and any further change to what a
+      seed gives is registered under a new id. (A v2 with a 20 N grip was registered in commit
+      368711d and withdrawn in 8216ff7.)
     """
 
     def __init__(

@@ -177,8 +177,57 @@ class ReachGraspConfig(GarmentPickPlaceConfig):
 class GarmentReachGraspEnv(GarmentPickPlaceEnv):
     """Reach a garment hanging on a rail and pinch it between the finger pads.
 
-    Parameters
-    ----------
+    The reinforcement-learning variant, registered as ``dpl_aug_env/GarmentReachGrasp-v0``
+    through :func:`dpl_aug_env.rl.envs.make_reach_grasp_env`, which wraps this class in
+    :class:`CartesianDeltaAction` (and, with ``smoother=...``, a
+    :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`).
+
+    Description
+    -----------
+    The robot and washing machine of :class:`~dpl_aug_env.envs.GarmentPickPlaceEnv`, with a
+    5 x 5 garment hanging over a horizontal rail in front of the washer (:class:`RailConfig`)
+    instead of lying in the drum. The task is the part of the main task RL learns slowest on a
+    CPU budget: bring the pinch point to the garment and close the gripper on it.
+
+    Action Space
+    ------------
+    This class: the main env's ``Box(float32, (9,))``, absolute joint targets [rad] and the
+    gripper opening [m]. The registered id (:class:`CartesianDeltaAction`): ``Box(float32,
+    (4,))`` in [-1, 1], a displacement of the pinch point of up to 3 cm per axis per step
+    (solved to joint targets by inverse kinematics, fingers down) and the gripper opening.
+
+    Observation Space
+    -----------------
+    The main env's ``Dict``; ``obs_mode`` defaults to ``"state"`` here: ``agent_pos`` float32
+    (9,) [rad, m], ``garment_pos`` and ``gripper_pos`` float32 (3,) [m], ``arm_vel`` float32 (8,)
+    [rad/s] (``"pixels"`` and ``"privileged"`` add the head camera's image).
+
+    Rewards
+    -------
+    Per step the sum of three terms (:class:`ReachGraspReward`), each in ``info``:
+    ``reward_reach``, minus the distance from the pinch point to the grasp point (under the
+    rail's top at the garment's centroid) per 0.1 m; ``reward_touch``, 0.25 per finger pad on
+    the garment; ``reward_success``, 25 on the step of the pinch. ``info`` also holds
+    ``is_success``, ``is_grasped`` (both pads on the garment), ``grasp_distance`` [m],
+    ``gripper_opening`` [m] and ``task_time`` [s].
+
+    Starting State
+    --------------
+    The arm in its home posture, the gripper open; the rail moved from the seed by up to 4 cm
+    along y and 3 cm along z (``RailConfig.offset``); the flat garment spawned just above it
+    with a yaw of up to 0.3 rad and an offset of up to 4 cm along the rail, then settled over
+    it for 0.5 s.
+
+    Episode End
+    -----------
+    Terminated on the pinch: both pads on the garment and the gripper closed below
+    ``pinch_opening`` (0.06 m). Truncated after the registered 50 steps (5 s).
+
+    Arguments
+    ---------
+    ``gym.make("dpl_aug_env/GarmentReachGrasp-v0", ...)`` takes the arguments of
+    :func:`dpl_aug_env.rl.envs.make_reach_grasp_env`; this class takes:
+
     render_mode : {None, "rgb_array"}
         As in :class:`~dpl_aug_env.envs.GarmentPickPlaceEnv`.
     obs_mode : {"state", "privileged", "pixels"}, default "state"
@@ -188,12 +237,9 @@ class GarmentReachGraspEnv(GarmentPickPlaceEnv):
     config : ReachGraspConfig, optional
         Everything else.
 
-    Notes
-    -----
-    Observation and action are the main env's (action: absolute joint targets, float32 (9,)).
-    ``info`` holds ``reward_reach``, ``reward_touch``, ``reward_success``, ``is_success`` (the
-    pinch), ``is_grasped`` (both pads on the garment), ``grasp_distance`` [m] (pinch point to
-    grasp point), ``gripper_opening`` [m] and ``task_time`` [s].
+    Version History
+    ---------------
+    * v0: the first and only version.
     """
 
     def __init__(
