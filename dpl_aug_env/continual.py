@@ -40,7 +40,7 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -589,16 +589,513 @@ def _check_same_demos(
         )
 
 
-def _read_state(path: Path) -> dict[str, Any] | None:
-    if not path.exists():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as error:
-        raise ValueError(
-            f"{path} is not readable JSON ({error}); remove it or pass overwrite=True "
-            "(--overwrite) to start again"
-        ) from error
+STATE_VERSION = 1
+"""Version of the state file's layout (:class:`ContinualState`); a file without one is version
+1, the layout before it was numbered."""
+
+Source = tuple[list[str], Path | str | None]
+"""Datasets a fine-tune reads: Minari ids and their datasets directory."""
+
+
+@dataclass
+class ContinualState:
+    """What a continual-learning run has finished: its state file, ``state.json``.
+
+    Attributes
+    ----------
+    settings : dict
+        The run's settings (``env_id``, ``config``, ``initial``, ``demos``, ``demos_root``).
+    rounds : dict of int to dict
+        Finished rounds by number (0: the starting policy); see :func:`run_continual`.
+    baselines : dict of int to dict
+        Finished baselines by the round they are paired with.
+    sped_up : dict or None
+        The starting policy at the run's speed by linear interpolation, once evaluated.
+    stopped : str or None
+        Why the loop ended before its last round.
+    demos_task_time_s : float or None
+        Mean task time of the demonstrations [s] (None: not recorded yet).
+    demos_episodes : list of int or None
+        The demonstrations the starting checkpoint was trained on (None: all of them).
+    wall_time_s : float
+        Wall time of every session of the run so far [s].
+    """
+
+    settings: dict[str, Any]
+    rounds: dict[int, dict[str, Any]] = field(default_factory=dict)
+    baselines: dict[int, dict[str, Any]] = field(default_factory=dict)
+    sped_up: dict[str, Any] | None = None
+    stopped: str | None = None
+    demos_task_time_s: float | None = None
+    demos_episodes: list[int] | None = None
+    wall_time_s: float = 0.0
+
+    def to_json(self) -> dict[str, Any]:
+        """Return the state file's contents (rows after ``settings.config.rounds`` left out).
+
+        Returns
+        -------
+        dict
+            ``state_version``, ``settings``, ``rounds`` and ``baseline`` (lists of rows in
+            round order), ``sped_up``, ``wall_time_s``, ``demos_task_time_s``,
+            ``demos_episodes`` and ``stopped``.
+        """
+        last = self.settings.get("config", {}).get("rounds", math.inf)
+        return {
+            "state_version": STATE_VERSION,
+            "settings": self.settings,
+            "rounds": [self.rounds[r] for r in sorted(self.rounds) if r <= last],
+            "sped_up": self.sped_up,
+            "wall_time_s": self.wall_time_s,
+            "demos_task_time_s": self.demos_task_time_s,
+            "demos_episodes": self.demos_episodes,
+            "stopped": self.stopped,
+            "baseline": [self.baselines[r] for r in sorted(self.baselines) if r <= last],
+        }
+
+    @classmethod
+    def from_json(cls, data: Any, path: str | Path = "the state") -> ContinualState:
+        """Read a state file's contents (any version up to :data:`STATE_VERSION`).
+
+        A file written before the env id was recorded ran on v0.
+
+        Raises
+        ------
+        ValueError
+            If ``data`` is not a state of a known version (the message names ``path``).
+        """
+
+        def corrupt(problem: str) -> ValueError:
+            return ValueError(
+                f"{path} is not a continual-learning state file ({problem}); remove it or pass "
+                "overwrite=True (--overwrite) to start again"
+            )
+
+        if not isinstance(data, dict):
+            return_type = type(data).__name__
+            raise corrupt(f"it holds a {return_type}, not an object")
+        version = data.get("state_version", 1)
+        if version not in range(1, STATE_VERSION + 1):
+            raise corrupt(
+                f"state_version {version!r}; this package reads versions 1 to {STATE_VERSION}"
+            )
+        missing = [key for key in ("settings", "rounds") if key not in data]
+        if missing or not isinstance(data["settings"], dict):
+            raise corrupt(f"no {' or '.join(missing) or 'settings object'}")
+        rows = {"rounds": data["rounds"], "baseline": data.get("baseline") or []}
+        for key, value in rows.items():
+            if not isinstance(value, list) or not all(
+                isinstance(row, dict) and isinstance(row.get("round"), int) for row in value
+            ):
+                raise corrupt(f"{key} is not a list of rows numbered by 'round'")
+        settings = {**data["settings"]}
+        settings.setdefault("env_id", V0_ENV_ID)  # written before the env id
+        return cls(
+            settings=settings,
+            rounds={row["round"]: row for row in rows["rounds"]},
+            baselines={row["round"]: row for row in rows["baseline"]},
+            sped_up=data.get("sped_up"),
+            stopped=data.get("stopped"),
+            demos_task_time_s=data.get("demos_task_time_s"),
+            demos_episodes=data.get("demos_episodes"),
+            wall_time_s=float(data.get("wall_time_s", 0.0)),
+        )
+
+    @classmethod
+    def load(cls, path: str | Path) -> ContinualState | None:
+        """Read ``path`` (None if there is no such file).
+
+        Raises
+        ------
+        ValueError
+            If the file is not readable JSON or not a state file.
+        """
+        path = Path(path)
+        if not path.exists():
+            return None
+        try:
+            data = json.loads(path.read_text())
+        except json.JSONDecodeError as error:
+            raise ValueError(
+                f"{path} is not readable JSON ({error}); remove it or pass overwrite=True "
+                "(--overwrite) to start again"
+            ) from error
+        return cls.from_json(data, path)
+
+    def save(self, path: str | Path) -> None:
+        """Write :meth:`to_json` to ``path``."""
+        write_json(path, self.to_json())
+
+
+class ContinualLearning:
+    """One continual-learning run in its work directory, step by step (see :func:`run_continual`).
+
+    The constructor checks the settings against the state file and the demonstrations;
+    :meth:`run` goes through the steps not finished yet: :meth:`evaluate_start`,
+    :meth:`evaluate_sped_up`, then per round :meth:`plan`, :meth:`collect_round`,
+    :meth:`fine_tune_round`, :meth:`evaluate_round` (which keeps the round or not), and
+    :meth:`run_baselines`.
+    """
+
+    def __init__(
+        self,
+        config: ContinualConfig,
+        work_dir: str | Path,
+        *,
+        initial: str | Path | None = None,
+        demos: str = DEMOS_DATASET_ID,
+        demos_root: str | Path | None = "out/data",
+        overwrite: bool = False,
+        progress: bool = True,
+        on_update: Callable[[dict[str, Any]], None] | None = None,
+        log: Callable[[str], None] = print,
+        workers: int = 1,
+        env_id: str = DEFAULT_ENV_ID,
+    ) -> None:
+        from dpl_aug_env.policies import load_checkpoint
+        from dpl_aug_env.policies.checkpoint import default_checkpoint_path
+
+        check_workers(workers)
+        self.config, self.progress, self.on_update, self.log = config, progress, on_update, log
+        self.demos, self.demos_root, self.overwrite = demos, demos_root, overwrite
+        self.evaluation = {"workers": workers, "env_id": env_id}
+        self.workers, self.env_id = workers, env_id
+        self.start = time.perf_counter()
+        self.work = Path(work_dir)
+        self.work.mkdir(parents=True, exist_ok=True)
+        self.datasets = self.work / "datasets"
+        self.state_path = self.work / "state.json"
+        self.initial = Path(initial) if initial is not None else default_checkpoint_path(env_id)
+        self.initial_ckpt = load_checkpoint(self.initial)  # a clear error now, not later
+        self.demo_ids = trained_episode_ids(self.initial_ckpt.metadata, demos)
+        self.state = self._open_state()
+        self.elapsed_before = self.state.wall_time_s
+        self.demos_time = demos_task_time(demos, demos_root, self.demo_ids)
+        _check_same_demos(self.state.to_json(), self.work, demos, self.demo_ids, self.demos_time)
+        self.state.demos_task_time_s = self.demos_time
+        self.state.demos_episodes = self.demo_ids
+        self.seeds = list(range(config.eval_seed, config.eval_seed + config.eval_episodes))
+        self.recipe: Any = None
+
+    def _open_state(self) -> ContinualState:
+        """Return the state file's run if it has the same settings, else a new one."""
+        settings = {
+            "env_id": self.env_id,
+            "config": self.config.to_dict(),
+            "initial": str(self.initial),
+            "demos": self.demos,
+            "demos_root": None if self.demos_root is None else str(self.demos_root),
+        }
+        state = None if self.overwrite else ContinualState.load(self.state_path)
+        if state is None:
+            return ContinualState(settings)
+        if _plan(state.settings) != _plan(settings):
+            raise ValueError(
+                f"{self.work} holds a continual run with other settings ({state.settings}); "
+                f"these are {settings}: pass --overwrite, or choose another --out"
+            )
+        state.settings = settings  # the same run, perhaps with more rounds
+        return state
+
+    def save(self) -> None:
+        """Write the state file (and hand the result so far to ``on_update``)."""
+        self.state.wall_time_s = self.elapsed_before + time.perf_counter() - self.start
+        self.state.save(self.state_path)
+        if self.on_update is not None:
+            self.on_update(self.state.to_json())
+
+    def run(self) -> dict[str, Any]:
+        """Go through the steps not finished yet; return the JSON-ready result."""
+        config, state = self.config, self.state
+        self.evaluate_start()
+        self.evaluate_sped_up()
+        self.recipe = _fine_tune_recipe(self.initial_ckpt.metadata, config)
+        state.stopped = None
+        for index in range(1, config.rounds + 1):
+            plan = self.plan(index)
+            if plan.speed is None:
+                state.stopped = plan.stop_reason
+                self.log(f"stopped before round {index}: {plan.stop_reason}")
+                break
+            if not (index in state.rounds and self.round_checkpoint(index).exists()):
+                self.state.baselines.pop(index, None)  # paired with the round this replaces
+                collection = self.collect_round(index, plan)
+                training = self.fine_tune_round(index, plan)
+                self.evaluate_round(index, plan, collection, training)
+                self.save()
+        if config.baseline:
+            self.run_baselines()
+        self.save()
+        return json_ready(state.to_json())
+
+    def evaluate(self, checkpoint: Path, speed: float, desc: str) -> dict[str, Any]:
+        """:func:`evaluate_at_speed` on the evaluation seeds."""
+        return evaluate_at_speed(
+            checkpoint, self.seeds, speed, self.config.max_steps, self.progress, desc,
+            **self.evaluation,
+        )  # fmt: skip
+
+    def evaluate_start(self) -> None:
+        """Round 0: the starting policy at 1x (once)."""
+        if 0 in self.state.rounds:
+            return
+        row = self.evaluate(self.initial, 1.0, "round 0")
+        self.state.rounds[0] = {
+            **_round_row(0, row, self.demos_time),
+            "checkpoint": str(self.initial),
+        }
+        self.log(_round_line(self.state.rounds[0]))
+        self.save()
+
+    def evaluate_sped_up(self) -> None:
+        """Evaluate the starting policy at the run's speed, linearly (once, if asked)."""
+        speed = self.config.speed
+        if not self.config.compare_sped_up or self.state.sped_up is not None:
+            return
+        row = self.evaluate(self.initial, speed, f"round 0 at {speed:g}x")
+        self.state.sped_up = {**_round_row(0, row, self.demos_time), "speed": speed}
+        self.log(_round_line(self.state.sped_up, f"round 0 at {speed:g}x (linear)"))
+        self.save()
+
+    def plan(self, index: int) -> RoundPlan:
+        """Where round ``index`` starts (:func:`plan_next_round` on the rounds before it)."""
+        rows = self.state.rounds
+        return plan_next_round(
+            [rows[r] for r in sorted(rows) if 1 <= r < index], self.config, self.initial
+        )
+
+    def round_checkpoint(self, index: int) -> Path:
+        """Round ``index``'s checkpoint file."""
+        return self.work / f"round{index}.pt"
+
+    def collect_round(self, index: int, plan: RoundPlan) -> Any:
+        """Record round ``index``'s augmented episodes; return the collection's summary.
+
+        Raises
+        ------
+        ValueError
+            If no episode was kept.
+        """
+        from dpl_aug_env.data import collect
+
+        config = self.config
+        governor = None if config.governor is None else {**config.governor, "max_speed": plan.speed}
+        collection = collect(
+            str(plan.checkpoint),
+            round_dataset_id(index),
+            root=self.datasets,
+            episodes=config.episodes,
+            first_seed=config.collect_seed + 1000 * (index - 1),
+            speed=plan.speed,
+            smoother=config.smoother,
+            preview=config.preview,
+            governor=governor,
+            keep=config.keep,
+            max_attempts=config.max_attempts,
+            max_steps=config.max_steps,
+            workers=self.workers,
+            progress=self.progress,
+            overwrite=self.overwrite,
+            env_id=self.env_id,
+            description=f"continual-learning round {index}: {plan.speed:g}x with "
+            f"{config.smoother}, policy {plan.checkpoint}",
+        )
+        self.log(
+            f"round {index}: collected {collection.episodes} episodes at {plan.speed:g}x "
+            f"({collection.successes}/{collection.attempts} rollouts succeeded)"
+        )
+        if collection.episodes == 0:
+            raise ValueError(
+                f"round {index}: no episode to train on ({collection.attempts} rollouts, "
+                f"none kept with keep={config.keep!r}); raise max_attempts or use keep='all'"
+            )
+        return collection
+
+    def fine_tune_round(self, index: int, plan: RoundPlan) -> dict[str, Any]:
+        """Fine-tune the plan's checkpoint on round ``index``'s data; return its figures."""
+        rows = self.state.rounds
+        kept = [r for r in sorted(rows) if 1 <= r < index and rows[r].get("accepted", True)]
+        dataset_id = round_dataset_id(index)
+        specs = [dataset_id]
+        sources: list[Source] = [(specs, self.datasets)]
+        if self.config.data == "all":
+            specs = [round_dataset_id(r) for r in kept] + [dataset_id]
+            sources = [([self.demos], self.demos_root), (specs, self.datasets)]
+        result, training = self.fine_tune(
+            sources, plan.checkpoint, self.round_checkpoint(index), self.config.seed + index,
+            {"continual_round": index, "speed": plan.speed},
+        )  # fmt: skip
+        self.log(
+            f"round {index}: fine-tuned {training['epochs_run']} epochs in "
+            f"{result.wall_time_s / 60:.1f} min (best epoch {training['best_epoch']})"
+        )
+        data = specs if self.config.data == "new" else [self.demos, *specs]
+        return {**training, "data": data}
+
+    def evaluate_round(
+        self, index: int, plan: RoundPlan, collection: Any, training: dict[str, Any]
+    ) -> None:
+        """Evaluate round ``index`` natively, keep it or not, and record its row."""
+        from dpl_aug_env.data import episode_metadata, open_dataset
+
+        config, rounds = self.config, self.state.rounds
+        row = self.evaluate(self.round_checkpoint(index), 1.0, f"round {index}")
+        round_row = _round_row(index, row, self.demos_time)
+        achieved = plan.speed
+        if config.governor is not None:
+            metas = episode_metadata(open_dataset(round_dataset_id(index), self.datasets))
+            achieved = float(np.mean([m["mean_speed"] for m in metas]))
+        accepted = round_kept(
+            round_row["success_rate"], rounds[0]["success_rate"], config.max_success_drop
+        )
+        rounds[index] = {
+            **round_row,
+            "checkpoint": str(self.round_checkpoint(index)),
+            "start_checkpoint": str(plan.checkpoint),
+            "speed": plan.speed,
+            "achieved_speed": achieved,
+            "target_speedup": plan.target_speedup * achieved,
+            "accepted": accepted,
+            "vs_round0": _compare_or_none(round_row, rounds[0]),
+            "collection": collection.to_json(),
+            "training": training,
+        }
+        self.log(
+            _round_line(rounds[index])
+            + ("" if accepted else f"; not kept: success fell more than "
+               f"{config.max_success_drop:.0%} below round 0's")
+        )  # fmt: skip
+
+    def updates_per_epoch(self, episodes: int) -> int:
+        """Optimizer updates of one epoch over ``episodes`` training episodes."""
+        return math.ceil(episodes / self.recipe.batch_size)
+
+    def fine_tune(
+        self, sources: list[Source], init: str | Path, out: Path, seed: int,
+        metadata: dict[str, Any], updates: int | None = None,
+    ) -> tuple[Any, dict[str, Any]]:  # fmt: skip
+        """Fine-tune ``init`` by the recipe on the datasets of ``sources``.
+
+        With ``updates``, the epochs are as many as make that number of optimizer updates on
+        these episodes (at least one), and the learning rate anneals over them.
+        """
+        from dpl_aug_env.data import load_training_episodes
+        from dpl_aug_env.policies.train import cosine_lr, train_sarnn
+
+        config = self.config
+        train, val, summaries = [], [], []
+        for specs, root in sources:
+            part_train, part_val, part_summary = load_training_episodes(
+                specs, None if root is None else str(root), config.val_fraction, config.seed
+            )
+            train, val = train + part_train, val + (part_val or [])
+            summaries.append(part_summary)
+        summary = summaries[0] if len(summaries) == 1 else {"sources": summaries}
+        per_epoch = self.updates_per_epoch(len(train))
+        epochs = config.epochs if updates is None else max(1, round(updates / per_epoch))
+        result = train_sarnn(
+            train,
+            replace(self.recipe, seed=seed, epochs=epochs),
+            val_episodes=val if val else None,
+            init=init,
+            out=out,
+            progress=self.progress,
+            metadata={"data": summary, "env_id": self.env_id, **metadata},
+        )
+        epochs_run = result.metadata["epochs_run"]
+        final_lr = cosine_lr(epochs_run - 1, epochs, config.lr, config.lr_final)
+        if epochs_run < epochs:
+            self.log(
+                f"{out.stem}: the {config.train_minutes:g}-minute budget ended the fine-tune at "
+                f"epoch {epochs_run} of {epochs}, its learning rate still "
+                f"{final_lr:.2g} (not annealed to {config.lr_final:g}): fewer --epochs let the "
+                "schedule finish within the budget"
+            )
+        return result, {
+            "epochs_run": epochs_run,
+            "updates": epochs_run * per_epoch,
+            "final_lr": final_lr,
+            "best_epoch": result.best_epoch,
+            "best_loss": result.best_loss,
+            "wall_time_s": result.wall_time_s,
+            "train_episodes": len(result.metadata["train_episodes"]),
+            "val_episodes": len(result.metadata["val_episodes"]),
+            "train_frames": result.metadata["train_frames"],
+            "threads": result.metadata["threads"],
+            "conv_precision": self.recipe.conv_precision,
+        }
+
+    def run_baselines(self) -> None:
+        """Run the baselines asked for and not run yet, the last round's first."""
+        config, rounds = self.config, self.state.rounds
+        asked = [
+            r
+            for r in sorted(rounds, reverse=True)
+            if 1 <= r <= config.rounds
+            and (config.baseline_rounds is None or r in config.baseline_rounds)
+        ]
+        for index in asked:
+            if not rounds[index].get("accepted", True):
+                if config.baseline_rounds is not None:
+                    self.log(f"baseline {index}: none, round {index} was not kept")
+            elif index not in self.state.baselines:
+                self.run_baseline(index)
+
+    def downsampled_demos(self, index: int, factor: float) -> Any:
+        """Return the demonstrations downsampled by ``factor`` for round ``index``'s baseline."""
+        from dpl_aug_env.data.downsample import downsample
+
+        count = None if not self.demo_ids else max(self.demo_ids) + 1
+        sampled = downsample(
+            self.demos,
+            factor,
+            self.demos_root,
+            out_root=self.datasets,
+            dataset_id=baseline_dataset_id(index),
+            max_episodes=count,
+        )
+        if count is not None and sampled.episodes != count:
+            raise ValueError(
+                f"{sampled.dataset_id} in {self.datasets} holds {sampled.episodes} episodes, not "
+                f"the {count} demonstrations of the starting checkpoint: remove it to start again"
+            )
+        return sampled
+
+    def run_baseline(self, index: int) -> None:
+        """Fine-tune the starting policy on the demonstrations downsampled like round ``index``."""
+        rounds = self.state.rounds
+        # The kept rounds' pace up to this one (also for rows written before they stored it).
+        factor = plan_next_round(
+            [rounds[r] for r in sorted(rounds) if 1 <= r <= index], self.config, self.initial
+        ).target_speedup
+        ckpt_path = self.work / f"baseline{index}.pt"
+        sampled = self.downsampled_demos(index, factor)
+        # As many optimizer updates as the round's fine-tune (its epochs on its episodes).
+        paired = rounds[index]["training"]
+        updates = paired.get("updates") or paired["epochs_run"] * self.updates_per_epoch(
+            paired["train_episodes"]
+        )
+        result, training = self.fine_tune(
+            [([sampled.dataset_id], sampled.root)], self.initial, ckpt_path,
+            self.config.seed + index,
+            {"continual_baseline_round": index, "downsample_factor": factor}, updates,
+        )  # fmt: skip
+        self.log(
+            f"baseline {index}: fine-tuned on {sampled.dataset_id} for {training['epochs_run']} "
+            f"epochs in {result.wall_time_s / 60:.1f} min"
+        )
+        row = self.evaluate(ckpt_path, 1.0, f"baseline {index}")
+        baseline = {
+            **_round_row(index, row, self.demos_time),
+            "factor": factor,
+            "checkpoint": str(ckpt_path),
+            "dataset": sampled.dataset_id,
+            "training": {**training, "data": [sampled.dataset_id]},
+        }
+        baseline["round_vs_baseline"] = _compare_or_none(rounds[index], baseline)
+        self.state.baselines[index] = baseline
+        self.log(_round_line(baseline, f"baseline {index} (demonstrations every {factor:g})"))
+        self.save()
 
 
 def run_continual(
@@ -650,7 +1147,8 @@ def run_continual(
     Returns
     -------
     dict
-        JSON-ready: ``settings``, ``demos_task_time_s`` [s], ``demos_episodes``, ``rounds``
+        JSON-ready (:meth:`ContinualState.to_json`): ``state_version``, ``settings``,
+        ``demos_task_time_s`` [s], ``demos_episodes``, ``rounds``
         (one row per round, round 0 the starting policy: :data:`ROUND_KEYS`,
         ``tracking_rmse``, ``eval_episodes``, ``per_episode``, and for rounds >= 1 ``speed``,
         ``target_speedup``, ``accepted``, ``start_checkpoint``, ``vs_round0``, ``collection``
@@ -662,299 +1160,15 @@ def run_continual(
     Raises
     ------
     ValueError
-        Bad settings, a work directory holding a run with other settings (without
-        ``overwrite``), missing demonstrations or an unreadable checkpoint.
+        Bad settings, a work directory holding a run with other settings or a state file
+        that is not one (without ``overwrite``), missing demonstrations or an unreadable
+        checkpoint.
     """
-    from dpl_aug_env.data import collect, episode_metadata, load_training_episodes, open_dataset
-    from dpl_aug_env.policies import load_checkpoint
-    from dpl_aug_env.policies.checkpoint import default_checkpoint_path
-    from dpl_aug_env.policies.train import cosine_lr, train_sarnn
-
-    check_workers(workers)
-    evaluation = {"workers": workers, "env_id": env_id}
-    start = time.perf_counter()
-    work = Path(work_dir)
-    work.mkdir(parents=True, exist_ok=True)
-    datasets = work / "datasets"
-    state_path = work / "state.json"
-    initial_path = Path(initial) if initial is not None else default_checkpoint_path(env_id)
-    initial_ckpt = load_checkpoint(initial_path)  # a clear error now, not after a collection
-    demo_ids = trained_episode_ids(initial_ckpt.metadata, demos)
-    settings = {
-        "env_id": env_id,
-        "config": config.to_dict(),
-        "initial": str(initial_path),
-        "demos": demos,
-        "demos_root": None if demos_root is None else str(demos_root),
-    }
-    state = None if overwrite else _read_state(state_path)
-    if state is not None and isinstance(state.get("settings"), dict):
-        state["settings"].setdefault("env_id", V0_ENV_ID)  # written before the env id
-    if state is not None and _plan(state.get("settings")) != _plan(settings):
-        raise ValueError(
-            f"{work} holds a continual run with other settings ({state.get('settings')}); "
-            f"these are {settings}: pass --overwrite, or choose another --out"
-        )
-    if state is not None:
-        state["settings"] = settings  # the same run, perhaps with more rounds
-    if state is None:
-        state = {"settings": settings, "rounds": [], "sped_up": None, "wall_time_s": 0.0}
-    elapsed_before = float(state.get("wall_time_s", 0.0))
-    demos_time = demos_task_time(demos, demos_root, demo_ids)
-    _check_same_demos(state, work, demos, demo_ids, demos_time)
-    state["demos_task_time_s"] = demos_time
-    state["demos_episodes"] = demo_ids
-    seeds = list(range(config.eval_seed, config.eval_seed + config.eval_episodes))
-    done = {row["round"]: row for row in state["rounds"]}
-    baselines = {row["round"]: row for row in state.get("baseline") or []}
-
-    def save() -> None:
-        state["rounds"] = [done[r] for r in sorted(done) if r <= config.rounds]
-        state["baseline"] = [baselines[r] for r in sorted(baselines) if r <= config.rounds]
-        state["wall_time_s"] = elapsed_before + time.perf_counter() - start
-        write_json(state_path, state)
-        if on_update is not None:
-            on_update(state)
-
-    if 0 not in done:
-        row = evaluate_at_speed(
-            initial_path, seeds, 1.0, config.max_steps, progress, "round 0", **evaluation
-        )
-        done[0] = {**_round_row(0, row, demos_time), "checkpoint": str(initial_path)}
-        log(_round_line(done[0]))
-        save()
-    if config.compare_sped_up and state.get("sped_up") is None:
-        row = evaluate_at_speed(
-            initial_path, seeds, config.speed, config.max_steps, progress,
-            f"round 0 at {config.speed:g}x", **evaluation,
-        )  # fmt: skip
-        state["sped_up"] = {**_round_row(0, row, demos_time), "speed": config.speed}
-        log(_round_line(state["sped_up"], f"round 0 at {config.speed:g}x (linear)"))
-        save()
-    recipe = _fine_tune_recipe(initial_ckpt.metadata, config)
-    state["stopped"] = None
-
-    def updates_per_epoch(episodes: int) -> int:
-        """Optimizer updates of one epoch over ``episodes`` training episodes."""
-        return math.ceil(episodes / recipe.batch_size)
-
-    def fine_tune(
-        sources: list[tuple[list[str], Path | str | None]], init: str | Path, out: Path,
-        seed: int, metadata: dict[str, Any], updates: int | None = None,
-    ) -> tuple[Any, dict[str, Any]]:  # fmt: skip
-        """Fine-tune ``init`` by the recipe on the datasets of ``sources`` ((ids, root) pairs).
-
-        With ``updates``, the epochs are as many as make that number of optimizer updates on
-        these episodes (at least one), and the learning rate anneals over them.
-        """
-        train, val, summaries = [], [], []
-        for specs, root in sources:
-            part_train, part_val, part_summary = load_training_episodes(
-                specs, None if root is None else str(root), config.val_fraction, config.seed
-            )
-            train, val = train + part_train, val + (part_val or [])
-            summaries.append(part_summary)
-        summary = summaries[0] if len(summaries) == 1 else {"sources": summaries}
-        per_epoch = updates_per_epoch(len(train))
-        epochs = config.epochs if updates is None else max(1, round(updates / per_epoch))
-        result = train_sarnn(
-            train,
-            replace(recipe, seed=seed, epochs=epochs),
-            val_episodes=val if val else None,
-            init=init,
-            out=out,
-            progress=progress,
-            metadata={"data": summary, "env_id": env_id, **metadata},
-        )
-        epochs_run = result.metadata["epochs_run"]
-        final_lr = cosine_lr(epochs_run - 1, epochs, config.lr, config.lr_final)
-        if epochs_run < epochs:
-            log(
-                f"{out.stem}: the {config.train_minutes:g}-minute budget ended the fine-tune at "
-                f"epoch {epochs_run} of {epochs}, its learning rate still "
-                f"{final_lr:.2g} (not annealed to {config.lr_final:g}): fewer --epochs let the "
-                "schedule finish within the budget"
-            )
-        return result, {
-            "epochs_run": epochs_run,
-            "updates": epochs_run * per_epoch,
-            "final_lr": final_lr,
-            "best_epoch": result.best_epoch,
-            "best_loss": result.best_loss,
-            "wall_time_s": result.wall_time_s,
-            "train_episodes": len(result.metadata["train_episodes"]),
-            "val_episodes": len(result.metadata["val_episodes"]),
-            "train_frames": result.metadata["train_frames"],
-            "threads": result.metadata["threads"],
-            "conv_precision": recipe.conv_precision,
-        }
-
-    def run_baseline(index: int) -> None:
-        """Fine-tune the starting policy on the demonstrations downsampled like round ``index``."""
-        from dpl_aug_env.data.downsample import downsample
-
-        # The kept rounds' pace up to this one (also for rows written before they stored it).
-        factor = plan_next_round(
-            [done[r] for r in sorted(done) if 1 <= r <= index], config, initial_path
-        ).target_speedup
-        ckpt_path = work / f"baseline{index}.pt"
-        count = None if not demo_ids else max(demo_ids) + 1
-        sampled = downsample(
-            demos,
-            factor,
-            demos_root,
-            out_root=datasets,
-            dataset_id=baseline_dataset_id(index),
-            max_episodes=count,
-        )
-        if count is not None and sampled.episodes != count:
-            raise ValueError(
-                f"{sampled.dataset_id} in {datasets} holds {sampled.episodes} episodes, not the "
-                f"{count} demonstrations of the starting checkpoint: remove it to start again"
-            )
-        # As many optimizer updates as the round's fine-tune (its epochs on its episodes).
-        paired = done[index]["training"]
-        updates = paired.get("updates") or paired["epochs_run"] * updates_per_epoch(
-            paired["train_episodes"]
-        )
-        result, training = fine_tune(
-            [([sampled.dataset_id], sampled.root)], initial_path, ckpt_path, config.seed + index,
-            {"continual_baseline_round": index, "downsample_factor": factor}, updates,
-        )  # fmt: skip
-        log(
-            f"baseline {index}: fine-tuned on {sampled.dataset_id} for {training['epochs_run']} "
-            f"epochs in {result.wall_time_s / 60:.1f} min"
-        )
-        row = evaluate_at_speed(
-            ckpt_path, seeds, 1.0, config.max_steps, progress, f"baseline {index}", **evaluation
-        )
-        baseline = {
-            **_round_row(index, row, demos_time),
-            "factor": factor,
-            "checkpoint": str(ckpt_path),
-            "dataset": sampled.dataset_id,
-            "training": {**training, "data": [sampled.dataset_id]},
-        }
-        baseline["round_vs_baseline"] = _compare_or_none(done[index], baseline)
-        baselines[index] = baseline
-        log(_round_line(baseline, f"baseline {index} (demonstrations every {factor:g})"))
-        save()
-
-    for index in range(1, config.rounds + 1):
-        plan = plan_next_round(
-            [done[r] for r in sorted(done) if 1 <= r < index], config, initial_path
-        )
-        if plan.speed is None:
-            state["stopped"] = plan.stop_reason
-            log(f"stopped before round {index}: {plan.stop_reason}")
-            break
-        ckpt_path = work / f"round{index}.pt"
-        if not (index in done and ckpt_path.exists()):
-            baselines.pop(index, None)  # paired with the round this one replaces
-            dataset_id = round_dataset_id(index)
-            collection = collect(
-                str(plan.checkpoint),
-                dataset_id,
-                root=datasets,
-                episodes=config.episodes,
-                first_seed=config.collect_seed + 1000 * (index - 1),
-                speed=plan.speed,
-                smoother=config.smoother,
-                preview=config.preview,
-                governor=(
-                    None
-                    if config.governor is None
-                    else {**config.governor, "max_speed": plan.speed}
-                ),
-                keep=config.keep,
-                max_attempts=config.max_attempts,
-                max_steps=config.max_steps,
-                workers=workers,
-                progress=progress,
-                overwrite=overwrite,
-                env_id=env_id,
-                description=f"continual-learning round {index}: {plan.speed:g}x with "
-                f"{config.smoother}, policy {plan.checkpoint}",
-            )
-            log(
-                f"round {index}: collected {collection.episodes} episodes at {plan.speed:g}x "
-                f"({collection.successes}/{collection.attempts} rollouts succeeded)"
-            )
-            if collection.episodes == 0:
-                raise ValueError(
-                    f"round {index}: no episode to train on ({collection.attempts} rollouts, "
-                    f"none kept with keep={config.keep!r}); raise max_attempts or use keep='all'"
-                )
-            kept_rounds = [
-                r for r in sorted(done) if 1 <= r < index and done[r].get("accepted", True)
-            ]
-            specs = [dataset_id]
-            sources: list[tuple[list[str], Path | str | None]] = [(specs, datasets)]
-            if config.data == "all":
-                specs = [round_dataset_id(r) for r in kept_rounds] + [dataset_id]
-                sources = [([demos], demos_root), (specs, datasets)]
-            result, training = fine_tune(
-                sources, plan.checkpoint, ckpt_path, config.seed + index,
-                {"continual_round": index, "speed": plan.speed},
-            )  # fmt: skip
-            log(
-                f"round {index}: fine-tuned {training['epochs_run']} epochs in "
-                f"{result.wall_time_s / 60:.1f} min (best epoch {training['best_epoch']})"
-            )
-            row = evaluate_at_speed(
-                ckpt_path, seeds, 1.0, config.max_steps, progress, f"round {index}",
-                **evaluation,
-            )  # fmt: skip
-            round_row = _round_row(index, row, demos_time)
-            achieved = plan.speed
-            if config.governor is not None:
-                achieved = float(
-                    np.mean(
-                        [
-                            m["mean_speed"]
-                            for m in episode_metadata(open_dataset(dataset_id, datasets))
-                        ]
-                    )
-                )
-            accepted = round_kept(
-                round_row["success_rate"], done[0]["success_rate"], config.max_success_drop
-            )
-            done[index] = {
-                **round_row,
-                "checkpoint": str(ckpt_path),
-                "start_checkpoint": str(plan.checkpoint),
-                "speed": plan.speed,
-                "achieved_speed": achieved,
-                "target_speedup": plan.target_speedup * achieved,
-                "accepted": accepted,
-                "vs_round0": _compare_or_none(round_row, done[0]),
-                "collection": collection.to_json(),
-                "training": {
-                    **training,
-                    "data": specs if config.data == "new" else [demos, *specs],
-                },
-            }
-            log(
-                _round_line(done[index])
-                + ("" if accepted else f"; not kept: success fell more than "
-                   f"{config.max_success_drop:.0%} below round 0's")
-            )  # fmt: skip
-            save()
-    if config.baseline:
-        asked = [
-            r
-            for r in sorted(done, reverse=True)
-            if 1 <= r <= config.rounds
-            and (config.baseline_rounds is None or r in config.baseline_rounds)
-        ]
-        for index in asked:
-            if not done[index].get("accepted", True):
-                if config.baseline_rounds is not None:
-                    log(f"baseline {index}: none, round {index} was not kept")
-            elif index not in baselines:
-                run_baseline(index)
-    save()
-    return json_ready(state)
+    return ContinualLearning(
+        config, work_dir, initial=initial, demos=demos, demos_root=demos_root,
+        overwrite=overwrite, progress=progress, on_update=on_update, log=log, workers=workers,
+        env_id=env_id,
+    ).run()  # fmt: skip
 
 
 def _compare_or_none(first: dict[str, Any], second: dict[str, Any]) -> dict[str, Any] | None:

@@ -430,3 +430,48 @@ def test_a_run_resumes_from_its_demonstrations_wherever_they_lie_and_not_from_ot
         _check_same_demos(state, Path("w"), "d-v1", [0, 1, 3], 33.0625)
     with pytest.raises(ValueError, match="--demos-root"):
         _check_same_demos(state, Path("w"), "d-v1", [0, 1, 2], 33.07)
+
+
+def test_the_state_file_reads_back_as_it_was_written(tmp_path):
+    from dpl_aug_env.continual import STATE_VERSION, ContinualState
+
+    state = ContinualState(
+        {"env_id": "e", "config": {"rounds": 1}},
+        rounds={0: {"round": 0}, 1: {"round": 1}, 2: {"round": 2}},
+        baselines={1: {"round": 1, "factor": 2.0}},
+        demos_task_time_s=30.5,
+        demos_episodes=[0, 1],
+        wall_time_s=12.0,
+    )
+    path = tmp_path / "state.json"
+    state.save(path)
+    written = json.loads(path.read_text())
+    assert written["state_version"] == STATE_VERSION
+    assert [row["round"] for row in written["rounds"]] == [0, 1]  # round 2 is past the last
+    back = ContinualState.load(path)
+    assert back.to_json() == state.to_json()
+    assert ContinualState.load(tmp_path / "none.json") is None
+    # A file written before the layout was numbered (and before the env id) is version 1, v0.
+    del written["state_version"], written["settings"]["env_id"]
+    old = ContinualState.from_json(written)
+    assert old.settings["env_id"] == "dpl_aug_env/GarmentPickPlace-v0" and old.rounds[1]
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("{not json", "is not readable JSON"),
+        ("[1, 2]", "not a continual-learning state file .it holds a list"),
+        ('{"rounds": []}', r"not a continual-learning state file \(no settings\)"),
+        ('{"settings": {}, "rounds": [{"x": 1}]}', "rounds is not a list of rows"),
+        ('{"state_version": 99, "settings": {}, "rounds": []}', "state_version 99"),
+    ],
+)
+def test_a_corrupt_state_file_is_named_with_the_way_out(demos, tmp_path, text, message):
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "state.json").write_text(text)
+    with pytest.raises(ValueError, match=message) as error:
+        run_continual(tiny(), work, demos="test/demos-v0", demos_root=demos, progress=False,
+                      log=lambda s: None)  # fmt: skip
+    assert "--overwrite" in str(error.value) and "state.json" in str(error.value)
