@@ -49,6 +49,7 @@ import numpy as np
 from dpl_aug_env._jsonio import json_ready, write_json
 from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
 from dpl_aug_env.data.store import DEMOS_DATASET_ID
+from dpl_aug_env.playback import Playback
 from dpl_aug_env.rollout import NamedPolicy, check_workers
 from dpl_aug_env.stats import format_rate
 from dpl_aug_env.validation import check_positive_int, check_speed
@@ -89,6 +90,8 @@ class ContinualConfig:
         Smoother of the augmentation run (a :func:`dpl_aug_env.smoothing.list_smoothers` name).
     preview : int
         Waypoints the policy predicts per step for the smoother (the MPC's reference).
+    smoother_options : dict
+        Keyword options of the smoother (e.g. ``{"solver": "osqp"}`` for ``mpc``; JSON-ready).
     episodes : int
         Augmented episodes kept per round.
     keep : str
@@ -162,6 +165,7 @@ class ContinualConfig:
     speed: float = 2.0
     smoother: str = "mpc"
     preview: int = 3
+    smoother_options: dict[str, Any] = field(default_factory=dict)
     episodes: int = 20
     keep: str = "success"
     collect_seed: int = 2000
@@ -203,8 +207,32 @@ class ContinualConfig:
             raise ValueError(
                 f"unknown smoother {self.smoother!r}; available: {', '.join(list_smoothers())}"
             )
+        if not isinstance(self.smoother_options, dict):
+            raise ValueError(
+                f"smoother_options must be a dict, got {type(self.smoother_options).__name__}"
+            )
+        object.__setattr__(self, "smoother_options", dict(self.smoother_options))
         if self.data not in DATA_MODES:
             raise ValueError(f"data must be one of {DATA_MODES}, got {self.data!r}")
+        self._check_rejection()
+        self._check_governor()
+        self._check_baseline()
+        if self.keep not in ("success", "all"):
+            raise ValueError(f"keep must be 'success' or 'all', got {self.keep!r}")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction!r}")
+        if self.train_minutes is not None and not self.train_minutes > 0:
+            raise ValueError(f"train_minutes must be > 0, got {self.train_minutes!r}")
+        for name in ("lr", "lr_final"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("max_attempts", "max_steps", "threads"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, int) or value < 1):
+                raise ValueError(f"{name} must be None or an int >= 1, got {value!r}")
+
+    def _check_rejection(self) -> None:
+        """Check ``on_reject``, ``max_success_drop`` and ``min_speed``."""
         if self.on_reject not in REJECT_MODES:
             raise ValueError(f"on_reject must be one of {REJECT_MODES}, got {self.on_reject!r}")
         if self.max_success_drop is not None and not (
@@ -223,50 +251,44 @@ class ContinualConfig:
             and self.min_speed > 1.0
         ):
             raise ValueError(f"min_speed must be a number > 1, got {self.min_speed!r}")
-        if self.governor is not None:
-            from dpl_aug_env.wrappers.governor import SpeedGovernor
 
-            if "max_speed" in self.governor:
-                raise ValueError(
-                    "governor takes its max_speed from the round's speed: leave it out "
-                    f"(got {self.governor!r})"
-                )
-            settings = SpeedGovernor.coerce({**self.governor, "max_speed": self.speed}).to_dict()
-            del settings["max_speed"]
-            object.__setattr__(self, "governor", settings)
+    def _check_governor(self) -> None:
+        """Check the governor's settings and store them complete (without ``max_speed``)."""
+        if self.governor is None:
+            return
+        from dpl_aug_env.wrappers.governor import SpeedGovernor
+
+        if "max_speed" in self.governor:
+            raise ValueError(
+                "governor takes its max_speed from the round's speed: leave it out "
+                f"(got {self.governor!r})"
+            )
+        settings = SpeedGovernor.coerce({**self.governor, "max_speed": self.speed}).to_dict()
+        del settings["max_speed"]
+        object.__setattr__(self, "governor", settings)
+
+    def _check_baseline(self) -> None:
+        """Check ``baseline`` against the speed and store ``baseline_rounds`` sorted."""
         if self.baseline and self.speed <= 1.0:
             raise ValueError(
                 f"baseline needs speed > 1 (the demonstrations are downsampled by the rounds' "
                 f"speed-up), got speed {self.speed:g}"
             )
-        if self.baseline_rounds is not None:
-            rounds = tuple(self.baseline_rounds)
-            if not rounds or any(
-                isinstance(r, bool) or not isinstance(r, int) or r < 1 for r in rounds
-            ):
-                raise ValueError(
-                    f"baseline_rounds must be None or round numbers >= 1, got "
-                    f"{self.baseline_rounds!r}"
-                )
-            if max(rounds) > self.rounds:
-                raise ValueError(
-                    f"baseline_rounds {sorted(set(rounds))} name a round after the last one "
-                    f"(rounds={self.rounds})"
-                )
-            object.__setattr__(self, "baseline_rounds", tuple(sorted(set(rounds))))
-        if self.keep not in ("success", "all"):
-            raise ValueError(f"keep must be 'success' or 'all', got {self.keep!r}")
-        if not 0.0 <= self.val_fraction < 1.0:
-            raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction!r}")
-        if self.train_minutes is not None and not self.train_minutes > 0:
-            raise ValueError(f"train_minutes must be > 0, got {self.train_minutes!r}")
-        for name in ("lr", "lr_final"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("max_attempts", "max_steps", "threads"):
-            value = getattr(self, name)
-            if value is not None and (not isinstance(value, int) or value < 1):
-                raise ValueError(f"{name} must be None or an int >= 1, got {value!r}")
+        if self.baseline_rounds is None:
+            return
+        rounds = tuple(self.baseline_rounds)
+        if not rounds or any(
+            isinstance(r, bool) or not isinstance(r, int) or r < 1 for r in rounds
+        ):
+            raise ValueError(
+                f"baseline_rounds must be None or round numbers >= 1, got {self.baseline_rounds!r}"
+            )
+        if max(rounds) > self.rounds:
+            raise ValueError(
+                f"baseline_rounds {sorted(set(rounds))} name a round after the last one "
+                f"(rounds={self.rounds})"
+            )
+        object.__setattr__(self, "baseline_rounds", tuple(sorted(set(rounds))))
 
     def to_dict(self) -> dict[str, Any]:
         """Plain values (for the state file)."""
@@ -537,6 +559,7 @@ _WRITTEN_BEFORE = {
     "min_speed": 1.1,
     "governor": None,
     "conv_precision": None,
+    "smoother_options": {},
 }
 """What a state file written before these settings existed ran with (every round kept)."""
 
@@ -886,9 +909,7 @@ class ContinualLearning:
             root=self.datasets,
             episodes=config.episodes,
             first_seed=config.collect_seed + 1000 * (index - 1),
-            speed=plan.speed,
-            smoother=config.smoother,
-            preview=config.preview,
+            playback=Playback(plan.speed, config.smoother, config.preview, config.smoother_options),
             governor=governor,
             keep=config.keep,
             max_attempts=config.max_attempts,

@@ -475,3 +475,24 @@ def test_a_corrupt_state_file_is_named_with_the_way_out(demos, tmp_path, text, m
         run_continual(tiny(), work, demos="test/demos-v0", demos_root=demos, progress=False,
                       log=lambda s: None)  # fmt: skip
     assert "--overwrite" in str(error.value) and "state.json" in str(error.value)
+
+
+def test_continual_takes_the_smoother_options_of_every_smoothing_command(tmp_path, capsys):
+    from dpl_aug_env.cli import build_parser
+    from dpl_aug_env.continual import _plan
+
+    args = build_parser().parse_args(["continual", "--smoother-option", "solver=osqp"])
+    assert args.smoother_option == [("solver", "osqp")] and args.preview is None
+    assert ContinualConfig(smoother_options={"solver": "osqp"}).smoother_options == {
+        "solver": "osqp"
+    }
+    # A state file written before the options existed ran without any.
+    settings = {"initial": "a.pt", "config": ContinualConfig().to_dict()}
+    before = {**settings, "config": {k: v for k, v in settings["config"].items()
+                                     if k != "smoother_options"}}  # fmt: skip
+    assert _plan(before) == _plan(settings)
+    # A bad option ends the command with one line before anything runs.
+    code = main(["continual", "--smoother-option", "solver=nope", "--out", str(tmp_path / "w"),
+                 "--quiet"])  # fmt: skip
+    assert code == 2 and not (tmp_path / "w").exists()
+    assert "nope" in capsys.readouterr().err

@@ -21,6 +21,7 @@ from dpl_aug_env.data import (
 )
 from dpl_aug_env.envs import HOME_POSTURE
 from dpl_aug_env.evaluation import make_policy
+from dpl_aug_env.playback import Playback
 
 ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
 SMALL = {"image_size": 32, "garment_resolution": 7}
@@ -479,9 +480,9 @@ def test_an_output_path_holding_another_dataset_is_never_overwritten(demos, tmp_
         ({"workers": 0}, "workers must be"),
         ({"keep": "most"}, "keep must be"),
         ({"backend": "dask"}, "backend must be"),
-        ({"speed": 2.0}, "needs a smoother"),
+        ({"playback": Playback(2.0, "mpc", preview=0)}, "preview must be"),
         ({"dataset_period": 0.05}, "choose speed"),  # the env's own steps are 0.1 s
-        ({"speed": 1.5, "smoother": "linear", "dataset_period": 0.1025}, "control periods"),
+        ({"playback": Playback(1.5, "linear", 1), "dataset_period": 0.1025}, "control periods"),
         ({"dataset_id": "demos"}, "version suffix|malformed"),
         ({"policy": "no-such-policy"}, "unknown policy"),
         ({"env_kwargs": {"image_size": object()}}, "JSON-ready"),

@@ -15,6 +15,7 @@ from dpl_aug_env.data import (
     package_metadata,
 )
 from dpl_aug_env.evaluation import make_policy
+from dpl_aug_env.playback import Playback
 from dpl_aug_env.wrappers import SpeedSmoothingWrapper, stack_tick_logs
 
 ENV_ID = "dpl_aug_env/GarmentPickPlace-v0"
@@ -65,8 +66,7 @@ def mpc_2x(tmp_path_factory):
         "dpl_aug_env/aug-2x-v0",
         root=root,
         episodes=1,
-        speed=2.0,
-        smoother="mpc",
+        playback=Playback(2.0, "mpc", preview=1),
         max_steps=16,
         **FAST,
     )
@@ -117,8 +117,7 @@ def test_3x_keeps_every_third_frame_despite_fractional_tick_counts(tmp_path):
         "dpl_aug_env/aug-3x-v0",
         root=tmp_path,
         episodes=1,
-        speed=3.0,
-        smoother="linear",
+        playback=Playback(3.0, "linear", preview=1),
         max_steps=10,
         **FAST,
     )
@@ -141,8 +140,7 @@ def test_1_5x_records_the_grid_instants_inside_the_steps(tmp_path):
         "dpl_aug_env/aug-1p5x-v0",
         root=tmp_path,
         episodes=1,
-        speed=1.5,
-        smoother="linear",
+        playback=Playback(1.5, "linear", preview=1),
         max_steps=12,
         **FAST,
     )
@@ -177,9 +175,7 @@ def test_1_5x_records_the_grid_instants_inside_the_steps(tmp_path):
 def test_preview_chunks_and_two_workers_give_the_serial_dataset(tmp_path):
     settings = {
         "episodes": 2,
-        "speed": 2.0,
-        "smoother": "mpc",
-        "preview": 3,
+        "playback": Playback(2.0, "mpc", preview=3),
         "max_steps": 6,
         **FAST,
     }
@@ -238,7 +234,7 @@ def test_a_sarnn_checkpoint_collects_the_same_dataset_with_one_or_two_workers(tm
     torch.manual_seed(0)
     model = SARNN(SARNNConfig(k_dim=3, rec_dim=8, image_size=(32, 32), channels=(4, 6)))
     path = save_checkpoint(tmp_path / "tiny.pt", model, JointNormalizer(low, high))
-    settings = {"episodes": 2, "speed": 2.0, "smoother": "mpc", "max_steps": 6, **FAST}
+    settings = {"episodes": 2, "playback": Playback(2.0, "mpc", preview=1), "max_steps": 6, **FAST}
     collect(str(path), "dpl_aug_env/sarnn-v0", root=tmp_path / "a", **settings)
     collect(str(path), "dpl_aug_env/sarnn-v0", root=tmp_path / "b", workers=2, **settings)
     a = open_dataset("dpl_aug_env/sarnn-v0", tmp_path / "a")
@@ -255,10 +251,56 @@ def test_the_default_augmented_id_is_a_valid_id_at_any_speed():
     from dpl_aug_env.cli.data import default_augmented_id
     from dpl_aug_env.data.store import check_dataset_id
 
-    assert default_augmented_id(2.0, "linear") == "dpl_aug_env/augmented-2x-linear-v0"
-    assert default_augmented_id(1.5, "mpc") == "dpl_aug_env/augmented-1p5x-mpc-v0"
+    v1 = "dpl_aug_env/GarmentPickPlace-v1"
+    assert default_augmented_id(ENV_ID, 2.0, "linear") == "dpl_aug_env/augmented-2x-linear-v0"
+    assert default_augmented_id(v1, 1.5, "mpc") == "dpl_aug_env/augmented-1p5x-mpc-v1"
+    assert default_augmented_id(v1, 2, "mpc", True) == "dpl_aug_env/augmented-2x-mpc-governed-v1"
     for speed in (1.5, 0.75, 2.25):
-        check_dataset_id(default_augmented_id(speed, "mpc"))
+        check_dataset_id(default_augmented_id(v1, speed, "mpc"))
+    with pytest.raises(ValueError, match=r"env id 'Garment' is not of the form"):
+        default_augmented_id("Garment", 2.0, "mpc")
+
+
+def test_augment_names_the_env_version_it_recorded_on(tmp_path):
+    out, report = tmp_path / "data", tmp_path / "aug.json"
+    argv = ["augment", "--policy", "expert", "--speed", "2", "--smoother", "linear",
+            "--env", "dpl_aug_env/GarmentPickPlace-v1", "--episodes", "1", "--keep", "all",
+            "--max-steps", "2", "--out", str(out), "--image-size", "32",
+            "--garment-resolution", "7", "--no-progress", "--json", str(report)]  # fmt: skip
+    assert main(argv) == 0
+    assert json.loads(report.read_text())["dataset_id"] == "dpl_aug_env/augmented-2x-linear-v1"
+
+
+def test_augment_sets_the_qp_backend_through_smoother_option_only(tmp_path, capsys):
+    from dpl_aug_env.cli import build_parser
+
+    parser = build_parser()
+    args = parser.parse_args(["augment", "--policy", "expert", "--smoother-option", "solver=osqp"])
+    assert args.smoother_option == [("solver", "osqp")] and args.preview is None
+    with pytest.raises(SystemExit):
+        main(["augment", "--help"])
+    shown = capsys.readouterr().out
+    assert "--smoother-option KEY=VALUE" in shown and "--solver" not in shown
+    with pytest.raises(SystemExit):
+        parser.parse_args(["augment", "--policy", "expert", "--solver", "osqp"])
+    assert "unrecognized arguments: --solver" in capsys.readouterr().err
+    # A bad option ends the command with one line before anything is written.
+    code = main(["augment", "--policy", "expert", "--smoother-option", "solver=nope",
+                 "--out", str(tmp_path / "data"), "--no-progress"])  # fmt: skip
+    assert code == 2 and not (tmp_path / "data").exists()
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_augment_records_with_the_mpc_preview_of_every_command(tmp_path):
+    from dpl_aug_env.cli.args import MPC_PREVIEW
+
+    out = tmp_path / "data"
+    argv = ["augment", "--policy", "expert", "--env", ENV_ID, "--episodes", "1", "--keep",
+            "all", "--max-steps", "2", "--out", str(out), "--image-size", "32",
+            "--garment-resolution", "7", "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    (meta,) = episode_metadata(open_dataset("dpl_aug_env/augmented-2x-mpc-v0", out))
+    assert MPC_PREVIEW == 3 and meta["preview"] == MPC_PREVIEW
 
 
 def test_a_checkpoint_collection_resumes_from_another_directory_and_a_legacy_fingerprint(

@@ -8,6 +8,7 @@ from dpl_aug_env.data import collect, episode_metadata, open_dataset, package_me
 from dpl_aug_env.envs import GarmentPickPlaceEnv
 from dpl_aug_env.envs.expert import ScriptedDemonstrator
 from dpl_aug_env.evaluation import make_policy
+from dpl_aug_env.playback import Playback
 from dpl_aug_env.wrappers import SpeedGovernor, SpeedSmoothingWrapper
 
 LIMIT = np.full(8, 2.0)  # rad/s
@@ -93,9 +94,9 @@ def test_the_wrapper_plays_each_step_at_the_governed_speed_and_keeps_time_exact(
 def test_a_dataset_recorded_under_a_varying_speed_holds_the_grid_frames(tmp_path):
     governor = {"max_speed": 3.0, "velocity_fraction": 0.3, "gripper_speed": 1.0}
     collect(
-        "expert", "dpl_aug_env/governed-v0", root=tmp_path, episodes=1, speed=2.0,
-        smoother="mpc", governor=governor, max_steps=40, keep="all", progress=False,
-        env_kwargs={"image_size": 32},
+        "expert", "dpl_aug_env/governed-v0", root=tmp_path, episodes=1,
+        playback=Playback(2.0, "mpc", preview=1), governor=governor, max_steps=40, keep="all",
+        progress=False, env_kwargs={"image_size": 32},
     )  # fmt: skip
     dataset = open_dataset("dpl_aug_env/governed-v0", tmp_path)
     episode = dataset[0]

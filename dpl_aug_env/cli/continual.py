@@ -10,13 +10,14 @@ from dpl_aug_env.cli.args import (
     add_checkpoint,
     add_env,
     add_json,
+    add_playback_options,
     add_seed,
     add_workers,
     fraction,
     key_value,
+    playback_from_args,
     positive_float,
     positive_int,
-    speed,
     write_json,
 )
 from dpl_aug_env.data.store import demos_dataset_id
@@ -25,11 +26,14 @@ from dpl_aug_env.data.store import demos_dataset_id
 def _cmd_continual(args: argparse.Namespace) -> int:
     from dpl_aug_env.continual import ContinualConfig, format_continual, run_continual
 
+    playback = playback_from_args(args)  # --smoother defaults to mpc: never the bare env
+    assert playback is not None
     config = ContinualConfig(
         rounds=args.rounds,
-        speed=args.speed,
-        smoother=args.smoother,
-        preview=args.preview,
+        speed=playback.speed,
+        smoother=playback.smoother,
+        preview=playback.preview,
+        smoother_options=dict(playback.options),
         episodes=args.episodes,
         keep=args.keep,
         collect_seed=args.collect_seed,
@@ -86,16 +90,35 @@ def register(sub: Any) -> None:
         "vs_round0, ...}], baseline, sped_up, stopped, demos_task_time_s, settings}, after "
         "every step; a rerun with the same --out goes on from where a stopped one ended.",
     )
-    p.add_argument("--rounds", type=positive_int, default=2, help="rounds of augmentation")
-    p.add_argument("--speed", type=speed, default=2.0, help="speed of the rollouts")
-    p.add_argument("--smoother", default="mpc", help="smoother of the rollouts (default mpc)")
+    _add_collection_options(p)
+    _add_training_options(p)
+    _add_evaluation_options(p)
+    add_checkpoint(p, "--init")
     p.add_argument(
-        "--preview", type=positive_int, default=3, help="waypoints per step (the MPC's reference)"
+        "--demos", help="demonstrations dataset (default: the env's, dpl_aug_env/demos-v1 for v1)"
     )
+    p.add_argument("--demos-root", default="out/data", help="its datasets directory")
+    p.add_argument("--out", default="out/continual", help="work directory")
+    p.add_argument("--overwrite", action="store_true", help="start again in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_workers(p)
+    add_env(p)
+    add_json(p, "the rounds so far (after every step)")
+    p.set_defaults(func=_cmd_continual)
+
+
+def _add_collection_options(p: argparse.ArgumentParser) -> None:
+    """Add the options of the rounds' augmentation runs."""
+    p.add_argument("--rounds", type=positive_int, default=2, help="rounds of augmentation")
+    add_playback_options(p, default_smoother="mpc", default_speed=2.0)
     p.add_argument("--episodes", type=positive_int, default=20, help="episodes kept per round")
     p.add_argument("--keep", choices=("success", "all"), default="success", help="rollouts kept")
     p.add_argument("--collect-seed", type=int, default=2000, help="first rollout seed")
     p.add_argument("--max-attempts", type=positive_int, help="rollouts per round at most")
+
+
+def _add_training_options(p: argparse.ArgumentParser) -> None:
+    """Add the options of the fine-tunes."""
     p.add_argument("--data", choices=("new", "all"), default="new", help="fine-tuning data")
     p.add_argument(
         "--epochs", type=positive_int, default=12,
@@ -106,6 +129,10 @@ def register(sub: Any) -> None:
     p.add_argument("--val-fraction", type=fraction, default=0.2, help="episodes held out")
     p.add_argument("--threads", type=positive_int, help="torch threads for fine-tuning")
     add_seed(p, what="seed of the fine-tunes")
+
+
+def _add_evaluation_options(p: argparse.ArgumentParser) -> None:
+    """Add the options of the evaluations, of keeping a round and of the baselines."""
     p.add_argument(
         "--eval-episodes", type=positive_int, default=50, help="evaluation episodes per round"
     )
@@ -146,15 +173,3 @@ def register(sub: Any) -> None:
         "--baseline-rounds", type=positive_int, nargs="+", metavar="ROUND",
         help="--baseline for these rounds only (a later run with --baseline adds the others)",
     )  # fmt: skip
-    add_checkpoint(p, "--init")
-    p.add_argument(
-        "--demos", help="demonstrations dataset (default: the env's, dpl_aug_env/demos-v1 for v1)"
-    )
-    p.add_argument("--demos-root", default="out/data", help="its datasets directory")
-    p.add_argument("--out", default="out/continual", help="work directory")
-    p.add_argument("--overwrite", action="store_true", help="start again in --out")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
-    add_workers(p)
-    add_env(p)
-    add_json(p, "the rounds so far (after every step)")
-    p.set_defaults(func=_cmd_continual)

@@ -17,11 +17,12 @@ from dpl_aug_env.cli.args import (
     add_env,
     add_hold_check,
     add_json,
+    add_playback_options,
     hold_check_height,
     key_value,
+    playback_from_args,
     positive_float,
     positive_int,
-    speed,
     write_json,
 )
 from dpl_aug_env.data.store import DEMOS_DATASET_ID, demos_dataset_id
@@ -140,32 +141,36 @@ def _cmd_takeover(args: argparse.Namespace) -> int:
     return _collect(args, policy=factory)
 
 
-def default_augmented_id(speed: float, smoother: str, governed: bool = False) -> str:
-    """Return the dataset id ``augment`` writes by default (``dpl_aug_env/augmented-1p5x-mpc-v0``).
+def default_augmented_id(env_id: str, speed: float, smoother: str, governed: bool = False) -> str:
+    """Return the dataset id ``augment`` writes by default (``dpl_aug_env/augmented-1p5x-mpc-v1``).
 
-    A decimal point in the speed becomes ``p`` (Minari ids have no dots in their names); a
-    governed collection is ``...-mpc-governed-v0``, so that it never meets the uniform one's.
+    Its version is the env's, as the demonstrations' (:func:`~dpl_aug_env.data.store.
+    demos_dataset_id`), so that data recorded on v0 and on v1 never share an id. A decimal point
+    in the speed becomes ``p`` (Minari ids have no dots in their names); a governed collection
+    is ``...-mpc-governed-vN``, so that it never meets the uniform one's.
+
+    Raises
+    ------
+    ValueError
+        If ``env_id`` is not of the form ``[namespace/]Name-vN``.
     """
+    version = env_id.rpartition("/")[2].rpartition("-v")[2]
+    if "-v" not in env_id or not version.isdigit():
+        raise ValueError(f"env id {env_id!r} is not of the form [namespace/]Name-vN")
     suffix = "-governed" if governed else ""
-    return f"dpl_aug_env/augmented-{speed:g}x-{smoother}{suffix}-v0".replace(".", "p")
+    name = f"augmented-{speed:g}x-{smoother}{suffix}".replace(".", "p")
+    return f"dpl_aug_env/{name}-v{version}"
 
 
 def _cmd_augment(args: argparse.Namespace) -> int:
-    options = dict(args.option or [])
-    if args.solver is not None:
-        options["solver"] = args.solver
+    playback = playback_from_args(args)  # --smoother defaults to mpc: never the bare env
+    assert playback is not None
     governor = dict(args.governor) if args.governor else None
     if args.dataset_id is None:
-        args.dataset_id = default_augmented_id(args.speed, args.smoother, governor is not None)
-    return _collect(
-        args,
-        policy=args.policy,
-        speed=args.speed,
-        smoother=args.smoother,
-        smoother_options=options,
-        preview=args.preview,
-        governor=governor,
-    )
+        args.dataset_id = default_augmented_id(
+            args.env, playback.speed, playback.smoother, governor is not None
+        )
+    return _collect(args, policy=args.policy, playback=playback, governor=governor)
 
 
 def _cmd_downsample(args: argparse.Namespace) -> int:
@@ -221,18 +226,8 @@ def _cmd_bench_collect(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
-    """Add ``demos`` and ``augment`` to ``dpl-aug`` (and ``collect`` under ``bench``).
-
-    Parameters
-    ----------
-    subparsers
-        The top-level sub-parsers of ``dpl-aug``.
-    bench_subparsers
-        The sub-parsers of ``dpl-aug bench``, if any.
-    """
-    from dpl_aug_env.rollout import POLICIES
-
+def _add_demos(subparsers: Any) -> None:
+    """Add ``demos``."""
     p = subparsers.add_parser(
         "demos",
         formatter_class=HelpFormatter,
@@ -253,6 +248,11 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
     _add_common(p)
     p.set_defaults(func=_cmd_demos)
 
+
+def _add_augment(subparsers: Any) -> None:
+    """Add ``augment``."""
+    from dpl_aug_env.rollout import POLICIES
+
     p = subparsers.add_parser(
         "augment",
         formatter_class=HelpFormatter,
@@ -267,17 +267,7 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
         required=True,
         help=f"a SARNN checkpoint path, or one of {', '.join(POLICIES)}",
     )
-    p.add_argument("--speed", type=speed, default=2.0, help="speed multiplier")
-    p.add_argument("--smoother", default="mpc", help="smoother name (default: mpc)")
-    p.add_argument("--solver", help="QP backend of the mpc smoother (qpsolvers name)")
-    p.add_argument(
-        "--option",
-        type=key_value,
-        action="append",
-        metavar="KEY=VALUE",
-        help="smoother option (VALUE parsed as JSON if it can be), repeatable",
-    )
-    p.add_argument("--preview", type=positive_int, default=1, help="waypoints per action")
+    add_playback_options(p, default_smoother="mpc", default_speed=2.0)
     p.add_argument(
         "--governor",
         type=key_value,
@@ -288,11 +278,15 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
     )
     p.add_argument(
         "--dataset-id",
-        help="dataset id; default: dpl_aug_env/augmented-{speed}x-{smoother}-v0 (1.5x: 1p5x)",
+        help="dataset id; default: dpl_aug_env/augmented-{speed}x-{smoother}-vN, N the env's "
+        "version (1.5x: 1p5x)",
     )
     _add_common(p)
     p.set_defaults(func=_cmd_augment)
 
+
+def _add_takeover(subparsers: Any) -> None:
+    """Add ``takeover``."""
     p = subparsers.add_parser(
         "takeover",
         formatter_class=HelpFormatter,
@@ -314,6 +308,9 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
     _add_common(p, default_seed=3000)
     p.set_defaults(func=_cmd_takeover)
 
+
+def _add_downsample(subparsers: Any) -> None:
+    """Add ``downsample``."""
     p = subparsers.add_parser(
         "downsample",
         formatter_class=HelpFormatter,
@@ -337,6 +334,9 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
     add_json(p)
     p.set_defaults(func=_cmd_downsample)
 
+
+def _add_time_optimal(subparsers: Any) -> None:
+    """Add ``time-optimal``."""
     p = subparsers.add_parser(
         "time-optimal",
         formatter_class=HelpFormatter,
@@ -353,25 +353,46 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
     add_json(p)
     p.set_defaults(func=_cmd_time_optimal)
 
+
+def _add_bench_collect(bench_subparsers: Any) -> None:
+    """Add ``bench collect``."""
+    p = bench_subparsers.add_parser(
+        "collect",
+        formatter_class=HelpFormatter,
+        help="collection overhead over a bare rollout, and parallel speedup",
+        description="Roll out the demonstrator bare, then collect the same episodes with "
+        "1 worker and with N workers, in one process. --json writes {overhead, speedup, "
+        "identical, bare_s, collect_s, parallel_s, load_average, ...}.",
+    )
+    p.add_argument("--episodes", type=positive_int, default=8, help="episodes per run")
+    p.add_argument("--workers", type=positive_int, default=2, help="workers of the parallel run")
+    p.add_argument("--seed", type=int, default=5, help="seed of the first episode")
+    p.add_argument("--image-size", type=positive_int, default=64, help="camera image [px]")
+    p.add_argument(
+        "--garment-resolution", type=positive_int, default=9, help="cloth vertices per side"
+    )
+    p.add_argument("--max-steps", type=positive_int, help="policy steps per episode at most")
+    add_env(p)
+    add_json(p)
+    p.set_defaults(func=_cmd_bench_collect)
+
+
+def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
+    """Add ``demos``, ``augment``, ``takeover``, ``downsample`` and ``time-optimal`` to ``dpl-aug``.
+
+    And ``collect`` under ``bench``.
+
+    Parameters
+    ----------
+    subparsers
+        The top-level sub-parsers of ``dpl-aug``.
+    bench_subparsers
+        The sub-parsers of ``dpl-aug bench``, if any.
+    """
+    _add_demos(subparsers)
+    _add_augment(subparsers)
+    _add_takeover(subparsers)
+    _add_downsample(subparsers)
+    _add_time_optimal(subparsers)
     if bench_subparsers is not None:
-        p = bench_subparsers.add_parser(
-            "collect",
-            formatter_class=HelpFormatter,
-            help="collection overhead over a bare rollout, and parallel speedup",
-            description="Roll out the demonstrator bare, then collect the same episodes with "
-            "1 worker and with N workers, in one process. --json writes {overhead, speedup, "
-            "identical, bare_s, collect_s, parallel_s, load_average, ...}.",
-        )
-        p.add_argument("--episodes", type=positive_int, default=8, help="episodes per run")
-        p.add_argument(
-            "--workers", type=positive_int, default=2, help="workers of the parallel run"
-        )
-        p.add_argument("--seed", type=int, default=5, help="seed of the first episode")
-        p.add_argument("--image-size", type=positive_int, default=64, help="camera image [px]")
-        p.add_argument(
-            "--garment-resolution", type=positive_int, default=9, help="cloth vertices per side"
-        )
-        p.add_argument("--max-steps", type=positive_int, help="policy steps per episode at most")
-        add_env(p)
-        add_json(p)
-        p.set_defaults(func=_cmd_bench_collect)
+        _add_bench_collect(bench_subparsers)

@@ -15,7 +15,7 @@ Minari and h5py come with the ``data`` extra (``pip install 'dpl-aug-env[data]'`
 ``ray``.
 """
 
-from dpl_aug_env.data.collect import CollectionResult, collect
+from dpl_aug_env.data.collect import CollectionResult, CollectionRun, collect, run_collection
 from dpl_aug_env.data.config import KEEP_MODES, CollectionConfig, make_env
 from dpl_aug_env.data.episode import run_attempt
 from dpl_aug_env.data.loader import (
@@ -51,6 +51,7 @@ __all__ = [
     "KEEP_MODES",
     "CollectionConfig",
     "CollectionResult",
+    "CollectionRun",
     "DatasetError",
     "EpisodeRecord",
     "EpisodeSequence",
@@ -70,4 +71,5 @@ __all__ = [
     "open_dataset",
     "package_metadata",
     "run_attempt",
+    "run_collection",
 ]

@@ -49,7 +49,7 @@ import sys
 import time
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +72,7 @@ from dpl_aug_env.data.store import (
     resolve_root,
 )
 from dpl_aug_env.data.workers import BACKENDS, make_backend
+from dpl_aug_env.playback import Playback
 from dpl_aug_env.validation import check_positive_int
 
 
@@ -149,6 +150,65 @@ class CollectionResult:
         }
 
 
+@dataclass(frozen=True)
+class CollectionRun:
+    """How a collection runs: what it does not record among the dataset's settings.
+
+    Attributes
+    ----------
+    episodes : int
+        Episodes wanted in the dataset (>= 1).
+    max_attempts : int, optional
+        Cap on attempts over all runs; default ``episodes`` with ``keep="all"`` and
+        ``3 * episodes`` with ``keep="success"``.
+    workers : int
+        Parallel rollouts (1: in this process).
+    backend : {"process", "ray"}
+        ``process``: a pool of spawned processes (when ``workers > 1``); ``ray``: one Ray task
+        per episode (a local Ray instance is started if none is connected).
+    overwrite : bool
+        Replace whatever dataset is at the path.
+    progress : bool
+        Show a progress bar (episodes, success rate, time left).
+    command : str, optional
+        Command line recorded in the dataset metadata (default: ``sys.argv``).
+    description : str, optional
+        Minari description of the dataset.
+    """
+
+    episodes: int = 20
+    max_attempts: int | None = None
+    workers: int = 1
+    backend: str = "process"
+    overwrite: bool = False
+    progress: bool = True
+    command: str | None = None
+    description: str | None = None
+
+    def checked(self, keep: str) -> CollectionRun:
+        """Return the run with ``max_attempts`` resolved for ``keep``.
+
+        Raises
+        ------
+        ValueError
+            A count below 1 or an unknown backend (the message lists the known ones).
+        """
+        check_positive_int(self.episodes, "episodes")
+        check_positive_int(self.workers, "workers")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        attempts = self.max_attempts
+        if attempts is None:
+            attempts = self.episodes if keep == "all" else 3 * self.episodes
+        check_positive_int(attempts, "max_attempts")
+        return replace(self, max_attempts=attempts)
+
+    @property
+    def backend_used(self) -> str:
+        """The backend the attempts run on: ``serial`` for one worker in this process."""
+        return self.backend if (self.workers > 1 or self.backend == "ray") else "serial"
+
+
 def collect(
     policy: PolicySpec,
     dataset_id: str,
@@ -158,10 +218,7 @@ def collect(
     first_seed: int = 0,
     env_id: str = DEFAULT_ENV_ID,
     env_kwargs: Mapping[str, Any] | None = None,
-    speed: float = 1.0,
-    smoother: str | None = None,
-    smoother_options: Mapping[str, Any] | None = None,
-    preview: int = 1,
+    playback: Playback | None = None,
     dataset_period: float = 0.1,
     keep: str = "success",
     max_attempts: int | None = None,
@@ -176,9 +233,11 @@ def collect(
 ) -> CollectionResult:
     """Collect ``episodes`` episodes of ``policy`` into the Minari dataset ``dataset_id``.
 
-    A dataset already at ``root/dataset_id`` that this function wrote with the same settings is
-    resumed (or extended, if ``episodes`` grew); anything else there is an error unless
-    ``overwrite``. See the module notes for what an episode holds.
+    The keyword form of :func:`run_collection`: the dataset's settings go into a
+    :class:`~dpl_aug_env.data.config.CollectionConfig`, the run's into a
+    :class:`CollectionRun`. A dataset already at ``root/dataset_id`` that this function wrote
+    with the same settings is resumed (or extended, if ``episodes`` grew); anything else there
+    is an error unless ``overwrite``. See the module notes for what an episode holds.
 
     Parameters
     ----------
@@ -188,41 +247,26 @@ def collect(
         ``(namespace/)name-vN``.
     root : path, optional
         Datasets directory (default ``$MINARI_DATASETS_PATH`` or ``~/.minari/datasets``).
-    episodes : int
-        Episodes wanted in the dataset (>= 1).
     first_seed : int
         Seed of the first attempt; attempt k uses ``first_seed + k``.
     env_id, env_kwargs
         The env (``env_kwargs`` over ``{"obs_mode": "pixels"}``; JSON-ready).
-    speed, smoother, smoother_options, preview
-        The wrapper's settings; ``smoother=None`` (speed 1) runs the bare env.
+    playback : Playback, optional
+        Speed, smoother, preview and smoother options of
+        :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`; None runs the bare env (1x).
     dataset_period : float
         Period of the dataset [s] (default 0.1 s: 10 Hz).
     keep : {"success", "all"}
         Keep only successful episodes (the default: failed ones hurt training), or all.
-    max_attempts : int, optional
-        Cap on attempts over all runs; default ``episodes`` with ``keep="all"`` and
-        ``3 * episodes`` with ``keep="success"``.
     max_steps : int, optional
         Cap on policy steps per episode.
     governor : mapping, optional
-        A speed per step instead of ``speed``
+        A speed per step instead of ``playback.speed``
         (:class:`~dpl_aug_env.wrappers.SpeedGovernor` settings: ``max_speed``,
-        ``velocity_fraction``, ...); needs a smoother. Each frame's ``speed`` info is the
+        ``velocity_fraction``, ...); needs a playback. Each frame's ``speed`` info is the
         speed of the step it fell in.
-    workers : int
-        Parallel rollouts (1: in this process).
-    backend : {"process", "ray"}
-        ``process``: a pool of spawned processes (when ``workers > 1``); ``ray``: one Ray task
-        per episode (a local Ray instance is started if none is connected).
-    overwrite : bool
-        Replace whatever dataset is at the path.
-    progress : bool
-        Show a progress bar (episodes, success rate, time left).
-    command : str, optional
-        Command line recorded in the dataset metadata (default: ``sys.argv``).
-    description : str, optional
-        Minari description of the dataset.
+    episodes, max_attempts, workers, backend, overwrite, progress, command, description
+        See :class:`CollectionRun`.
 
     Returns
     -------
@@ -241,117 +285,179 @@ def collect(
         policy=policy,
         env_id=env_id,
         env_kwargs=dict(env_kwargs or {}),
-        speed=speed,
-        smoother=smoother,
-        smoother_options=dict(smoother_options or {}),
-        preview=preview,
+        speed=1.0 if playback is None else playback.speed,
+        smoother=None if playback is None else playback.smoother,
+        smoother_options={} if playback is None else dict(playback.options),
+        preview=1 if playback is None else playback.preview,
         dataset_period=dataset_period,
         keep=keep,
         first_seed=first_seed,
         max_steps=max_steps,
         governor=None if governor is None else dict(governor),
     )
-    check_positive_int(episodes, "episodes")
-    check_positive_int(workers, "workers")
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    if max_attempts is None:
-        max_attempts = episodes if keep == "all" else 3 * episodes
-    check_positive_int(max_attempts, "max_attempts")
+    run = CollectionRun(
+        episodes, max_attempts, workers, backend, overwrite, progress, command, description
+    )
+    return run_collection(config, dataset_id, root=root, run=run, started=started)
+
+
+def run_collection(
+    config: CollectionConfig,
+    dataset_id: str,
+    *,
+    root: str | os.PathLike | None = None,
+    run: CollectionRun | None = None,
+    started: float | None = None,
+) -> CollectionResult:
+    """Collect the episodes ``run`` asks for with the settings ``config`` into ``dataset_id``.
+
+    Parameters
+    ----------
+    config : CollectionConfig
+        The dataset's settings (compared on resume).
+    dataset_id : str
+        ``(namespace/)name-vN``.
+    root : path, optional
+        Datasets directory (default ``$MINARI_DATASETS_PATH`` or ``~/.minari/datasets``).
+    run : CollectionRun, optional
+        How the collection runs (default :class:`CollectionRun`).
+    started : float, optional
+        ``time.perf_counter()`` when the call began (for ``elapsed_s``; default: now).
+
+    Returns
+    -------
+    CollectionResult
+
+    Raises
+    ------
+    ValueError
+        As :func:`collect`.
+    """
+    caller = 2 if started is None else 3  # the warning names the caller of collect
+    started = time.perf_counter() if started is None else started
+    run = (run or CollectionRun()).checked(config.keep)
     check_dataset_id(dataset_id)
     root_path = resolve_root(root)
-
     env = make_env(config)
     try:
-        base = env.unwrapped
-        frames = observations_per_dataset_period(
-            config.dataset_period,
-            base.config.policy_period,
-            config.speed,
-            base.config.control_period,
-        )
-        if config.governor is not None:
-            frames = None  # the speed varies: the frames are the captures
-        metadata = {
-            "package_version": dpl_aug_env.__version__,
-            "env_id": config.env_id,
-            "env_kwargs": config.env_kwargs,
-            "dataset_period": config.dataset_period,
-            "frames_per_dataset_period": frames,
-            "recording": "steps" if frames is not None else "captures",
-            "policy_period": base.config.policy_period,
-            "control_period": base.config.control_period,
-            "requirements": _requirements(),
-            **({} if config.governor is None else {"governor": dict(config.governor)}),
-        }
-        from dpl_aug_env.rollout import env_task_fingerprint
-
         # Build the policy once before anything is written: a bad checkpoint or factory fails
         # here, not after the dataset was created.
         build_policy(config.policy, env, config.first_seed)
-        writer = DatasetWriter(
-            root_path,
-            dataset_id,
-            fingerprint={
-                **config.fingerprint(),
-                "task_fingerprint": env_task_fingerprint(env, config.first_seed),
-            },
-            metadata=metadata,
-            env=env,
-            observation_space=env.observation_space,
-            action_space=base.action_space,
-            overwrite=overwrite,
-            description=description or _description(config),
-            algorithm_name=_algorithm_name(config),
-        )
-        run = {
-            "command": command if command is not None else shlex.join(sys.argv),
-            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            "episodes_requested": episodes,
-            "workers": workers,
-            "backend": backend if (workers > 1 or backend == "ray") else "serial",
-        }
-        writer.open(run)
-        runner = make_backend(config, workers, backend, env)
+        writer = _open_writer(config, run, env, root_path, dataset_id)
+        runner = make_backend(config, run.workers, run.backend, env)
         walls: list[float] = []
         try:
-            _schedule(writer, runner, config, episodes, max_attempts, workers, progress, walls)
+            _schedule(
+                writer, runner, config, run.episodes, run.max_attempts, run.workers,
+                run.progress, walls,
+            )  # fmt: skip
         finally:
             runner.close()
-        successes = sum(1 for a in writer.attempts if a.get("success"))
-        result = CollectionResult(
-            dataset_id=dataset_id,
-            root=str(root_path),
-            episodes=writer.kept,
-            requested=episodes,
-            added=writer.kept - writer.resumed_episodes,
-            resumed_from=writer.resumed_episodes,
-            attempts=writer.resolved,
-            successes=successes,
-            complete=writer.kept >= episodes,
-            elapsed_s=time.perf_counter() - started,
-            dataset_steps=int(writer.dataset.total_steps),
-            workers=workers,
-            backend=run["backend"],
-            episode_wall_s=walls,
-        )
-        writer.finish(
-            {
-                "episodes": result.episodes,
-                "attempts": result.attempts,
-                "successes": result.successes,
-                "dataset_steps": result.dataset_steps,
-            }
-        )
+        result = _finish(writer, run, dataset_id, root_path, started, walls)
         if not result.complete:
             warnings.warn(
-                f"{dataset_id}: {result.episodes} of {episodes} episodes after "
-                f"{result.attempts} attempts (max_attempts={max_attempts})",
-                stacklevel=2,
+                f"{dataset_id}: {result.episodes} of {run.episodes} episodes after "
+                f"{result.attempts} attempts (max_attempts={run.max_attempts})",
+                stacklevel=caller,
             )
         return result
     finally:
         env.close()
+
+
+def _dataset_metadata(config: CollectionConfig, env: Any) -> dict[str, Any]:
+    """Return the dataset's metadata: the package, the env, its periods and the recording."""
+    base = env.unwrapped
+    frames = observations_per_dataset_period(
+        config.dataset_period,
+        base.config.policy_period,
+        config.speed,
+        base.config.control_period,
+    )
+    if config.governor is not None:
+        frames = None  # the speed varies: the frames are the captures
+    return {
+        "package_version": dpl_aug_env.__version__,
+        "env_id": config.env_id,
+        "env_kwargs": config.env_kwargs,
+        "dataset_period": config.dataset_period,
+        "frames_per_dataset_period": frames,
+        "recording": "steps" if frames is not None else "captures",
+        "policy_period": base.config.policy_period,
+        "control_period": base.config.control_period,
+        "requirements": _requirements(),
+        **({} if config.governor is None else {"governor": dict(config.governor)}),
+    }
+
+
+def _open_writer(
+    config: CollectionConfig, run: CollectionRun, env: Any, root: Path, dataset_id: str
+) -> DatasetWriter:
+    """Create or resume the dataset and open this run's entry in its ledger."""
+    from dpl_aug_env.rollout import env_task_fingerprint
+
+    writer = DatasetWriter(
+        root,
+        dataset_id,
+        fingerprint={
+            **config.fingerprint(),
+            "task_fingerprint": env_task_fingerprint(env, config.first_seed),
+        },
+        metadata=_dataset_metadata(config, env),
+        env=env,
+        observation_space=env.observation_space,
+        action_space=env.unwrapped.action_space,
+        overwrite=run.overwrite,
+        description=run.description or _description(config),
+        algorithm_name=_algorithm_name(config),
+    )
+    writer.open(
+        {
+            "command": run.command if run.command is not None else shlex.join(sys.argv),
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "episodes_requested": run.episodes,
+            "workers": run.workers,
+            "backend": run.backend_used,
+        }
+    )
+    return writer
+
+
+def _finish(
+    writer: DatasetWriter,
+    run: CollectionRun,
+    dataset_id: str,
+    root: Path,
+    started: float,
+    walls: list[float],
+) -> CollectionResult:
+    """Close the run's ledger entry; return what the run did."""
+    successes = sum(1 for a in writer.attempts if a.get("success"))
+    result = CollectionResult(
+        dataset_id=dataset_id,
+        root=str(root),
+        episodes=writer.kept,
+        requested=run.episodes,
+        added=writer.kept - writer.resumed_episodes,
+        resumed_from=writer.resumed_episodes,
+        attempts=writer.resolved,
+        successes=successes,
+        complete=writer.kept >= run.episodes,
+        elapsed_s=time.perf_counter() - started,
+        dataset_steps=int(writer.dataset.total_steps),
+        workers=run.workers,
+        backend=run.backend_used,
+        episode_wall_s=walls,
+    )
+    writer.finish(
+        {
+            "episodes": result.episodes,
+            "attempts": result.attempts,
+            "successes": result.successes,
+            "dataset_steps": result.dataset_steps,
+        }
+    )
+    return result
 
 
 def _schedule(
