@@ -19,6 +19,7 @@ is an upper bound on what a whole task could run at.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -80,6 +81,41 @@ def _limit_vector(value: np.ndarray | float, n: int, name: str) -> np.ndarray:
     return limit
 
 
+def _grid_times(
+    distinct: np.ndarray, vmax: np.ndarray, amax: np.ndarray, subdivisions: int
+) -> np.ndarray:
+    """Return TOPP-RA's times [s] at the grid points of a path without still segments.
+
+    The grid has ``subdivisions`` points per segment and ends on the last waypoint, so that
+    every ``subdivisions``-th time is a waypoint's.
+
+    Raises
+    ------
+    ValueError
+        When TOPP-RA finds no parametrisation, or stops on the path.
+    """
+    ta = _toppra()
+    # Parametrise the path by its cumulative joint-space arc length (a well-scaled s).
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(distinct, axis=0), axis=1))])
+    spline = ta.SplineInterpolator(s, distinct, bc_type="not-a-knot")
+    grid = np.concatenate(
+        [np.linspace(s[i], s[i + 1], subdivisions + 1)[:-1] for i in range(len(s) - 1)] + [s[-1:]]
+    )
+    constraints = [
+        ta.constraint.JointVelocityConstraint(np.column_stack([-vmax, vmax])),
+        ta.constraint.JointAccelerationConstraint(np.column_stack([-amax, amax])),
+    ]
+    solver = ta.algorithm.TOPPRA(constraints, spline, gridpoints=grid)
+    _, sd, _ = solver.compute_parameterization(0.0, 0.0)
+    if sd is None or not np.all(np.isfinite(sd)):
+        raise ValueError("TOPP-RA found no time parametrisation of this path under the limits")
+    # Constant path acceleration on each grid interval: dt = 2 ds / (sd_i + sd_{i+1}).
+    rate = sd[:-1] + sd[1:]
+    if np.any(rate <= 0):
+        raise ValueError("TOPP-RA stopped on the path (zero path speed inside it)")
+    return np.concatenate([[0.0], np.cumsum(2.0 * np.diff(grid) / rate)])
+
+
 def time_optimal_timing(
     waypoints: np.ndarray,
     period: float,
@@ -131,31 +167,25 @@ def time_optimal_timing(
     if not moving.any():
         return TimeOptimalTiming(np.zeros(n), 0.0, original)
     distinct = path[keep]  # at least two waypoints: the first and a moving one
-    ta = _toppra()
-    # Parametrise the path by its cumulative joint-space arc length (a well-scaled s).
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(distinct, axis=0), axis=1))])
-    spline = ta.SplineInterpolator(s, distinct, bc_type="not-a-knot")
-    grid = np.concatenate(
-        [np.linspace(s[i], s[i + 1], subdivisions + 1)[:-1] for i in range(len(s) - 1)] + [s[-1:]]
-    )
-    constraints = [
-        ta.constraint.JointVelocityConstraint(np.column_stack([-vmax, vmax])),
-        ta.constraint.JointAccelerationConstraint(np.column_stack([-amax, amax])),
-    ]
-    solver = ta.algorithm.TOPPRA(constraints, spline, gridpoints=grid)
-    _, sd, _ = solver.compute_parameterization(0.0, 0.0)
-    if sd is None or not np.all(np.isfinite(sd)):
-        raise ValueError("TOPP-RA found no time parametrisation of this path under the limits")
-    # Constant path acceleration on each grid interval: dt = 2 ds / (sd_i + sd_{i+1}).
-    rate = sd[:-1] + sd[1:]
-    if np.any(rate <= 0):
-        raise ValueError("TOPP-RA stopped on the path (zero path speed inside it)")
-    grid_times = np.concatenate([[0.0], np.cumsum(2.0 * np.diff(grid) / rate)])
+    grid_times = _grid_times(distinct, vmax, amax, subdivisions)
     # A still waypoint is passed at the time of the waypoint before it.
     times = np.zeros(n)
     times[np.flatnonzero(keep)] = grid_times[::subdivisions]
     times = np.maximum.accumulate(times)
     return TimeOptimalTiming(times, float(times[-1]), original)
+
+
+def _timing_row(timing: TimeOptimalTiming) -> dict[str, Any]:
+    """Return an episode's durations [s], speed-up and the share of its slowest tenth."""
+    segments = np.sort(timing.segment_durations)[::-1]
+    tenth = max(1, len(segments) // 10)
+    slowest = float(segments[:tenth].sum() / timing.duration) if timing.duration > 0 else None
+    return {
+        "duration_s": timing.original_duration,
+        "time_optimal_s": timing.duration,
+        "speedup": timing.speedup,
+        "slowest_segment_fraction": slowest,
+    }
 
 
 def dataset_time_optimal(
@@ -226,20 +256,7 @@ def dataset_time_optimal(
             actions[:, :N_ARM_JOINTS], period, limits.velocity_max, limits.acceleration_max,
             subdivisions=subdivisions,
         )  # fmt: skip
-        segments = np.sort(timing.segment_durations)[::-1]
-        tenth = max(1, len(segments) // 10)
-        rows.append(
-            {
-                "episode_id": index,
-                "seed": meta.get("seed"),
-                "duration_s": timing.original_duration,
-                "time_optimal_s": timing.duration,
-                "speedup": timing.speedup,
-                "slowest_segment_fraction": float(segments[:tenth].sum() / timing.duration)
-                if timing.duration > 0
-                else None,
-            }
-        )
+        rows.append({"episode_id": index, "seed": meta.get("seed"), **_timing_row(timing)})
     speedups = np.array([row["speedup"] for row in rows])
     return {
         "dataset_id": dataset_id,

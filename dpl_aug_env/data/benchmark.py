@@ -80,6 +80,47 @@ def _same_datasets(root_a: Path, root_b: Path, dataset_id: str) -> bool:
     return True
 
 
+def _timed_runs(config: CollectionConfig, episodes: int, workers: int) -> dict[str, Any]:
+    """Run bare, collect serially, run bare again, collect with ``workers``; time each.
+
+    Returns
+    -------
+    dict
+        ``bare`` (two (wall, CPU) pairs [s]), ``serial`` and ``parallel`` ((result, CPU [s])
+        pairs; the parallel CPU counts the workers') and ``identical``.
+    """
+    tmp = Path(tempfile.mkdtemp(prefix="dpl_aug_bench_collect-"))
+    dataset_id = "bench/collect-v0"
+    common = {
+        "episodes": episodes,
+        "first_seed": config.first_seed,
+        "env_id": config.env_id,
+        "env_kwargs": dict(config.env_kwargs),
+        "keep": "all",
+        "max_steps": config.max_steps,
+        "progress": False,
+        "command": "dpl_aug_env.data.benchmark",
+    }
+    try:
+        bare_1 = _bare_rollouts(config, episodes)
+        cpu = time.process_time()
+        serial = collect("expert", dataset_id, root=tmp / "serial", workers=1, **common)
+        serial_cpu = time.process_time() - cpu
+        bare_2 = _bare_rollouts(config, episodes)
+        cpu, children = time.process_time(), _children_cpu()
+        parallel = collect("expert", dataset_id, root=tmp / "parallel", workers=workers, **common)
+        parallel_cpu = time.process_time() - cpu + _children_cpu() - children
+        identical = _same_datasets(tmp / "serial", tmp / "parallel", dataset_id)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return {
+        "bare": (bare_1, bare_2),
+        "serial": (serial, serial_cpu),
+        "parallel": (parallel, parallel_cpu),
+        "identical": identical,
+    }
+
+
 def run_collect_benchmark(
     episodes: int = 8,
     workers: int = 2,
@@ -133,30 +174,11 @@ def run_collect_benchmark(
         max_steps=max_steps,
     )
     load_before = os.getloadavg()[0]
-    tmp = Path(tempfile.mkdtemp(prefix="dpl_aug_bench_collect-"))
-    dataset_id = "bench/collect-v0"
-    common = {
-        "episodes": episodes,
-        "first_seed": first_seed,
-        "env_id": env_id,
-        "env_kwargs": env_kwargs,
-        "keep": "all",
-        "max_steps": max_steps,
-        "progress": False,
-        "command": "dpl_aug_env.data.benchmark",
-    }
-    try:
-        bare_1, bare_cpu_1 = _bare_rollouts(config, episodes)
-        cpu = time.process_time()
-        serial = collect("expert", dataset_id, root=tmp / "serial", workers=1, **common)
-        serial_cpu = time.process_time() - cpu
-        bare_2, bare_cpu_2 = _bare_rollouts(config, episodes)
-        cpu, children = time.process_time(), _children_cpu()
-        parallel = collect("expert", dataset_id, root=tmp / "parallel", workers=workers, **common)
-        parallel_cpu = time.process_time() - cpu + _children_cpu() - children
-        identical = _same_datasets(tmp / "serial", tmp / "parallel", dataset_id)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    runs = _timed_runs(config, episodes, workers)
+    (bare_1, bare_cpu_1), (bare_2, bare_cpu_2) = runs["bare"]
+    serial, serial_cpu = runs["serial"]
+    parallel, parallel_cpu = runs["parallel"]
+    identical = runs["identical"]
     bare = 0.5 * (bare_1 + bare_2)
     bare_cpu = 0.5 * (bare_cpu_1 + bare_cpu_2)
     rollout = float(sum(serial.episode_wall_s))

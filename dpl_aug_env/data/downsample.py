@@ -181,6 +181,87 @@ def default_downsampled_id(source_id: str, factor: float) -> str:
     return f"{source_id}-every{check_factor(factor):g}-v0".replace(".", "p")
 
 
+def _downsampled_metadata(
+    ours: dict[str, Any], source_id: str, factor: float, source_speed: float
+) -> dict[str, Any]:
+    """Return the written dataset's metadata: the source's, with the factor and the new pace."""
+    return {
+        **{k: v for k, v in ours.items() if k not in ("runs", "summary", "fingerprint")},
+        "downsampled_from": source_id,
+        "downsample_factor": factor,
+        "speed": source_speed * factor,
+        "frames_per_dataset_period": None,
+        "recording": f"every {factor:g}-th frame of {source_id}",
+    }
+
+
+def _downsampled_record(
+    episode: Any,
+    meta: dict[str, Any],
+    index: int,
+    factor: float,
+    period: float,
+    source_speed: float,
+) -> EpisodeRecord:
+    """Return source episode ``index`` downsampled by ``factor`` (dataset period ``period`` [s])."""
+    arrays = downsample_episode(episode, factor)
+    return EpisodeRecord(
+        attempt=index,
+        seed=int(meta.get("seed", index)),
+        success=bool(meta.get("success", True)),
+        observations=arrays["observations"],
+        actions=arrays["actions"],
+        rewards=arrays["rewards"],
+        terminations=arrays["terminations"],
+        truncations=arrays["truncations"],
+        infos=arrays["infos"],
+        metadata={
+            "attempt": index,
+            "seed": meta.get("seed"),
+            "success": meta.get("success"),
+            # The recorded motion at its new pace: it ends after its last step.
+            "task_time_s": len(arrays["actions"]) * period,
+            "source_task_time_s": meta.get("task_time_s"),
+            "source_episode_id": index,
+            "downsample_factor": factor,
+            "speed": float(meta.get("speed", source_speed)) * factor,
+            "dataset_steps": len(arrays["actions"]),
+            "source_dataset_steps": len(episode.actions),
+        },
+    )
+
+
+def _run_entry(command: str | None, count: int) -> dict[str, Any]:
+    """Return this run's entry in the written dataset's ledger."""
+    return {
+        "command": command if command is not None else shlex.join(sys.argv),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "episodes_requested": count,
+    }
+
+
+def _write_episodes(
+    writer: DatasetWriter,
+    source: Any,
+    metas: list[dict[str, Any]],
+    count: int,
+    factor: float,
+    period: float,
+    source_speed: float,
+) -> int:
+    """Append the source's first ``count`` episodes not written yet; return their source steps."""
+    source_steps = 0
+    for index, (episode, meta) in enumerate(zip(source.iterate_episodes(), metas, strict=True)):
+        if index >= count:
+            break
+        source_steps += len(episode.actions)
+        if index < writer.resolved:
+            continue
+        record = _downsampled_record(episode, meta, index, factor, period, source_speed)
+        writer.resolve(record, keep=True)
+    return source_steps
+
+
 def downsample(
     source_id: str,
     factor: float,
@@ -249,14 +330,7 @@ def downsample(
         )
     source_speed = float(ours.get("collection", {}).get("speed", 1.0))
     period = float(ours["dataset_period"])
-    metadata = {
-        **{k: v for k, v in ours.items() if k not in ("runs", "summary", "fingerprint")},
-        "downsampled_from": source_id,
-        "downsample_factor": factor,
-        "speed": source_speed * factor,
-        "frames_per_dataset_period": None,
-        "recording": f"every {factor:g}-th frame of {source_id}",
-    }
+    metadata = _downsampled_metadata(ours, source_id, factor, source_speed)
     env = gym.make(str(ours["env_id"]), **dict(ours.get("env_kwargs") or {}))
     try:
         writer = DatasetWriter(
@@ -275,47 +349,9 @@ def downsample(
             description=f"{source_id}, every {factor:g}-th frame at the same dataset period",
             algorithm_name=f"downsampled x{factor:g}",
         )
-        writer.open(
-            {
-                "command": command if command is not None else shlex.join(sys.argv),
-                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                "episodes_requested": count,
-            }
-        )
+        writer.open(_run_entry(command, count))
         resumed = writer.kept
-        source_steps = 0
-        for index, (episode, meta) in enumerate(zip(source.iterate_episodes(), metas, strict=True)):
-            if index >= count:
-                break
-            source_steps += len(episode.actions)
-            if index < writer.resolved:
-                continue
-            arrays = downsample_episode(episode, factor)
-            record = EpisodeRecord(
-                attempt=index,
-                seed=int(meta.get("seed", index)),
-                success=bool(meta.get("success", True)),
-                observations=arrays["observations"],
-                actions=arrays["actions"],
-                rewards=arrays["rewards"],
-                terminations=arrays["terminations"],
-                truncations=arrays["truncations"],
-                infos=arrays["infos"],
-                metadata={
-                    "attempt": index,
-                    "seed": meta.get("seed"),
-                    "success": meta.get("success"),
-                    # The recorded motion at its new pace: it ends after its last step.
-                    "task_time_s": len(arrays["actions"]) * period,
-                    "source_task_time_s": meta.get("task_time_s"),
-                    "source_episode_id": index,
-                    "downsample_factor": factor,
-                    "speed": float(meta.get("speed", source_speed)) * factor,
-                    "dataset_steps": len(arrays["actions"]),
-                    "source_dataset_steps": len(episode.actions),
-                },
-            )
-            writer.resolve(record, keep=True)
+        source_steps = _write_episodes(writer, source, metas, count, factor, period, source_speed)
         result = DownsampleResult(
             dataset_id=dataset_id,
             source_id=source_id,

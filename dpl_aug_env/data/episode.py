@@ -142,6 +142,72 @@ def run_attempt(
     return record
 
 
+def _grid(config: CollectionConfig, base: Any, episode: EpisodeRecording) -> dict[str, Any]:
+    """Return the recording's frames on the dataset grid and where they fall.
+
+    ``observations``, ``infos``, ``setpoints`` (what the frames index), ``times`` [s],
+    ``frames`` (the grid's indices into them), ``policy_steps`` (policy steps before each
+    frame) and ``tick_index`` (control ticks before each frame; None without a tick log).
+
+    Raises
+    ------
+    RuntimeError
+        If the wrapper's captures are not one dataset period apart.
+    """
+    if episode.captured:
+        # The wrapper observed the env at every grid instant (inside its steps).
+        infos = episode.frame_infos
+        times = np.array([i["task_time"] for i in infos], dtype=np.float64)
+        expected = np.arange(len(times)) * config.dataset_period
+        if np.any(np.abs(times - expected) > 0.5 * base.config.control_period):
+            raise RuntimeError(
+                f"captures are not {config.dataset_period} s apart: {times[:5].tolist()} ... s"
+            )
+        return {
+            "observations": episode.frames,
+            "infos": infos,
+            "setpoints": episode.frame_setpoints,
+            "times": times,
+            "frames": np.arange(len(episode.frames)),
+            "policy_steps": np.asarray(episode.frame_steps, dtype=np.int64),
+            "tick_index": np.asarray(episode.frame_ticks, dtype=np.int64),
+        }
+    infos = episode.infos
+    times = np.array([i["task_time"] for i in infos], dtype=np.float64)
+    frames = grid_indices(times, config.dataset_period, 0.5 * base.config.control_period)
+    return {
+        "observations": episode.observations,
+        "infos": infos,
+        "setpoints": episode.setpoints,
+        "times": times,
+        "frames": frames,
+        "policy_steps": frames,
+        "tick_index": np.cumsum(episode.tick_counts)[frames] if episode.ticks else None,
+    }
+
+
+def _episode_motion(
+    config: CollectionConfig,
+    base: Any,
+    obs_out: dict[str, np.ndarray],
+    info_out: dict[str, Any],
+    task_time: float | None,
+) -> dict[str, Any]:
+    """Return the episode's ``motion_metrics`` (dataset frames) and ``motion_metrics_dense``."""
+    out: dict[str, Any] = {}
+    joints = obs_out.get("agent_pos")
+    if joints is not None:
+        figures = _motion_metrics(joints[:, :N_ARM_JOINTS], config.dataset_period, task_time)
+        if figures is not None:
+            out["motion_metrics"] = figures
+    if "ticks" in info_out:
+        period = base.config.control_period
+        figures = _motion_metrics(info_out["ticks"]["position"], period, task_time)
+        if figures is not None:
+            out["motion_metrics_dense"] = figures
+    return out
+
+
 def resample(
     config: CollectionConfig,
     base: Any,
@@ -164,29 +230,10 @@ def resample(
     rewards, waypoints, ticks = episode.rewards, episode.waypoints, episode.ticks
     terminated = episode.terminated
     final_time = float(episode.infos[-1]["task_time"])
-    if episode.captured:
-        # The wrapper observed the env at every grid instant (inside its steps).
-        observations, infos, setpoints = (
-            episode.frames,
-            episode.frame_infos,
-            episode.frame_setpoints,
-        )
-        times = np.array([i["task_time"] for i in infos], dtype=np.float64)
-        frames = np.arange(len(observations))
-        policy_steps = np.asarray(episode.frame_steps, dtype=np.int64)
-        tick_index = np.asarray(episode.frame_ticks, dtype=np.int64)
-        expected = np.arange(len(times)) * config.dataset_period
-        if np.any(np.abs(times - expected) > 0.5 * base.config.control_period):
-            raise RuntimeError(
-                f"captures are not {config.dataset_period} s apart: {times[:5].tolist()} ... s"
-            )
-    else:
-        observations, infos, setpoints = episode.observations, episode.infos, episode.setpoints
-        times = np.array([i["task_time"] for i in infos], dtype=np.float64)
-        tolerance = 0.5 * base.config.control_period
-        frames = grid_indices(times, config.dataset_period, tolerance)
-        policy_steps = frames
-        tick_index = np.cumsum(episode.tick_counts)[frames] if ticks else None
+    grid = _grid(config, base, episode)
+    observations, infos, setpoints = grid["observations"], grid["infos"], grid["setpoints"]
+    times, frames, policy_steps = grid["times"], grid["frames"], grid["policy_steps"]
+    tick_index = grid["tick_index"]
     steps = len(frames) - 1
     success = bool(episode.last_info.get("is_success", False))
     cumulative = np.concatenate([[0.0], np.cumsum(rewards)])
@@ -223,17 +270,9 @@ def resample(
         # The pace the motion ran at: waypoints played per waypoint period of simulated time.
         metadata["governor"] = dict(config.governor)
         metadata["mean_speed"] = len(rewards) * base.config.policy_period / final_time
-    joints = obs_out.get("agent_pos")
-    task_time = final_time if success else None
-    if joints is not None:
-        figures = _motion_metrics(joints[:, :N_ARM_JOINTS], config.dataset_period, task_time)
-        if figures is not None:
-            metadata["motion_metrics"] = figures
-    if ticks:
-        period = base.config.control_period
-        figures = _motion_metrics(info_out["ticks"]["position"], period, task_time)
-        if figures is not None:
-            metadata["motion_metrics_dense"] = figures
+    metadata.update(
+        _episode_motion(config, base, obs_out, info_out, final_time if success else None)
+    )
     return EpisodeRecord(
         attempt=attempt,
         seed=seed,

@@ -270,20 +270,7 @@ def load_sequences(
         Bad arguments.
     """
     ids = [dataset_ids] if isinstance(dataset_ids, str) else list(dataset_ids)
-    if not ids:
-        raise ValueError("give at least one dataset id")
-    if len(set(ids)) != len(ids):
-        raise ValueError(f"dataset ids repeat: {ids}")
-    if not (
-        isinstance(validation_fraction, int | float)
-        and not isinstance(validation_fraction, bool)
-        and 0 <= validation_fraction < 1
-    ):
-        raise ValueError(f"validation_fraction must be in [0, 1), got {validation_fraction!r}")
-    if max_episodes is not None and (
-        isinstance(max_episodes, bool) or not isinstance(max_episodes, int) or max_episodes < 1
-    ):
-        raise ValueError(f"max_episodes must be an int >= 1 or None, got {max_episodes!r}")
+    _check_load_arguments(ids, validation_fraction, max_episodes)
     base = resolve_root(root)
     rng = np.random.default_rng(seed)
     train: list[EpisodeSequence] = []
@@ -317,41 +304,11 @@ def load_sequences(
                 f"dataset {dataset_id!r} has images {this_shapes[0]} and joints "
                 f"{this_shapes[1]}, {ids[0]!r} has {shapes[0]} and {shapes[1]}"
             )
-        if dataset.total_episodes == 0:
-            raise DatasetError(f"dataset {dataset_id!r} holds no episodes")
-        if max_episodes is not None and max_episodes > dataset.total_episodes:
-            raise DatasetError(
-                f"dataset {dataset_id!r} holds {dataset.total_episodes} episodes, fewer than "
-                f"max_episodes={max_episodes}"
-            )
-        metas = episode_metadata(dataset)
-        n = dataset.total_episodes
-        n_validation = round(validation_fraction * n)
-        if validation_fraction > 0 and n >= 2:
-            n_validation = max(1, n_validation)
-        n_validation = min(n_validation, n - 1)
-        held_out = set(rng.permutation(n)[:n_validation].tolist())
-        limit = n if max_episodes is None else max_episodes
-        pairs = itertools.islice(zip(dataset.iterate_episodes(), metas, strict=True), limit)
-        trained_here = 0
-        for index, (episode, meta) in enumerate(pairs):
-            sequence = EpisodeSequence(
-                dataset_id=dataset_id,
-                episode_id=index,
-                seed=meta.get("seed"),
-                images=np.asarray(episode.observations[image_key], dtype=np.uint8),
-                joints=np.asarray(episode.observations[joint_key], dtype=np.float32),
-                actions=np.asarray(episode.actions, dtype=np.float32),
-                metadata=meta,
-                labelled=_labelled_steps(episode, meta),
-            )
-            (validation if index in held_out else train).append(sequence)
-            trained_here += index not in held_out
-        if trained_here == 0:
-            raise DatasetError(
-                f"the first {limit} episodes of dataset {dataset_id!r} are all held out for "
-                "validation: use more episodes or a smaller validation fraction"
-            )
+        part_train, part_validation = _split_dataset(
+            dataset, dataset_id, rng, validation_fraction, max_episodes, image_key, joint_key
+        )
+        train += part_train
+        validation += part_validation
     stacked = np.concatenate([e.joints for e in train])
     return TrainingData(
         train=train,
@@ -363,6 +320,79 @@ def load_sequences(
         env_ids=env_ids,
         env_kwargs=env_kwargs,
     )
+
+
+def _check_load_arguments(ids: list[str], validation_fraction: Any, max_episodes: Any) -> None:
+    """Refuse no or repeated dataset ids, a fraction outside [0, 1) or a count below 1."""
+    if not ids:
+        raise ValueError("give at least one dataset id")
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"dataset ids repeat: {ids}")
+    if not (
+        isinstance(validation_fraction, int | float)
+        and not isinstance(validation_fraction, bool)
+        and 0 <= validation_fraction < 1
+    ):
+        raise ValueError(f"validation_fraction must be in [0, 1), got {validation_fraction!r}")
+    if max_episodes is not None and (
+        isinstance(max_episodes, bool) or not isinstance(max_episodes, int) or max_episodes < 1
+    ):
+        raise ValueError(f"max_episodes must be an int >= 1 or None, got {max_episodes!r}")
+
+
+def _split_dataset(
+    dataset: Any,
+    dataset_id: str,
+    rng: np.random.Generator,
+    validation_fraction: float,
+    max_episodes: int | None,
+    image_key: str,
+    joint_key: str,
+) -> tuple[list[EpisodeSequence], list[EpisodeSequence]]:
+    """Return one dataset's training and held-out sequences (see :func:`load_sequences`).
+
+    Raises
+    ------
+    DatasetError
+        If the dataset is empty, holds fewer than ``max_episodes`` episodes, or its first
+        ``max_episodes`` are all held out.
+    """
+    if dataset.total_episodes == 0:
+        raise DatasetError(f"dataset {dataset_id!r} holds no episodes")
+    if max_episodes is not None and max_episodes > dataset.total_episodes:
+        raise DatasetError(
+            f"dataset {dataset_id!r} holds {dataset.total_episodes} episodes, fewer than "
+            f"max_episodes={max_episodes}"
+        )
+    metas = episode_metadata(dataset)
+    n = dataset.total_episodes
+    n_validation = round(validation_fraction * n)
+    if validation_fraction > 0 and n >= 2:
+        n_validation = max(1, n_validation)
+    n_validation = min(n_validation, n - 1)
+    held_out = set(rng.permutation(n)[:n_validation].tolist())
+    limit = n if max_episodes is None else max_episodes
+    pairs = itertools.islice(zip(dataset.iterate_episodes(), metas, strict=True), limit)
+    train: list[EpisodeSequence] = []
+    validation: list[EpisodeSequence] = []
+    for index, (episode, meta) in enumerate(pairs):
+        sequence = EpisodeSequence(
+            dataset_id=dataset_id,
+            episode_id=index,
+            seed=meta.get("seed"),
+            images=np.asarray(episode.observations[image_key], dtype=np.uint8),
+            joints=np.asarray(episode.observations[joint_key], dtype=np.float32),
+            actions=np.asarray(episode.actions, dtype=np.float32),
+            metadata=meta,
+            labelled=_labelled_steps(episode, meta),
+        )
+        (validation if index in held_out else train).append(sequence)
+    if not train:
+        raise DatasetError(
+            f"the first {limit} episodes of dataset {dataset_id!r} are all held out for "
+            "validation: use more episodes or a smaller validation fraction"
+        )
+    return train, validation
 
 
 def _labelled_steps(episode: Any, meta: dict[str, Any]) -> np.ndarray | None:

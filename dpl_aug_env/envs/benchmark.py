@@ -84,6 +84,21 @@ def _time_once(env: Any, actions: list[np.ndarray], seed: int) -> tuple[float, f
     return env_time, raw_time, float(np.max(np.abs(start_data.qpos - env.data.qpos)))
 
 
+def _figures(
+    runs: list[tuple[float, float, float]], simulated: float, steps: int
+) -> dict[str, float]:
+    """Return one env's figures from its repeats' (env time, mj_step time, drift) [s]."""
+    env_time = min(r[0] for r in runs)
+    raw_time = min(r[1] for r in runs)
+    return {
+        "realtime_factor": simulated / env_time,
+        "mj_step_realtime_factor": simulated / raw_time,
+        "overhead_vs_mj_step": env_time / raw_time - 1.0,
+        "env_step_ms": 1e3 * env_time / steps,
+        "baseline_state_drift": max(r[2] for r in runs),
+    }
+
+
 def run_env_benchmark(
     steps: int = 150,
     garment_resolution: int = 9,
@@ -148,17 +163,7 @@ def run_env_benchmark(
                 times[key].append(_time_once(env, actions, seed))
         config = envs["measured"].config
         simulated = steps * config.policy_period
-        figures: dict[str, dict[str, float]] = {}
-        for key, runs in times.items():
-            env_time = min(r[0] for r in runs)
-            raw_time = min(r[1] for r in runs)
-            figures[key] = {
-                "realtime_factor": simulated / env_time,
-                "mj_step_realtime_factor": simulated / raw_time,
-                "overhead_vs_mj_step": env_time / raw_time - 1.0,
-                "env_step_ms": 1e3 * env_time / steps,
-                "baseline_state_drift": max(r[2] for r in runs),
-            }
+        figures = {key: _figures(runs, simulated, steps) for key, runs in times.items()}
         physics_timestep = {key: env.config.physics_timestep for key, env in envs.items()}
     finally:
         for env in envs.values():

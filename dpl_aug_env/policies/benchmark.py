@@ -183,6 +183,67 @@ def reference_drift(
     }
 
 
+def _benchmark_checkpoint(
+    checkpoint: str | Path | None, seed: int
+) -> tuple[Checkpoint, dict[str, Any]]:
+    """Return the checkpoint to time and its identity for the result.
+
+    The packaged one by default, or (if there is none) a default SARNN drawn under ``seed``.
+    """
+    path = Path(checkpoint) if checkpoint is not None else default_checkpoint_path()
+    if checkpoint is None and not path.is_file():
+        torch.manual_seed(seed)
+        model = SARNN()
+        norm = JointNormalizer(np.full(9, -1.0), np.full(9, 1.0))
+        ckpt = Checkpoint(model.config, model.state_dict(), norm, {}, None)
+        return ckpt, {"checkpoint": "random weights (no packaged checkpoint)"}
+    return load_checkpoint(path), checkpoint_identity(path)
+
+
+def _max_act_difference(
+    policy: SARNNPolicy,
+    plain: PlainEagerSARNN,
+    observations: list[dict[str, np.ndarray]],
+    normalizer: JointNormalizer,
+) -> float:
+    """Return the largest |fast - plain| action over one closed-loop sequence (physical units)."""
+    policy.reset()
+    state, worst = None, 0.0
+    for obs in observations:
+        fast = policy.act(obs)
+        slow, state, _ = plain.act(obs, state)
+        slow = np.clip(slow, normalizer.low, normalizer.high)
+        worst = max(worst, float(np.max(np.abs(fast - slow))))
+    return worst
+
+
+def _timed_functions(
+    policy: SARNNPolicy,
+    plain: PlainEagerSARNN,
+    observations: list[dict[str, np.ndarray]],
+    horizon: int,
+) -> dict[str, Callable[[], Any]]:
+    """Return the calls to time, each on the next of the cycled ``observations``."""
+    counter = {"i": 0}
+
+    def next_obs() -> dict[str, np.ndarray]:
+        counter["i"] = (counter["i"] + 1) % len(observations)
+        return observations[counter["i"]]
+
+    plain_state = [None]
+
+    def plain_act() -> None:
+        _, plain_state[0], _ = plain.act(next_obs(), plain_state[0])
+
+    return {
+        "act": lambda: policy.act(next_obs()),
+        "reference": lambda: policy.reference(next_obs(), horizon),
+        "reference_image": lambda: policy.reference(next_obs(), horizon, mode="image"),
+        "plain_act": plain_act,
+        "plain_reference": lambda: plain.reference(next_obs(), plain_state[0], horizon),
+    }
+
+
 def run_policy_benchmark(
     checkpoint: str | Path | None = None,
     *,
@@ -222,16 +283,7 @@ def run_policy_benchmark(
         (:func:`~dpl_aug_env.rollout.checkpoint_identity`), ``loadavg`` (1, 5, 15 min before the
         run), ``torch_version`` and, with ``drift_episodes``, ``drift``.
     """
-    path = Path(checkpoint) if checkpoint is not None else default_checkpoint_path()
-    if checkpoint is None and not path.is_file():
-        torch.manual_seed(seed)
-        model = SARNN()
-        norm = JointNormalizer(np.full(9, -1.0), np.full(9, 1.0))
-        ckpt = Checkpoint(model.config, model.state_dict(), norm, {}, None)
-        source = {"checkpoint": "random weights (no packaged checkpoint)"}
-    else:
-        ckpt = load_checkpoint(path)
-        source = checkpoint_identity(path)
+    ckpt, source = _benchmark_checkpoint(checkpoint, seed)
     loadavg = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     previous = torch.get_num_threads()
     torch.set_num_threads(threads)
@@ -240,33 +292,8 @@ def run_policy_benchmark(
         plain = PlainEagerSARNN(ckpt.build_model(), ckpt.normalizer)
         observations = _observations(ckpt.model_config, ckpt.normalizer, 8, seed)
 
-        # Agreement: the same closed-loop sequence through both paths.
-        policy.reset()
-        state, worst = None, 0.0
-        for obs in observations:
-            fast = policy.act(obs)
-            slow, state, _ = plain.act(obs, state)
-            slow = np.clip(slow, ckpt.normalizer.low, ckpt.normalizer.high)
-            worst = max(worst, float(np.max(np.abs(fast - slow))))
-
-        counter = {"i": 0}
-
-        def next_obs() -> dict[str, np.ndarray]:
-            counter["i"] = (counter["i"] + 1) % len(observations)
-            return observations[counter["i"]]
-
-        plain_state = [None]
-
-        def plain_act() -> None:
-            _, plain_state[0], _ = plain.act(next_obs(), plain_state[0])
-
-        functions = {
-            "act": lambda: policy.act(next_obs()),
-            "reference": lambda: policy.reference(next_obs(), horizon),
-            "reference_image": lambda: policy.reference(next_obs(), horizon, mode="image"),
-            "plain_act": plain_act,
-            "plain_reference": lambda: plain.reference(next_obs(), plain_state[0], horizon),
-        }
+        worst = _max_act_difference(policy, plain, observations, ckpt.normalizer)
+        functions = _timed_functions(policy, plain, observations, horizon)
         times = _median_times(functions, repeats, warmup)
         drift = (
             reference_drift(policy, drift_episodes, horizon) if drift_episodes is not None else None

@@ -23,6 +23,33 @@ from dpl_aug_env.policies.sarnn import CONV_PRECISIONS, SARNN, SARNNConfig, nati
 from dpl_aug_env.policies.train import _episode_losses, _Prepared, torch_threads
 
 
+def _synthetic_episode(config: SARNNConfig, frames: int) -> _Prepared:
+    """Return an episode of ``frames`` random images and joints (under the torch seed)."""
+    height, width = config.image_size
+    return _Prepared(
+        images=torch.randint(0, 256, (frames, 3, height, width), dtype=torch.uint8),
+        joints=torch.rand(frames, config.joint_dim),
+        targets=torch.rand(frames - 1, config.joint_dim),
+    )
+
+
+def _timed_step(
+    model: SARNN,
+    optimizer: torch.optim.Optimizer,
+    generator: torch.Generator,
+    episode: _Prepared,
+    augmentation: ImageAugmentation,
+    image_loss_fraction: float,
+) -> float:
+    """Return the wall time [s] of one training step on ``episode``."""
+    tic = time.perf_counter()
+    optimizer.zero_grad(set_to_none=True)
+    losses = _episode_losses(model, episode, 0.1, augmentation, generator, image_loss_fraction)
+    (losses["image"] + losses["joint"] + losses["point"]).backward()
+    optimizer.step()
+    return time.perf_counter() - tic
+
+
 def run_training_benchmark(
     frames: int = 300,
     repeats: int = 5,
@@ -68,12 +95,7 @@ def run_training_benchmark(
         torch.manual_seed(seed)
         config = SARNNConfig()
         base = SARNN(config)
-        height, width = config.image_size
-        episode = _Prepared(
-            images=torch.randint(0, 256, (frames, 3, height, width), dtype=torch.uint8),
-            joints=torch.rand(frames, config.joint_dim),
-            targets=torch.rand(frames - 1, config.joint_dim),
-        )
+        episode = _synthetic_episode(config, frames)
         augmentation = ImageAugmentation()
         runs = {}
         for precision in precisions:
@@ -82,15 +104,7 @@ def run_training_benchmark(
             runs[precision] = (model, optimizer, torch.Generator().manual_seed(seed))
 
         def step(precision: str) -> float:
-            model, optimizer, generator = runs[precision]
-            tic = time.perf_counter()
-            optimizer.zero_grad(set_to_none=True)
-            losses = _episode_losses(
-                model, episode, 0.1, augmentation, generator, image_loss_fraction
-            )
-            (losses["image"] + losses["joint"] + losses["point"]).backward()
-            optimizer.step()
-            return time.perf_counter() - tic
+            return _timed_step(*runs[precision], episode, augmentation, image_loss_fraction)
 
         for precision in precisions:
             step(precision)

@@ -66,6 +66,96 @@ def _machine() -> dict[str, Any]:
     }
 
 
+def _train_run(
+    algo: str,
+    smoother: str | None,
+    folder: Path,
+    minutes: float,
+    total_timesteps: int,
+    seed: int,
+    speed: float,
+    train_runs: bool,
+    progress_bar: bool,
+) -> dict[str, Any]:
+    """Train one run (or resume it) unless it is done; return its ``train.json``.
+
+    Raises
+    ------
+    ValueError
+        If the run has no model and ``train_runs`` is False.
+    """
+    name = folder.name
+    meta = _load(folder / "train.json")
+    done = meta and (
+        meta.get("wall_time_s_total", 0.0) >= 0.97 * minutes * 60
+        or meta.get("timesteps", 0) >= total_timesteps
+    )
+    if train_runs and not done:
+        print(f"[rl] training {name} for up to {minutes:g} min in all ...", flush=True)
+        spent = meta.get("wall_time_s_total", 0.0) if meta else 0.0
+        meta = train(
+            algo,
+            smoother,
+            folder,
+            total_timesteps=total_timesteps,
+            time_budget_s=max(1.0, minutes * 60 - spent),
+            seed=seed,
+            speed=speed,
+            progress_bar=progress_bar,
+        )
+    if not meta:
+        raise ValueError(f"run {name} has no model in {folder}; train it first")
+    meta["loadavg_after"] = list(os.getloadavg())
+    print(
+        f"[rl] {name}: {meta['timesteps']} steps in {meta['wall_time_s_total'] / 60:.1f} min",
+        flush=True,
+    )
+    return meta
+
+
+def _evaluate_runs(
+    parsed: list[tuple[str, str | None, float | None]],
+    runs_dir: Path,
+    speed: float,
+    episodes: int,
+    eval_seed: int,
+) -> list[dict[str, Any]]:
+    """Return the evaluation rows: the random policy, then each run, under linear and mpc."""
+    rows = []
+    for smoother_eval in ("linear", "mpc"):
+        start = time.perf_counter()
+        row = evaluate_policy_motion(
+            "random", smoother=smoother_eval, speed=speed, episodes=episodes, seed=eval_seed
+        )
+        rows.append({"label": "random", **row})
+        print(
+            f"[rl] random / {smoother_eval}: success {row['success_rate']:.2f} "
+            f"({time.perf_counter() - start:.0f} s)",
+            flush=True,
+        )
+    for algo, smoother, _ in parsed:
+        name = run_name(algo, smoother)
+        label = f"{algo.upper()} trained " + (
+            f"with {smoother}" if smoother else "without smoother"
+        )
+        model = load_agent(runs_dir / name / "last.zip", algo)
+        for smoother_eval in ("linear", "mpc"):
+            row = evaluate_policy_motion(
+                agent_policy(model),
+                smoother=smoother_eval,
+                speed=speed,
+                episodes=episodes,
+                seed=eval_seed,
+            )
+            rows.append({"label": label, "run": name, **row})
+            print(
+                f"[rl] {name} / {smoother_eval}: success {row['success_rate']:.2f}, "
+                f"jerk {row['metrics_all']['mean_abs_jerk']:.1f}",
+                flush=True,
+            )
+    return rows
+
+
 def run_study(
     runs: Sequence[str] = ("ppo:none", "ppo:mpc"),
     runs_dir: str | Path = "runs/rl",
@@ -123,67 +213,13 @@ def run_study(
     study["machine_start"] = _machine()
     parsed = [parse_run(r) for r in runs]
     for algo, smoother, run_budget in parsed:
-        name = run_name(algo, smoother)
-        minutes = run_budget or budget_min
-        folder = runs_dir / name
-        meta = _load(folder / "train.json")
-        done = meta and (
-            meta.get("wall_time_s_total", 0.0) >= 0.97 * minutes * 60
-            or meta.get("timesteps", 0) >= total_timesteps
-        )
-        if train_runs and not done:
-            print(f"[rl] training {name} for up to {minutes:g} min in all ...", flush=True)
-            spent = meta.get("wall_time_s_total", 0.0) if meta else 0.0
-            meta = train(
-                algo,
-                smoother,
-                folder,
-                total_timesteps=total_timesteps,
-                time_budget_s=max(1.0, minutes * 60 - spent),
-                seed=seed,
-                speed=speed,
-                progress_bar=progress_bar,
-            )
-        if not meta:
-            raise ValueError(f"run {name} has no model in {folder}; train it first")
-        meta["loadavg_after"] = list(os.getloadavg())
-        study["training"][name] = meta
-        print(
-            f"[rl] {name}: {meta['timesteps']} steps in {meta['wall_time_s_total'] / 60:.1f} min",
-            flush=True,
-        )
-    rows = []
-    for smoother_eval in ("linear", "mpc"):
-        start = time.perf_counter()
-        row = evaluate_policy_motion(
-            "random", smoother=smoother_eval, speed=speed, episodes=episodes, seed=eval_seed
-        )
-        rows.append({"label": "random", **row})
-        print(
-            f"[rl] random / {smoother_eval}: success {row['success_rate']:.2f} "
-            f"({time.perf_counter() - start:.0f} s)",
-            flush=True,
-        )
-    for algo, smoother, _ in parsed:
-        name = run_name(algo, smoother)
-        label = f"{algo.upper()} trained " + (
-            f"with {smoother}" if smoother else "without smoother"
-        )
-        model = load_agent(runs_dir / name / "last.zip", algo)
-        for smoother_eval in ("linear", "mpc"):
-            row = evaluate_policy_motion(
-                agent_policy(model),
-                smoother=smoother_eval,
-                speed=speed,
-                episodes=episodes,
-                seed=eval_seed,
-            )
-            rows.append({"label": label, "run": name, **row})
-            print(
-                f"[rl] {name} / {smoother_eval}: success {row['success_rate']:.2f}, "
-                f"jerk {row['metrics_all']['mean_abs_jerk']:.1f}",
-                flush=True,
-            )
+        folder = runs_dir / run_name(algo, smoother)
+        meta = _train_run(
+            algo, smoother, folder, run_budget or budget_min, total_timesteps, seed, speed,
+            train_runs, progress_bar,
+        )  # fmt: skip
+        study["training"][run_name(algo, smoother)] = meta
+    rows = _evaluate_runs(parsed, runs_dir, speed, episodes, eval_seed)
     random_linear = rows[0]["success_rate"]
     plot = plot_learning_curves(
         {run_name(a, s): runs_dir / run_name(a, s) for a, s, _ in parsed},

@@ -128,11 +128,9 @@ def train(
     """
     import torch
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv
 
     torch.set_num_threads(1)
-    cls = _algo_class(algo)
+    _algo_class(algo)  # an unknown algo is refused before anything is written
     out = Path(out_dir)
     (out / "monitor").mkdir(parents=True, exist_ok=True)
     n_envs = n_envs or (4 if algo == "ppo" else 1)
@@ -140,24 +138,8 @@ def train(
     params.update(hyperparameters or {})
     last = out / "last.zip"
     resumed = last.exists()
-    # Each call (run segment) logs to its own monitor folder: make_vec_env names files by rank.
-    segment = len(list((out / "monitor").glob("seg*")))
-    vec_env = make_vec_env(
-        REACH_GRASP_ID,
-        n_envs=n_envs,
-        seed=seed + 1000 * segment,
-        env_kwargs=env_kwargs_for(smoother, speed),
-        monitor_dir=str(out / "monitor" / f"seg{segment:03d}"),
-        monitor_kwargs={"info_keywords": MONITOR_KEYWORDS},
-        vec_env_cls=DummyVecEnv,
-    )
-    if resumed:
-        model = cls.load(last, env=vec_env, device="cpu")
-        buffer = out / "replay_buffer.pkl"
-        if algo == "sac" and buffer.exists():
-            model.load_replay_buffer(buffer)
-    else:
-        model = cls("MultiInputPolicy", vec_env, seed=seed, device="cpu", verbose=0, **params)
+    vec_env = _make_vec_env(out, n_envs, seed, smoother, speed)
+    model = _load_or_make_model(algo, out, vec_env, seed, params)
 
     start = time.perf_counter()
 
@@ -202,12 +184,54 @@ def train(
         "hyperparameters": params,
         "torch_threads": torch.get_num_threads(),
     }
+    return _write_record(out, record)
+
+
+def _make_vec_env(out: Path, n_envs: int, seed: int, smoother: str | None, speed: float) -> Any:
+    """Return the run segment's vector env, logging to its own monitor folder.
+
+    Each call of :func:`train` is a segment: ``make_vec_env`` names its files by rank, so each
+    segment gets ``monitor/segNNN`` and its own seeds (``seed + 1000 * segment``).
+    """
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    segment = len(list((out / "monitor").glob("seg*")))
+    return make_vec_env(
+        REACH_GRASP_ID,
+        n_envs=n_envs,
+        seed=seed + 1000 * segment,
+        env_kwargs=env_kwargs_for(smoother, speed),
+        monitor_dir=str(out / "monitor" / f"seg{segment:03d}"),
+        monitor_kwargs={"info_keywords": MONITOR_KEYWORDS},
+        vec_env_cls=DummyVecEnv,
+    )
+
+
+def _load_or_make_model(
+    algo: str, out: Path, vec_env: Any, seed: int, params: dict[str, Any]
+) -> Any:
+    """Return the agent of ``out/last.zip`` (with SAC's replay buffer), or a new one."""
+    cls = _algo_class(algo)
+    last = out / "last.zip"
+    if not last.exists():
+        return cls("MultiInputPolicy", vec_env, seed=seed, device="cpu", verbose=0, **params)
+    model = cls.load(last, env=vec_env, device="cpu")
+    buffer = out / "replay_buffer.pkl"
+    if algo == "sac" and buffer.exists():
+        model.load_replay_buffer(buffer)
+    return model
+
+
+def _write_record(out: Path, record: dict[str, Any]) -> dict[str, Any]:
+    """Add the wall time of the earlier segments and write ``out/train.json``; return it."""
+    resumed = record["resumed"]
     previous = out / "train.json"
     if resumed and previous.exists():
         record["wall_time_s_previous"] = json.loads(previous.read_text()).get(
             "wall_time_s_total", 0.0
         )
-    record["wall_time_s_total"] = wall + record.get("wall_time_s_previous", 0.0)
+    record["wall_time_s_total"] = record["wall_time_s"] + record.get("wall_time_s_previous", 0.0)
     previous.write_text(json.dumps(record, indent=2))
     return record
 
@@ -252,6 +276,29 @@ class _TickLogs(EpisodeObserver):
 
     def on_step(self, env: gym.Env, transition: Transition) -> None:
         self.logs.append(transition.info["ticks"])
+
+
+MOTION_KEYS = ("mean_abs_vel", "mean_abs_acc", "mean_abs_jerk", "peak_abs_jerk", "sparc")
+"""Motion metrics reported by :func:`evaluate_policy_motion` (:mod:`dpl_aug_env.metrics`)."""
+
+
+def _motion_row(env: gym.Env, act: Callable[[Any], np.ndarray], seed: int) -> dict[str, Any]:
+    """Run one episode; return its outcome and :data:`MOTION_KEYS` over all and the MPC joints."""
+    ticks = _TickLogs()
+    outcome = run_episode(env, act, seed, max_steps=REACH_GRASP_STEPS, observers=[ticks])
+    position = stack_tick_logs(ticks.logs)["position"]
+    dt = env.unwrapped.config.control_period
+    every = motion_metrics(position, dt)
+    mpc = motion_metrics(position, dt, joints=PAPER_MPC_JOINTS)
+    return {
+        "seed": seed,
+        "success": outcome.success,
+        "return": outcome.episode_return,
+        "steps": len(ticks.logs),
+        "task_time_s": outcome.task_time_s,
+        "all": {k: getattr(every, k) for k in MOTION_KEYS},
+        "mpc_joints": {k: getattr(mpc, k) for k in MOTION_KEYS},
+    }
 
 
 def evaluate_policy_motion(
@@ -301,29 +348,9 @@ def evaluate_policy_motion(
     )
     act = random_policy(env.action_space, seed) if policy == "random" else policy
     assert callable(act)
-    keys = ("mean_abs_vel", "mean_abs_acc", "mean_abs_jerk", "peak_abs_jerk", "sparc")
-    rows: list[dict[str, Any]] = []
+    keys = MOTION_KEYS
     start = time.perf_counter()
-    for i in range(episodes):
-        ticks = _TickLogs()
-        outcome = run_episode(env, act, seed + i, max_steps=REACH_GRASP_STEPS, observers=[ticks])
-        logs = ticks.logs
-        total, success, task_time = outcome.episode_return, outcome.success, outcome.task_time_s
-        position = stack_tick_logs(logs)["position"]
-        dt = env.unwrapped.config.control_period
-        every = motion_metrics(position, dt)
-        mpc = motion_metrics(position, dt, joints=PAPER_MPC_JOINTS)
-        rows.append(
-            {
-                "seed": seed + i,
-                "success": success,
-                "return": total,
-                "steps": len(logs),
-                "task_time_s": task_time,
-                "all": {k: getattr(every, k) for k in keys},
-                "mpc_joints": {k: getattr(mpc, k) for k in keys},
-            }
-        )
+    rows = [_motion_row(env, act, seed + i) for i in range(episodes)]
     env.close()
     successes = [r["task_time_s"] for r in rows if r["success"]]
     return {
