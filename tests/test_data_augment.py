@@ -292,15 +292,17 @@ def test_augment_sets_the_qp_backend_through_smoother_option_only(tmp_path, caps
 
 
 def test_augment_records_with_the_mpc_preview_of_every_command(tmp_path):
-    from dpl_aug_env.cli.args import MPC_PREVIEW
-
     out = tmp_path / "data"
     argv = ["augment", "--policy", "expert", "--env", ENV_ID, "--episodes", "1", "--keep",
             "all", "--max-steps", "2", "--out", str(out), "--image-size", "32",
             "--garment-resolution", "7", "--no-progress"]  # fmt: skip
     assert main(argv) == 0
     (meta,) = episode_metadata(open_dataset("dpl_aug_env/augmented-2x-mpc-v0", out))
-    assert MPC_PREVIEW == 3 and meta["preview"] == MPC_PREVIEW
+    assert meta["preview"] == 3  # Table I's, as evaluate, video and continual
+
+    from dpl_aug_env.cli.args import MPC_PREVIEW
+
+    assert MPC_PREVIEW == 3
 
 
 def test_a_checkpoint_collection_resumes_from_another_directory_and_a_legacy_fingerprint(
