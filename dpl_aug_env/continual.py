@@ -32,6 +32,12 @@ Everything a run produces lives in its work directory (datasets, the downsampled
 of the baseline, one checkpoint per round and per baseline, the state file); a stopped run
 started again with the same settings goes on from the last finished step: collections resume
 by themselves, finished fine-tunes and evaluations are reused.
+
+The loop is :class:`ContinualLearning`, one method per step: collect a round, fine-tune,
+evaluate and keep the round or not, run a baseline
+(:meth:`ContinualLearning.collect_round`, :meth:`ContinualLearning.fine_tune_round`,
+:meth:`ContinualLearning.evaluate_round`, :meth:`ContinualLearning.run_baseline`); the state
+file is a :class:`ContinualState`, versioned by :data:`STATE_VERSION`.
 """
 
 from __future__ import annotations

@@ -2,7 +2,9 @@
 
 * :func:`collect` runs a policy (with or without
   :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`) and writes a Minari dataset resampled to
-  the dataset period, resumably, with parallel workers or on Ray (:mod:`.collect`);
+  the dataset period, resumably, with parallel workers or on Ray (:mod:`.collect`); its
+  playback settings are a :class:`~dpl_aug_env.playback.Playback`; :func:`run_collection`
+  takes the settings grouped (:class:`CollectionConfig`, :class:`CollectionRun`);
 * :func:`load_sequences` reads one or several datasets for training: (image, joints) sequences
   split by episode, with per-joint min/max statistics; :func:`load_training_episodes` turns
   dataset ids or ``.npz`` files into SARNN training episodes (:mod:`.loader`);
