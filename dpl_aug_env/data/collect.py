@@ -2,9 +2,10 @@
 
 :func:`collect` runs any policy (the scripted demonstrator, a SARNN checkpoint, an SB3 model: any
 object with ``act(obs)`` or ``predict(obs)``) in ``GarmentPickPlace``, either through the env's own
-10 Hz linear interpolation (demonstrations, ``speed=1`` and no smoother) or through
-:class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper` (augmented data: ``speed=2,
-smoother="mpc"``), and appends each finished episode to a Minari dataset.
+10 Hz linear interpolation (demonstrations: no ``playback``) or through
+:class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper` (augmented data:
+``playback=Playback(2.0, "mpc", preview=3)``), and appends each finished episode to a Minari
+dataset.
 
 What one dataset step holds (T steps, T + 1 observations per episode; period ``dataset_period``):
 
