@@ -55,7 +55,6 @@ import numpy as np
 from dpl_aug_env._jsonio import json_ready, write_json
 from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
 from dpl_aug_env.data.store import DEMOS_DATASET_ID
-from dpl_aug_env.playback import Playback
 from dpl_aug_env.rollout import NamedPolicy, check_workers
 from dpl_aug_env.stats import format_rate
 from dpl_aug_env.validation import check_positive_int, check_speed
@@ -906,6 +905,7 @@ class ContinualLearning:
             If no episode was kept.
         """
         from dpl_aug_env.data import collect
+        from dpl_aug_env.playback import Playback
 
         config = self.config
         governor = None if config.governor is None else {**config.governor, "max_speed": plan.speed}
