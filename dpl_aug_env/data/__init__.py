@@ -2,7 +2,9 @@
 
 * :func:`collect` runs a policy (with or without
   :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`) and writes a Minari dataset resampled to
-  the dataset period, resumably, with parallel workers or on Ray (:mod:`.collect`);
+  the dataset period, resumably, with parallel workers or on Ray (:mod:`.collect`); its
+  playback settings are a :class:`~dpl_aug_env.playback.Playback`; :func:`run_collection`
+  takes the settings grouped (:class:`CollectionConfig`, :class:`CollectionRun`);
 * :func:`load_sequences` reads one or several datasets for training: (image, joints) sequences
   split by episode, with per-joint min/max statistics; :func:`load_training_episodes` turns
   dataset ids or ``.npz`` files into SARNN training episodes (:mod:`.loader`);
@@ -15,7 +17,7 @@ Minari and h5py come with the ``data`` extra (``pip install 'dpl-aug-env[data]'`
 ``ray``.
 """
 
-from dpl_aug_env.data.collect import CollectionResult, collect
+from dpl_aug_env.data.collect import CollectionResult, CollectionRun, collect, run_collection
 from dpl_aug_env.data.config import KEEP_MODES, CollectionConfig, make_env
 from dpl_aug_env.data.episode import run_attempt
 from dpl_aug_env.data.loader import (
@@ -51,6 +53,7 @@ __all__ = [
     "KEEP_MODES",
     "CollectionConfig",
     "CollectionResult",
+    "CollectionRun",
     "DatasetError",
     "EpisodeRecord",
     "EpisodeSequence",
@@ -70,4 +73,5 @@ __all__ = [
     "open_dataset",
     "package_metadata",
     "run_attempt",
+    "run_collection",
 ]
