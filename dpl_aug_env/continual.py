@@ -830,7 +830,7 @@ class ContinualLearning:
     def save(self) -> None:
         """Write the state file (and hand the result so far to ``on_update``)."""
         self.state.wall_time_s = self.elapsed_before + time.perf_counter() - self.start
-        self.state.save(self.state_path, env_id=self.env_id, checkpoint=self.initial_path)
+        self.state.save(self.state_path, env_id=self.env_id, checkpoint=self.initial)
         if self.on_update is not None:
             self.on_update(self.state.to_json())
 
