@@ -246,7 +246,6 @@ def evaluate(
     replay_seed: int = REPLAY_SEED,
     max_steps: int | None = None,
     smoothing: Playback | None = None,
-    min_hold_height: float | None = None,
 ) -> EvaluationResult:
     """Evaluate a policy over ``episodes`` seeds ``first_seed, first_seed + 1, ...``.
 
@@ -278,9 +277,6 @@ def evaluate(
     smoothing : Playback, optional
         Run the episodes through the speed-and-smoothing wrapper (default: the bare env, whose
         servo interpolates each 10 Hz target linearly).
-    min_hold_height : float, optional
-        The v1 demonstrator's hold check [m] (``expert`` and ``expert-clean`` on v1 only; see
-        :class:`~dpl_aug_env.envs.expert_v1.ScriptedDemonstratorV1`).
 
     Raises
     ------
@@ -293,9 +289,7 @@ def evaluate(
         check_positive_int(max_steps, "max_steps")
     check_workers(workers)
     check_pixel_mode(pixels)
-    spec = NamedPolicy(
-        policy, resolve_checkpoint(checkpoint), replay_seed, min_hold_height
-    ).validate(env_id)
+    spec = NamedPolicy(policy, resolve_checkpoint(checkpoint), replay_seed).validate(env_id)
     from tqdm import tqdm
 
     kwargs = {"obs_mode": "state", **(env_kwargs or {})}
@@ -331,7 +325,6 @@ def evaluate(
             "first_seed": first_seed,
             "kernels": cpu_kernels(),
             **({"replay_seed": replay_seed} if policy == "replay" else {}),
-            **({"min_hold_height": min_hold_height} if min_hold_height is not None else {}),
             **({"max_steps": max_steps} if max_steps is not None else {}),
             **(smoothing.settings() if smoothing is not None else {}),
         },

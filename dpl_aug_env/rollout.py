@@ -72,7 +72,6 @@ def make_policy(
     seed: int | None = None,
     checkpoint: str | os.PathLike | None = None,
     replay_seed: int = REPLAY_SEED,
-    min_hold_height: float | None = None,
 ) -> Any:
     """Return the named policy for one episode in ``env``.
 
@@ -93,19 +92,15 @@ def make_policy(
         warns (``UserWarning``).
     replay_seed : int
         Source seed of the ``replay`` policy.
-    min_hold_height : float, optional
-        The v1 demonstrator's hold check [m] (:func:`make_demonstrator`); the ``expert`` and
-        ``expert-clean`` policies only.
 
     Raises
     ------
     ValueError
-        Unknown name (the message lists :data:`POLICIES`), a checkpoint given to a policy
-        that has none, or a hold check given to a policy other than the demonstrator.
+        Unknown name (the message lists :data:`POLICIES`), or a checkpoint given to a policy
+        that has none.
     """
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; known policies: {', '.join(POLICIES)}")
-    check_hold_check(name, min_hold_height)
     if name == "sarnn":
         from dpl_aug_env.policies import SARNNPolicy
 
@@ -120,28 +115,7 @@ def make_policy(
     if name == "replay":
         return ReplayPolicy(recorded_actions(env, replay_seed))
     style = "human" if name == "expert" else "clean"
-    return make_demonstrator(env, style, seed, min_hold_height=min_hold_height)
-
-
-def check_hold_check(name: str, min_hold_height: float | None) -> None:
-    """Refuse a hold check [m] out of range, or for a policy that is not the demonstrator.
-
-    Raises
-    ------
-    ValueError
-        ``min_hold_height`` is not None and ``name`` is not in :data:`DEMONSTRATOR_POLICIES`,
-        or it is out of :func:`~dpl_aug_env.envs.expert_v1.check_min_hold_height`'s range.
-    """
-    if min_hold_height is None:
-        return
-    if name not in DEMONSTRATOR_POLICIES:
-        raise ValueError(
-            f"policy {name!r} takes no hold check (only the scripted demonstrator, "
-            f"{' or '.join(DEMONSTRATOR_POLICIES)}, does)"
-        )
-    from dpl_aug_env.envs.expert_v1 import check_min_hold_height
-
-    check_min_hold_height(min_hold_height)
+    return make_demonstrator(env, style, seed)
 
 
 def env_id_of(env: gym.Env) -> str | None:
@@ -181,27 +155,20 @@ def make_demonstrator(
     env: gym.Env,
     style: str = "human",
     seed: int | None = None,
-    min_hold_height: float | None = None,
 ) -> Any:
     """Return the scripted demonstrator of the env's task version.
 
     v1 (:class:`~dpl_aug_env.envs.GarmentPickPlaceV1Env`) gets the collision-free, closed-loop
     :class:`~dpl_aug_env.envs.expert_v1.ScriptedDemonstratorV1`; v0 and the other garment envs
     keep :class:`~dpl_aug_env.envs.expert.ScriptedDemonstrator`, so their figures stay
-    reproducible. ``min_hold_height`` [m] turns on v1's hold check (see
-    :class:`~dpl_aug_env.envs.expert_v1.ScriptedDemonstratorV1`); v0's demonstrator has none.
+    reproducible.
     """
     from dpl_aug_env.envs.garment_pick_place_v1 import GarmentPickPlaceV1Env
 
     if isinstance(env.unwrapped, GarmentPickPlaceV1Env):
         from dpl_aug_env.envs.expert_v1 import ScriptedDemonstratorV1
 
-        return ScriptedDemonstratorV1(env, style=style, seed=seed, min_hold_height=min_hold_height)
-    if min_hold_height is not None:
-        raise ValueError(
-            "min_hold_height is a check of GarmentPickPlace-v1's demonstrator; "
-            f"{type(env.unwrapped).__name__}'s demonstrator has no hold check"
-        )
+        return ScriptedDemonstratorV1(env, style=style, seed=seed)
     from dpl_aug_env.envs.expert import ScriptedDemonstrator
 
     return ScriptedDemonstrator(env, style=style, seed=seed)
@@ -288,21 +255,17 @@ class NamedPolicy:
         SARNN weights (default: the packaged checkpoint).
     replay_seed : int
         Source seed of the ``replay`` policy.
-    min_hold_height : float, optional
-        The v1 demonstrator's hold check [m] (``expert`` and ``expert-clean`` only).
     """
 
     name: str
     checkpoint: str | None = None
     replay_seed: int = REPLAY_SEED
-    min_hold_height: float | None = None
 
     def __post_init__(self) -> None:
         if self.name not in POLICIES:
             raise ValueError(f"unknown policy {self.name!r}; known policies: {', '.join(POLICIES)}")
         if self.checkpoint is not None and self.name != "sarnn":
             raise ValueError(f"policy {self.name!r} takes no checkpoint (only 'sarnn' does)")
-        check_hold_check(self.name, self.min_hold_height)
 
     @property
     def fingerprint(self) -> dict[str, Any]:
@@ -311,7 +274,9 @@ class NamedPolicy:
             "name": self.name,
             "checkpoint": self.checkpoint,
             "replay_seed": self.replay_seed,
-            "min_hold_height": self.min_hold_height,
+            # Recipes made while the demonstrator had a hold check recorded it as None; kept, so
+            # that their datasets still resume.
+            "min_hold_height": None,
         }
 
     def validate(self, env_id: str | None = None) -> NamedPolicy:
@@ -333,13 +298,8 @@ class NamedPolicy:
         FileNotFoundError, dpl_aug_env.policies.checkpoint.CheckpointError
             For a missing or unreadable checkpoint.
         ValueError
-            No packaged checkpoint for ``env_id``, or a hold check on an env other than v1.
+            No packaged checkpoint for ``env_id``.
         """
-        if self.min_hold_height is not None and env_id is not None and env_id != V1_ENV_ID:
-            raise ValueError(
-                f"min_hold_height is a check of {V1_ENV_ID}'s demonstrator; {env_id}'s "
-                "demonstrator has no hold check"
-            )
         if self.name != "sarnn":
             return self
         from dpl_aug_env.policies import load_checkpoint
@@ -363,7 +323,6 @@ class NamedPolicy:
             seed=seed,
             checkpoint=self.checkpoint,
             replay_seed=self.replay_seed,
-            min_hold_height=self.min_hold_height,
         )
 
 
@@ -889,7 +848,6 @@ __all__ = [
     "NamedPolicy",
     "ReplayPolicy",
     "Transition",
-    "check_hold_check",
     "check_pixel_mode",
     "check_workers",
     "checkpoint_identity",

@@ -10,7 +10,7 @@ import pytest
 import dpl_aug_env  # noqa: F401  (registers the envs)
 from dpl_aug_env._registration import V0_ENV_ID, V1_ENV_ID
 from dpl_aug_env.envs.expert import ScriptedDemonstrator, _pitch
-from dpl_aug_env.envs.expert_v1 import DemonstratorPace, ScriptedDemonstratorV1
+from dpl_aug_env.envs.expert_v1 import DemonstratorPace, ExpertV1Params, ScriptedDemonstratorV1
 from dpl_aug_env.envs.garment_pick_place import HOME_POSTURE
 from dpl_aug_env.envs.path_ik import CollisionFreeIK, PoseTarget, _turn_axis
 from dpl_aug_env.robot import arm_limits
@@ -218,29 +218,73 @@ def test_a_garment_caught_on_a_finger_is_shaken_off_at_most_twice(v1_env, monkey
     assert demonstrator.events == []
 
 
-def test_the_hold_check_is_refused_out_of_range(v1_env):
-    for bad in (True, "2 mm", 0.05, -0.02, float("nan")):
-        with pytest.raises(ValueError, match="min_hold_height"):
-            ScriptedDemonstratorV1(v1_env, min_hold_height=bad)
+def test_the_grasp_parameters_are_refused_out_of_range(v1_env):
+    for field, bad in [("pinch_depth", -0.01), ("lowest_pinch", 0.05), ("grasp_pitch", 1.5),
+                       ("grasp_roll", 2.0), ("squeeze_depth", 0.03), ("lift_height", 0.01),
+                       ("carry_roll", float("nan")), ("lift_height", "14 cm"),
+                       ("pinch_depth", True)]:  # fmt: skip
+        with pytest.raises(ValueError, match=rf"{field} must be a number in \["):
+            ExpertV1Params(**{field: bad})
+    with pytest.raises(ValueError, match="lift_check must be True or False"):
+        ExpertV1Params(lift_check=1)
+    with pytest.raises(ValueError, match="params must be an ExpertV1Params, got dict"):
+        ScriptedDemonstratorV1(v1_env, params={"grasp_pitch": 0.0})
 
 
-def test_a_hold_at_the_pads_tips_is_grasped_again(v1_env, monkeypatch):
+def test_the_default_parameters_plan_what_no_parameters_plan(v1_env):
+    v1_env.reset(seed=2)
+    plans = []
+    for params in (None, ExpertV1Params()):
+        demonstrator = ScriptedDemonstratorV1(v1_env, seed=2, params=params)
+        demonstrator.reset(seed=2)
+        plans.append(demonstrator.plan)
+    np.testing.assert_array_equal(*plans)
+    # Other parameters plan another grasp from the same state and draws.
+    pitched = ScriptedDemonstratorV1(v1_env, seed=2, params=ExpertV1Params(grasp_pitch=0.0))
+    pitched.reset(seed=2)
+    assert not np.array_equal(pitched.plan[: len(plans[0])], plans[0][: len(pitched.plan)])
+    np.testing.assert_array_equal(ExpertV1Params(grasp_pitch=0.3).grasp_rotation, _pitch(-0.3))
+
+
+def test_the_pinch_point_follows_the_parameters(v1_env):
+    from dpl_aug_env.envs import scene
+
+    floor = float(scene.drum_floor_height(scene.DRUM_AXIS_Y))
+    fold = np.array([[0.5, scene.DRUM_AXIS_Y, floor + 0.045], [0.5, scene.DRUM_AXIS_Y + 0.02,
+                                                               floor + 0.0065]])  # fmt: skip
+    deep = ScriptedDemonstratorV1(v1_env, params=ExpertV1Params(pinch_depth=0.03))
+    assert deep.pinch_point(fold)[2] == pytest.approx(floor + 0.015)
+    flat = fold.copy()
+    flat[0, 2] = floor + 0.0065
+    light = ScriptedDemonstratorV1(v1_env, params=ExpertV1Params(lowest_pinch=0.01))
+    assert light.pinch_point(flat)[2] == pytest.approx(floor + 0.01)
+
+
+class _LetGoOnce(ScriptedDemonstratorV1):
+    """Finds the first lift does not hold; the ones after it do."""
+
+    asked = 0
+
+    def lift_holds(self) -> bool:
+        self.asked += 1
+        return self.asked > 1
+
+
+def test_a_lift_that_does_not_hold_is_put_down_and_grasped_again(v1_env, monkeypatch):
     base = v1_env.unwrapped
     obs, _ = v1_env.reset(seed=1)
     plain = ScriptedDemonstratorV1(v1_env, style="clean", seed=1)
     plain.reset(seed=1)
     assert "hold" not in plain._checks.values()
-    demonstrator = ScriptedDemonstratorV1(v1_env, style="clean", seed=1, min_hold_height=0.0015)
+    params = ExpertV1Params(lift_check=True)
+    demonstrator = _LetGoOnce(v1_env, style="clean", seed=1, params=params)
     demonstrator.reset(seed=1)
+    np.testing.assert_array_equal(demonstrator.plan, plain.plan)  # a check, not a move
     checks = sorted(demonstrator._checks.items())
     assert [name for _, name in checks] == ["grasp", "hold", "carry", "release"]
     hold_at = checks[1][0]
     monkeypatch.setattr(type(base), "gripper_opening", property(lambda self: 0.01))
     monkeypatch.setattr(base, "garment_contacts", lambda: (True, True))
-    # Held well on the left, by the very tip on the right: the mean of the lower pad counts.
-    monkeypatch.setattr(
-        base, "garment_hold_heights", lambda: (np.array([0.004, 0.006]), np.array([0.001, 0.0015]))
-    )
     for _ in range(hold_at):
         last = demonstrator.act(obs)
     after = demonstrator.act(obs)
@@ -260,15 +304,11 @@ def test_a_hold_at_the_pads_tips_is_grasped_again(v1_env, monkeypatch):
     assert "grasp" in demonstrator._checks.values()
     np.testing.assert_allclose(after[:8], last[:8], atol=0.01)  # one step of a move, no jump
     assert after[8] > 0.05  # still open on the way to the new pinch point
-    # The same plan with the cloth higher up both pads goes on to the carry.
-    demonstrator.reset(seed=1)
-    planned = demonstrator.plan
-    monkeypatch.setattr(
-        base, "garment_hold_heights", lambda: (np.array([0.004]), np.array([0.0016]))
-    )
-    rows = [demonstrator.act(obs) for _ in range(hold_at + 1)]
-    np.testing.assert_array_equal(np.array(rows), planned[: hold_at + 1].astype(np.float32))
-    assert demonstrator.events == []
+    # The default question: both pads on cloth with the fingers apart.
+    checked = ScriptedDemonstratorV1(v1_env, style="clean", seed=1, params=params)
+    assert checked.lift_holds()
+    monkeypatch.setattr(base, "garment_contacts", lambda: (True, False))
+    assert not checked.lift_holds()
 
 
 def test_hold_heights_are_measured_from_each_pads_tip_along_the_finger():

@@ -421,37 +421,6 @@ def test_a_replay_through_the_wrapper_replays_the_bare_env_s_demonstration():
     assert episode["task_time_s"] == pytest.approx(1.2)
 
 
-def test_the_hold_check_reaches_only_v1s_demonstrator():
-    import pickle
-
-    from dpl_aug_env._registration import V1_ENV_ID
-    from dpl_aug_env.data.config import policy_identity
-    from dpl_aug_env.envs.expert_v1 import ScriptedDemonstratorV1
-    from dpl_aug_env.rollout import NamedPolicy, make_demonstrator
-
-    for name in ("sarnn", "replay"):
-        with pytest.raises(ValueError, match="takes no hold check"):
-            NamedPolicy(name, min_hold_height=0.0015)
-    recipe = NamedPolicy("expert", min_hold_height=0.0015)
-    with pytest.raises(ValueError, match="has no hold check"):
-        recipe.validate(V0_ENV_ID)
-    assert recipe.validate(V1_ENV_ID) is recipe
-    assert pickle.loads(pickle.dumps(recipe)) == recipe
-    # A collection with the check is another dataset than one without it.
-    assert policy_identity(recipe, V1_ENV_ID) != policy_identity(NamedPolicy("expert"), V1_ENV_ID)
-    assert policy_identity(recipe, V1_ENV_ID)["min_hold_height"] == 0.0015
-    v1 = gym.make(V1_ENV_ID, obs_mode="state")
-    demonstrator = recipe(v1, seed=3)
-    assert isinstance(demonstrator, ScriptedDemonstratorV1)
-    assert demonstrator.min_hold_height == 0.0015 and demonstrator.style == "human"
-    assert make_policy("expert-clean", v1, seed=3).min_hold_height is None
-    v1.close()
-    v0 = gym.make(V0_ENV_ID, obs_mode="state")
-    with pytest.raises(ValueError, match="no hold check"):
-        make_demonstrator(v0, "human", 0, min_hold_height=0.0015)
-    v0.close()
-
-
 def test_checkpoint_identity_names_a_packaged_checkpoint_the_same_on_every_machine(
     tmp_path, monkeypatch
 ):

@@ -12,21 +12,25 @@ It stands in for the paper's teleoperator, from the simulator's privileged state
 - **Closed loop** on the garment's vertices: the pinch point is chosen on the garment as it
   lies; after the fingers close the demonstrator checks that both pads hold cloth, and after
   the garment is out of the drum that it is still held; otherwise it opens, picks a new pinch
-  point from where the cloth now lies and tries again (at most ``max_attempts`` grasps); with
-  ``min_hold_height`` it also lays down and grasps again a garment lifted by the pads' very
-  tips. After the release it checks that neither pad still touches the garment; a garment
+  point from where the cloth now lies and tries again (at most ``max_attempts`` grasps). With
+  :attr:`ExpertV1Params.lift_check` it also asks :meth:`ScriptedDemonstratorV1.lift_holds`
+  once the garment is lifted inside the drum, and lays down and grasps again a garment that
+  does not hold. After the release it checks that neither pad still touches the garment; a garment
   caught on a finger is laid on the basket's floor and shaken off with the wrist (at most
   ``MAX_UNHOOKS`` times).
 
 ``style="human"`` adds a person's hesitations before delicate moves and a slow jitter of the
-targets; ``style="clean"`` moves without either. The planned rows are what :meth:`act` and
+targets; ``style="clean"`` moves without either. :class:`ExpertV1Params` holds the geometry of
+the grasp (pinch depth, finger pitch and roll, lift height, ...); its defaults are the
+demonstrator that records the demonstrations. The planned rows are what :meth:`act` and
 :meth:`reference` return; a failed check replaces the rows not yet played.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -132,24 +136,105 @@ RELEASE_ORIENTATION_COST = 0.02
 """Orientation weight over the basket: the hand tilts to reach a basket far from the shoulder."""
 
 
-def check_min_hold_height(value: float | None) -> float | None:
-    """Return the hold check's height [m] as a float (None: no check), or raise ValueError.
+LOWEST_PINCH = 0.006
+"""Lowest pinch point above the drum's floor [m] (a lying layer's vertices sit 6.5 mm high)."""
+LIFT_HEIGHT = 0.14
+"""How high above the pinch point the garment is lifted inside the drum [m]."""
+GRASP_PITCH = 0.5
+"""How far the fingers point forward, into the drum, at the garment [rad]."""
 
-    The height is above the pads' tips, in [-0.01, 0.03] m (the pads are 0.052 m long).
+
+def _yaw(angle: float) -> np.ndarray:
+    """Rotation matrix (3, 3) of ``angle`` [rad] about the pinch site's z axis (the fingers)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class ExpertV1Params:
+    """The geometry of the v1 demonstrator's grasp; the defaults record the demonstrations.
+
+    A study varies the grasp by passing other values to :class:`ScriptedDemonstratorV1`
+    (``params=``); the plan is read from :attr:`ScriptedDemonstratorV1.params` each time a grasp
+    is planned, so a subclass may replace it between grasps (e.g. in :meth:`pinch_point`).
+
+    Attributes
+    ----------
+    pinch_depth : float
+        How far below the top of the chosen fold the pinch point goes [m], in [0, 0.05].
+    lowest_pinch : float
+        Lowest pinch point above the drum's floor under it [m], in [0, 0.03].
+    grasp_pitch : float
+        How far the fingers point forward (into the drum) at the garment, on the way down to it
+        and on the lift [rad], in [0, 1]; 0 points them straight down.
+    grasp_roll : float
+        Turn of the hand about the fingers at the garment [rad], in [-pi/2, pi/2]: it turns the
+        axis along which the fingers close in the horizontal plane.
+    squeeze_depth : float
+        How far the hand moves down while the fingers close [m], in [0, 0.02]; 0: the hand
+        stays put while they close.
+    lift_height : float
+        How high above the pinch point the garment is lifted inside the drum, before it is
+        carried out through the door [m], in [0.05, 0.25].
+    carry_roll : float
+        Turn of the hand about the fingers out of the door and up over its rim [rad], in
+        [-pi/2, pi/2]: a turn tilts the closing axis, so the lower pad bears more of the
+        garment's weight.
+    lift_check : bool
+        Whether, once the garment is lifted inside the drum, the demonstrator asks
+        :meth:`ScriptedDemonstratorV1.lift_holds` and, if not, lays the garment down where it
+        pinched it, lets go, backs off, waits :data:`SETTLE_TIME` and grasps again (one of the
+        ``max_attempts`` grasps). False: no check at the lift (the carry check outside the drum
+        still runs).
     """
-    if value is None:
-        return None
-    number = isinstance(value, int | float) and not isinstance(value, bool)
-    if not (number and -0.01 <= value <= 0.03):
-        raise ValueError(
-            "min_hold_height must be None or a height above the pads' tips in "
-            f"[-0.01, 0.03] m (the pads are 0.052 m long), got {value!r}"
-        )
-    return float(value)
+
+    pinch_depth: float = PINCH_DEPTH
+    lowest_pinch: float = LOWEST_PINCH
+    grasp_pitch: float = GRASP_PITCH
+    grasp_roll: float = 0.0
+    squeeze_depth: float = 0.0
+    lift_height: float = LIFT_HEIGHT
+    carry_roll: float = 0.0
+    lift_check: bool = False
+
+    def __post_init__(self) -> None:
+        half_turn = math.pi / 2
+        ranges = {
+            "pinch_depth": (0.0, 0.05),
+            "lowest_pinch": (0.0, 0.03),
+            "grasp_pitch": (0.0, 1.0),
+            "grasp_roll": (-half_turn, half_turn),
+            "squeeze_depth": (0.0, 0.02),
+            "lift_height": (0.05, 0.25),
+            "carry_roll": (-half_turn, half_turn),
+        }
+        for field in fields(self):
+            value = getattr(self, field.name)
+            if field.name == "lift_check":
+                if not isinstance(value, bool):
+                    raise ValueError(f"lift_check must be True or False, got {value!r}")
+                continue
+            low, high = ranges[field.name]
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if not (number and low <= value <= high):
+                raise ValueError(
+                    f"{field.name} must be a number in [{low:g}, {high:g}], got {value!r}"
+                )
+
+    @property
+    def grasp_rotation(self) -> np.ndarray:
+        """Orientation (3, 3) of the pinch site above, at and lifted from the garment."""
+        rotation = _pitch(-self.grasp_pitch)
+        return rotation @ _yaw(self.grasp_roll) if self.grasp_roll else rotation
 
 
-def choose_pinch_point(vertices: np.ndarray, tried: Sequence[np.ndarray] = ()) -> np.ndarray:
-    """Choose where to pinch a garment: 2 cm below the top of its highest fold [m].
+def choose_pinch_point(
+    vertices: np.ndarray,
+    tried: Sequence[np.ndarray] = (),
+    depth: float = PINCH_DEPTH,
+    lowest: float = LOWEST_PINCH,
+) -> np.ndarray:
+    """Choose where to pinch a garment: ``depth`` below the top of its highest fold [m].
 
     Parameters
     ----------
@@ -158,12 +243,16 @@ def choose_pinch_point(vertices: np.ndarray, tried: Sequence[np.ndarray] = ()) -
     tried : sequence of numpy.ndarray
         Pinch points (3,) [m] tried before in the episode: points within
         :data:`TRIED_RADIUS` of them score lower.
+    depth : float
+        How far below the top of the fold the pinch point goes [m].
+    lowest : float
+        Lowest pinch point above the drum's floor under it [m].
 
     Returns
     -------
     numpy.ndarray
-        The pinch point (3,) [m], in the reachable part of the drum, at least 6 mm above its
-        floor.
+        The pinch point (3,) [m], in the reachable part of the drum, at least ``lowest`` above
+        its floor.
     """
     axis_y = scene.DRUM_AXIS_Y
     floor = scene.drum_floor_height
@@ -183,7 +272,7 @@ def choose_pinch_point(vertices: np.ndarray, tried: Sequence[np.ndarray] = ()) -
     point = candidates[np.argmax(score)].copy()
     point[0] = np.clip(point[0], *REACHABLE_X)
     point[1] = np.clip(point[1], axis_y - REACHABLE_LATERAL, axis_y + REACHABLE_LATERAL)
-    point[2] = max(float(floor(point[1])) + 0.006, point[2] - PINCH_DEPTH)
+    point[2] = max(float(floor(point[1])) + lowest, point[2] - depth)
     return point
 
 
@@ -204,14 +293,8 @@ class ScriptedDemonstratorV1:
         Hand and joint speeds at ``speed=1``.
     max_attempts : int
         Grasps tried before the demonstrator gives up and returns home.
-    min_hold_height : float, optional
-        With a value [m]: once the garment is lifted inside the drum, the demonstrator also
-        checks that the cloth sits at least this high above both pads' tips (the mean of each
-        pad's contacts, :meth:`GarmentPickPlaceEnv.garment_hold_heights`), as a person would
-        who feels the cloth held by the very tips of the fingers. Otherwise it lays the garment
-        back down where it pinched it, lets go, backs off, waits :data:`SETTLE_TIME` and grasps
-        again from where the cloth then lies (one of the ``max_attempts`` grasps). None (the
-        default): no such check.
+    params : ExpertV1Params, optional
+        The geometry of the grasp (the defaults: the demonstrator of the demonstrations).
 
     Notes
     -----
@@ -227,7 +310,7 @@ class ScriptedDemonstratorV1:
         speed: float = 1.0,
         pace: DemonstratorPace | None = None,
         max_attempts: int = 5,
-        min_hold_height: float | None = None,
+        params: ExpertV1Params | None = None,
     ) -> None:
         if style not in STYLES:
             raise ValueError(f"style must be one of {STYLES}, got {style!r}")
@@ -235,7 +318,8 @@ class ScriptedDemonstratorV1:
             raise ValueError(f"speed must be a positive number, got {speed!r}")
         if isinstance(max_attempts, bool) or not isinstance(max_attempts, int) or max_attempts < 1:
             raise ValueError(f"max_attempts must be an int >= 1, got {max_attempts!r}")
-        min_hold_height = check_min_hold_height(min_hold_height)
+        if params is not None and not isinstance(params, ExpertV1Params):
+            raise ValueError(f"params must be an ExpertV1Params, got {type(params).__name__}")
         base = env.unwrapped
         if not isinstance(base, GarmentPickPlaceEnv):
             raise ValueError(
@@ -246,7 +330,7 @@ class ScriptedDemonstratorV1:
         self.speed = float(speed)
         self.pace = pace or DemonstratorPace()
         self.max_attempts = max_attempts
-        self.min_hold_height = min_hold_height
+        self.params = params or ExpertV1Params()
         self.ik = CollisionFreeIK()
         self._velocity_limit = arm_limits().velocity_max
         self._rng = np.random.default_rng(seed)
@@ -264,36 +348,77 @@ class ScriptedDemonstratorV1:
 
     # ------------------------------------------------------------------ choosing
     def pinch_point(self, vertices: np.ndarray) -> np.ndarray:
-        """Choose where to pinch (:func:`choose_pinch_point`, away from the points tried)."""
-        return choose_pinch_point(vertices, self._tried)
+        """Choose where to pinch (:func:`choose_pinch_point`, away from the points tried).
+
+        Parameters
+        ----------
+        vertices : numpy.ndarray
+            The garment's vertex positions (n, 3) [m].
+
+        Returns
+        -------
+        numpy.ndarray
+            The pinch point (3,) [m], with :attr:`params`' depth and lowest height.
+        """
+        params = self.params
+        return choose_pinch_point(vertices, self._tried, params.pinch_depth, params.lowest_pinch)
+
+    def lift_holds(self) -> bool:
+        """Whether the garment just lifted inside the drum is held well enough to carry out.
+
+        Asked once per grasp when :attr:`ExpertV1Params.lift_check` is set, from the
+        simulator's state: both pads touch the garment and the fingers stay apart (cloth
+        between them, :data:`HELD_OPENING`), as the grasp check asks. A subclass may ask more
+        (e.g. where the cloth sits on the pads, :meth:`GarmentPickPlaceEnv.garment_hold_heights`).
+        When it returns False the demonstrator lays the garment down where it pinched it, lets
+        go, backs off, waits :data:`SETTLE_TIME` and grasps again.
+
+        Returns
+        -------
+        bool
+            True to carry the garment on.
+        """
+        env = self.env
+        return all(env.garment_contacts()) and env.gripper_opening > HELD_OPENING
 
     def _moves(self, pinch: np.ndarray, from_outside: bool) -> list[_Move]:
         """List the moves from the current pose to the garment, out and into the basket."""
         human = self.style == "human"
-        hold = None if self.min_hold_height is None else "hold"
+        params = self.params
+        hold = "hold" if params.lift_check else None
         jitter = self._rng.uniform(-0.01, 0.01, size=2) if human else np.zeros(2)
         axis_y = scene.DRUM_AXIS_Y
         outside = OUTSIDE_DOOR
         inside = PoseTarget((0.47, 0.5 * (axis_y + pinch[1]), 0.72), rotation=DOOR_ROTATION)
-        above = PoseTarget((pinch[0] - 0.02, pinch[1], pinch[2] + 0.08), rotation=GRASP_ROTATION)
-        at = PoseTarget(tuple(pinch), rotation=GRASP_ROTATION)
-        lifted = PoseTarget((pinch[0] - 0.03, pinch[1], pinch[2] + 0.14), rotation=GRASP_ROTATION)
+        grasp = params.grasp_rotation
+        above = PoseTarget((pinch[0] - 0.02, pinch[1], pinch[2] + 0.08), rotation=grasp)
+        at = PoseTarget(tuple(pinch), rotation=grasp)
+        lifted = PoseTarget((pinch[0] - 0.03, pinch[1], pinch[2] + params.lift_height),
+                            rotation=grasp)  # fmt: skip
         out_inside = PoseTarget((0.47, axis_y, 0.74), rotation=DOOR_ROTATION)
-        out = PoseTarget((0.32, axis_y - 0.04, 0.80), rotation=_pitch(-0.9))
+        carry = _pitch(-0.9)
+        if params.carry_roll:
+            carry = carry @ _yaw(params.carry_roll)
+        out = PoseTarget((0.32, axis_y - 0.04, 0.80), rotation=carry)
         bx, by, _ = self.env.basket_centre
         # The cloth trails behind the hand, towards the washer: let go past the basket's middle.
         over = (bx - 0.03 + jitter[0], by - 0.04 + jitter[1])
         tilt = RELEASE_ORIENTATION_COST
-        clear_of_rim = PoseTarget((0.29, axis_y - 0.06, 0.88), rotation=_pitch(-0.9),
+        clear_of_rim = PoseTarget((0.29, axis_y - 0.06, 0.88), rotation=carry,
                                   orientation_cost=0.05)  # fmt: skip
         above_basket = PoseTarget((*over, 0.74), axis=DOWN, orientation_cost=tilt)
         in_basket = PoseTarget((*over, RELEASE_HEIGHT), axis=DOWN, orientation_cost=tilt)
+        close = _Move(None, GRIPPER_CLOSED, hold_time=0.3, check="grasp")
+        if params.squeeze_depth:  # down while the fingers close
+            low = PoseTarget((pinch[0], pinch[1], pinch[2] - params.squeeze_depth), rotation=grasp)
+            close = _Move(low, GRIPPER_CLOSED, careful=True, hold_time=0.3,
+                          clearance=PINCH_CLEARANCE, check="grasp")  # fmt: skip
         moves = [] if from_outside else [_Move(outside, GRIPPER_OPEN)]
         moves += [
             _Move(inside, GRIPPER_OPEN),
             _Move(above, GRIPPER_OPEN, careful=True),
             _Move(at, GRIPPER_OPEN, careful=True, clearance=PINCH_CLEARANCE),
-            _Move(None, GRIPPER_CLOSED, hold_time=0.3, check="grasp"),
+            close,
             _Move(lifted, GRIPPER_CLOSED, carry=True, clearance=PINCH_CLEARANCE, check=hold),
             _Move(out_inside, GRIPPER_CLOSED),
             _Move(out, GRIPPER_CLOSED, check="carry"),
@@ -573,14 +698,13 @@ class ScriptedDemonstratorV1:
             passed = not any(contacts)
         else:
             passed = all(contacts)
-        if name in ("grasp", "hold"):
+        if name == "grasp":
             # Both pads on cloth is not enough: closed on nothing, their outer faces touch the
             # garment too. Cloth between them keeps the fingers apart (while they close on it;
             # carried, a pinch squeezes thinner).
             passed = passed and env.gripper_opening > HELD_OPENING
-        if name == "hold" and passed:
-            left, right = env.garment_hold_heights()
-            passed = min(float(left.mean()), float(right.mean())) >= self.min_hold_height
+        if name == "hold":
+            passed = self.lift_holds()
         if passed:
             return
         self.events.append((self._steps, f"{name} failed"))
