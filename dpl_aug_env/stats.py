@@ -114,6 +114,17 @@ def format_rate(rate: float, interval: Sequence[float] | None) -> str:
     return f"{100 * rate:.0f} % [{100 * interval[0]:.0f}, {100 * interval[1]:.0f}]"
 
 
+def format_count(flags: Sequence[bool]) -> str | None:
+    """``9 of 100, 9 % [5, 16]``: how many ``flags`` are true, with the Wilson 95 % interval.
+
+    Returns None for no flags.
+    """
+    if len(flags) == 0:
+        return None
+    k, n = sum(bool(flag) for flag in flags), len(flags)
+    return f"{k} of {n}, {format_rate(k / n, wilson_interval(k, n))}"
+
+
 def bootstrap_ratio_interval(
     treatment: Sequence[float],
     baseline: Sequence[float],
@@ -177,6 +188,7 @@ def bootstrap_ratio_interval(
 __all__ = [
     "CONFIDENCE",
     "bootstrap_ratio_interval",
+    "format_count",
     "format_rate",
     "success_summary",
     "wilson_interval",
