@@ -2,9 +2,9 @@
 
 Usage::
 
-    python benchmarks/grasp_hold.py --policy expert --seeds 100 --first-seed 100 --json PATH
-    python benchmarks/grasp_hold.py --policy sarnn --seeds 20 --json results/grasp_hold_sarnn.json
-    python benchmarks/grasp_hold.py --policy sarnn --smoother mpc --seeds 50 --first-seed 100
+    python studies/grasp_hold/run.py --policy expert --seeds 100 --first-seed 100 --json PATH
+    python studies/grasp_hold/run.py --policy sarnn --seeds 20 --json PATH
+    python studies/grasp_hold/run.py --policy sarnn --smoother mpc --seeds 50 --first-seed 100
 
 Per episode, from the simulator's contacts on every policy step:
 
@@ -45,7 +45,7 @@ from dpl_aug_env.envs import scene
 from dpl_aug_env.envs.expert_v1 import HELD_OPENING
 from dpl_aug_env.evaluation import Smoothing, StageObserver
 from dpl_aug_env.rollout import EpisodeObserver, Transition, make_policy, run_episode
-from dpl_aug_env.stats import format_rate, wilson_interval
+from dpl_aug_env.stats import format_count as rate
 
 OUTSIDE_X = scene.DRUM_X_RANGE[0] - 0.03
 """Pinch points at smaller ``x`` are outside the drum [m] (its mouth is at 0.40 m)."""
@@ -97,28 +97,6 @@ def _episode(env: gym.Env, policy_name: str, checkpoint: str | None, seed: int) 
         "lowest_hold_mm": round(float(np.min(hold.outside)), 2) if hold.outside else None,
         "slips": hold.slips,
     }
-
-
-def add_seed_arguments(parser: argparse.ArgumentParser, first_seed: int, what: str) -> None:
-    """Add ``--seeds N`` (``what`` counts them), ``--first-seed`` and ``--workers``."""
-    parser.add_argument("--seeds", type=int, default=20, help=what)
-    parser.add_argument("--first-seed", type=int, default=first_seed)
-    parser.add_argument("--workers", type=int, default=1)
-
-
-def seeds_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> range:
-    """Return the seeds of ``args`` (from :func:`add_seed_arguments`); refuse counts below 1."""
-    if args.seeds < 1 or args.workers < 1:
-        parser.error("--seeds and --workers must be >= 1")
-    return range(args.first_seed, args.first_seed + args.seeds)
-
-
-def rate(flags: list[bool]) -> str | None:
-    """``k of n, 9 % [4, 17]`` (Wilson 95 %), or None for no episodes."""
-    if not flags:
-        return None
-    k, n = sum(flags), len(flags)
-    return f"{k} of {n}, {format_rate(k / n, wilson_interval(k, n))}"
 
 
 def _slipped(episode: dict, over_basket: bool | None = None) -> bool:

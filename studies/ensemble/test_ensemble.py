@@ -1,19 +1,27 @@
-"""Merging recurrent halves around one encoder: the merged SARNN is the members' average."""
+"""Merging recurrent halves around one encoder: the merged SARNN is the members' average.
+
+Run with ``python -m pytest studies/ensemble`` (pytest puts this folder on ``sys.path``).
+"""
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from ensemble import merge_recurrent, save_ensemble, union_normalizer
 
-from dpl_aug_env.cli import main
 from dpl_aug_env.policies import JointNormalizer, SARNNConfig, SARNNPolicy, load_checkpoint
 from dpl_aug_env.policies.checkpoint import save_checkpoint
-from dpl_aug_env.policies.ensemble import merge_recurrent, save_ensemble, union_normalizer
 from dpl_aug_env.policies.sarnn import SARNN
 
+_spec = importlib.util.spec_from_file_location("ensemble_run", Path(__file__).with_name("run.py"))
+_run = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_run)
+main = _run.main
 TINY = SARNNConfig(joint_dim=3, k_dim=3, rec_dim=8, image_size=(16, 16), channels=(4, 6))
 
 
@@ -92,18 +100,18 @@ def test_members_must_share_the_encoder_and_the_architecture(members, tmp_path):
         merge_recurrent([members[0], tmp_path / "k2.pt"])
 
 
-def test_the_ensemble_command_writes_a_checkpoint_every_command_loads(members, tmp_path, capsys):
+def test_the_ensemble_script_writes_a_checkpoint_every_command_loads(members, tmp_path, capsys):
     out = tmp_path / "ensemble.pt"
-    code = main(["ensemble", *map(str, members), "--out", str(out)])
+    code = main([*map(str, members), "--out", str(out)])
     assert code == 0
     assert "3 members" in capsys.readouterr().out
     ckpt = load_checkpoint(out)
     assert ckpt.model_config.rec_dim == 21
     assert [m["path"] for m in ckpt.metadata["ensemble"]] == [str(p) for p in members]
-    assert ckpt.metadata["command"].startswith("dpl-aug ensemble")
+    assert ckpt.metadata["command"].startswith("python studies/ensemble/run.py")
     direct = save_ensemble(members, tmp_path / "direct.pt")
     assert torch.equal(load_checkpoint(direct).state_dict["rec.weight_hh"],
                        ckpt.state_dict["rec.weight_hh"])  # fmt: skip
-    assert main(["ensemble", str(members[0]), "--out", str(tmp_path / "one.pt")]) == 2
+    assert main([str(members[0]), "--out", str(tmp_path / "one.pt")]) == 2
     assert "at least 2 checkpoints" in capsys.readouterr().err
     assert not (tmp_path / "one.pt").exists()

@@ -2,9 +2,9 @@
 
 On ``GarmentPickPlace-v1``, from the simulator's state. Usage::
 
-    python benchmarks/grasp_place.py --policy sarnn --seeds 50 --first-seed 100 --workers 2 \
+    python studies/grasp_place/run.py --policy sarnn --seeds 50 --first-seed 100 --workers 2 \
         --json PATH
-    python benchmarks/grasp_place.py --policy expert --seeds 50 --first-seed 100 --workers 2
+    python studies/grasp_place/run.py --policy expert --seeds 50 --first-seed 100 --workers 2
 
 Per episode, on the first policy step on which the gripper's target closes below 20 mm with the
 pinch point inside the drum (the first grasp):
@@ -32,7 +32,6 @@ from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
-from grasp_hold import add_seed_arguments, payload, rate, seeds_of
 from scipy.stats import fisher_exact
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
@@ -41,7 +40,9 @@ from dpl_aug_env._registration import V1_ENV_ID
 from dpl_aug_env.envs import scene
 from dpl_aug_env.envs.expert_v1 import ScriptedDemonstratorV1
 from dpl_aug_env.evaluation import StageObserver
+from dpl_aug_env.paired_arms import add_seed_arguments, seeds_of
 from dpl_aug_env.rollout import EpisodeObserver, Transition, make_policy, run_episode, run_episodes
+from dpl_aug_env.stats import format_count as rate
 
 CLOSING_TARGET = 0.02
 """A gripper target below this opening [m] starts the close."""
@@ -160,7 +161,18 @@ def main() -> None:
     summary = summarise(episodes, args.flat_mm)
     print(json.dumps(summary, indent=2))
     if args.json:
-        write_json(args.json, payload(args, start, summary, episodes))
+        write_json(
+            args.json,
+            {
+                "env_id": V1_ENV_ID,
+                "policy": args.policy,
+                "checkpoint": args.checkpoint,
+                "first_seed": args.first_seed,
+                "wall_s": round(time.perf_counter() - start, 1),
+                "summary": summary,
+                "per_episode": episodes,
+            },
+        )
 
 
 if __name__ == "__main__":

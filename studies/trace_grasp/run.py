@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/trace_grasp.py --env dpl_aug_env/GarmentPickPlace-v1 --policy sarnn \
+    python studies/trace_grasp/run.py --env dpl_aug_env/GarmentPickPlace-v1 --policy sarnn \
         --seed 5 --every 10
 
 Every ``--every`` policy steps (100 ms each): simulated time [s], the pinch point (x, y, z) [m],
@@ -21,10 +21,10 @@ import argparse
 
 import gymnasium as gym
 import numpy as np
-from grasp_physics import set_pad_half_width
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env.envs.grasp_physics import set_pad_half_width
 from dpl_aug_env.rollout import EpisodeObserver, Transition, make_policy, run_episode
 
 LEAST_FORCE = 0.05
@@ -100,7 +100,7 @@ def main() -> None:
         type=float,
         metavar="M",
         help="finger pads this half width across the fingers [m], changed in place as "
-        "benchmarks/grasp_physics.py's pad arms change them (v0's and v1's: 0.012)",
+        "studies/grasp_physics' pad arms change them (v0's and v1's: 0.012)",
     )
     args = parser.parse_args()
     if args.every < 1:

@@ -2,21 +2,21 @@
 
 On ``GarmentPickPlace-v1``, from the simulator's state. Usage::
 
-    python benchmarks/grasp_physics.py --arms v1,grip20 --seeds 100 --first-seed 4000 \
+    python studies/grasp_physics/run.py --arms v1,grip20 --seeds 100 --first-seed 4000 \
         --workers 2 --json PATH
-    python benchmarks/grasp_physics.py --arms friction2 --reuse PATH --seeds 100 \
+    python studies/grasp_physics/run.py --arms friction2 --reuse PATH --seeds 100 \
         --first-seed 4000 --workers 2 --json PATH
 
-``benchmarks/grasp_variants.py`` changes the demonstrator's motion and leaves the physics; this
-script leaves the motion (the ``plain`` demonstrator of that script, which records the hold
-after each lift inside the drum) and changes one property of the compiled model in place after
-``gym.make`` (:data:`ARMS`): the gripper's force limit, the finger pads' friction or width, or
-the cloth's contact radius (its half thickness; set through the env's ``config``). None of these
-is a registered env: the figures say what a task version with that physics would give the
-demonstrator. Per arm: success (Wilson 95 %), the first lift's holds lower than 0.5 mm above a
-pad's tip, the median first hold, the failures, and the exact McNemar test against ``v1`` on the
-same seeds when both ran. ``--reuse PATH`` keeps the arms of an earlier JSON of this script on the
-same seeds and runs only the ones it lacks.
+``studies/grasp_variants`` changes the demonstrator's motion and leaves the physics; this
+script leaves the motion (the plain demonstrator, which records the hold after each lift inside
+the drum: :class:`~dpl_aug_env.paired_arms.HoldRecorder`) and changes one property of the
+compiled model in place after ``gym.make`` (:data:`ARMS`): the gripper's force limit, the
+finger pads' friction or width, or the cloth's contact radius (its half thickness; set through
+the env's ``config``). None of these is a registered env: the figures say what a task version
+with that physics would give the demonstrator. Per arm: success (Wilson 95 %), the first lift's
+holds lower than 0.5 mm above a pad's tip, the median first hold, the failures, and the exact
+McNemar test against ``v1`` on the same seeds when both ran. ``--reuse PATH`` keeps the arms of
+an earlier JSON of this script on the same seeds and runs only the ones it lacks.
 """
 
 from __future__ import annotations
@@ -26,13 +26,18 @@ import time
 from dataclasses import dataclass, replace
 
 import gymnasium as gym
-import numpy as np
-from grasp_hold import add_seed_arguments
-from grasp_variants import VariantTask, play_arms, report_arms, summarise
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env._registration import V1_ENV_ID
 from dpl_aug_env.envs.garment_pick_place_v1 import V1_CONFIG
+from dpl_aug_env.envs.grasp_physics import set_pad_half_width
+from dpl_aug_env.paired_arms import (
+    DemonstratorTask,
+    add_seed_arguments,
+    play_arms,
+    report_arms,
+    summarise_holds,
+)
 
 V1_GRIP_FORCE = 8.0
 """v1's gripper force limit (``robot.xml``, the ``gripper`` actuator's ``forcerange``) [N]."""
@@ -40,19 +45,6 @@ V1_PAD_FRICTION = 1.2
 """v1's sliding friction of the finger pads (``robot.xml``, class ``finger_pad``)."""
 V1_PAD_HALF_WIDTH = 0.012
 """v1's half width of a finger pad across the fingers (``robot.xml``, the pads' x size) [m]."""
-
-
-def set_pad_half_width(env: gym.Env, half_width: float) -> None:
-    """Make both finger pads of ``env`` ``half_width`` [m] wide across the fingers, in place.
-
-    The bounds the collision phases test against (``geom_rbound``, ``geom_aabb``) follow.
-    """
-    base = env.unwrapped
-    model = base.model
-    for pad in base.finger_pad_geoms:
-        model.geom_size[pad, 0] = half_width
-        model.geom_rbound[pad] = float(np.linalg.norm(model.geom_size[pad]))
-        model.geom_aabb[pad, 3:] = model.geom_size[pad]
 
 
 @dataclass(frozen=True)
@@ -104,7 +96,7 @@ ARMS = {
 
 
 @dataclass(frozen=True)
-class PhysicsTask(VariantTask):
+class PhysicsTask(DemonstratorTask):
     """One episode per seed of the plain demonstrator in v1 with ``physics`` (picklable)."""
 
     physics: Physics = Physics()
@@ -144,14 +136,18 @@ def main() -> None:
     args = parser.parse_args()
     start = time.perf_counter()
     arms = play_arms(
-        parser, args, "arms", ARMS, lambda name: PhysicsTask(variant="plain", physics=ARMS[name][1])
+        parser,
+        args,
+        "arms",
+        ARMS,
+        lambda name: PhysicsTask(record_holds=True, physics=ARMS[name][1]),
     )
     v1 = arms.get("v1")
     summary = {
         name: {
             "change": ARMS[name][0],
             "physics": vars(ARMS[name][1]),
-            **summarise(episodes, None if name == "v1" else v1),
+            **summarise_holds(episodes, None if name == "v1" else v1),
         }
         for name, episodes in arms.items()
     }

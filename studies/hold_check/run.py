@@ -2,18 +2,21 @@
 
 On ``GarmentPickPlace-v1``, from the simulator's state. Usage::
 
-    python benchmarks/hold_check.py --min-hold-mm 1.5 --seeds 100 --first-seed 4000 \
+    python studies/hold_check/run.py --min-hold-mm 1.5 --seeds 100 --first-seed 4000 \
         --workers 2 --json PATH
 
 Each seed is played by :class:`~dpl_aug_env.envs.expert_v1.ScriptedDemonstratorV1` (``human``
 style, seeded like ``dpl-aug evaluate --policy expert``) twice: as it records the
-demonstrations (no hold check), and with ``min_hold_height`` set, so that a garment lifted
-inside the drum with the cloth lower than that above either pad's tip (the mean of the pad's
-contacts, :meth:`~dpl_aug_env.envs.garment_pick_place.GarmentPickPlaceEnv.garment_hold_heights`)
-is let go and grasped again. Per episode: success, stage, task time [s], grasps tried and the
-demonstrator's failed checks (``events``). The summary gives each arm's success (Wilson 95 %),
-mean task time of its successes, grasps per episode, the episodes in which the hold check
-fired, and the exact McNemar test of the two arms on the same seeds.
+demonstrations (no hold check), and as :class:`HoldCheck` with ``min_hold_height`` set, so that
+a garment lifted inside the drum with the cloth lower than that above either pad's tip (the
+mean of the pad's contacts,
+:meth:`~dpl_aug_env.envs.garment_pick_place.GarmentPickPlaceEnv.garment_hold_heights`) is laid
+down, let go and grasped again (the demonstrator's lift check,
+:meth:`~dpl_aug_env.envs.expert_v1.ScriptedDemonstratorV1.lift_holds`). Per episode: success,
+stage, task time [s], grasps tried and the demonstrator's failed checks (``events``). The
+summary gives each arm's success (Wilson 95 %), mean task time of its successes, grasps per
+episode, the episodes in which the hold check fired, and the exact McNemar test of the two arms
+on the same seeds.
 
 ``--reuse-plain PATH`` takes the plain arm from an earlier run's JSON on the same seeds instead
 of playing it again (the plain demonstrator does not depend on the hold check's settings).
@@ -24,59 +27,75 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import gymnasium as gym
 import numpy as np
-from grasp_hold import add_seed_arguments, rate, seeds_of
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env._jsonio import write_json
 from dpl_aug_env._registration import V1_ENV_ID
-from dpl_aug_env.envs.expert_v1 import ScriptedDemonstratorV1, check_min_hold_height
-from dpl_aug_env.evaluation import StageObserver
-from dpl_aug_env.rollout import run_episode, run_episodes
+from dpl_aug_env.envs.expert_v1 import ExpertV1Params, ScriptedDemonstratorV1
+from dpl_aug_env.paired_arms import DemonstratorTask, add_seed_arguments, seeds_of
+from dpl_aug_env.rollout import run_episodes
+from dpl_aug_env.stats import format_count as rate
 from dpl_aug_env.stats import paired_success_test
 
 
+def check_min_hold_height(value: float | None) -> float | None:
+    """Return the hold check's height [m] as a float (None: no check), or raise ValueError.
+
+    The height is above the pads' tips, in [-0.01, 0.03] m (the pads are 0.052 m long).
+    """
+    if value is None:
+        return None
+    number = isinstance(value, int | float) and not isinstance(value, bool)
+    if not (number and -0.01 <= value <= 0.03):
+        raise ValueError(
+            "min_hold_height must be None or a height above the pads' tips in "
+            f"[-0.01, 0.03] m (the pads are 0.052 m long), got {value!r}"
+        )
+    return float(value)
+
+
+class HoldCheck(ScriptedDemonstratorV1):
+    """The v1 demonstrator that lets go of a garment lifted by the pads' very tips.
+
+    Once the garment is lifted inside the drum, it checks that the cloth sits at least
+    ``min_hold_height`` [m] above both pads' tips (the mean of each pad's contacts), as a
+    person would who feels the cloth held by the very tips of the fingers; otherwise it lays
+    the garment back down where it pinched it, lets go, backs off, waits and grasps again from
+    where the cloth then lies (one of the ``max_attempts`` grasps). Takes the arguments of
+    :class:`~dpl_aug_env.envs.expert_v1.ScriptedDemonstratorV1` and ``min_hold_height``.
+    """
+
+    def __init__(self, env, min_hold_height: float, **kwargs) -> None:
+        params = kwargs.pop("params", None) or ExpertV1Params()
+        super().__init__(env, params=replace(params, lift_check=True), **kwargs)
+        height = check_min_hold_height(min_hold_height)
+        if height is None:
+            raise ValueError("min_hold_height must be a height [m], got None")
+        self.min_hold_height = height
+
+    def lift_holds(self) -> bool:
+        """Whether both pads hold cloth, at least ``min_hold_height`` above their tips."""
+        if not super().lift_holds():
+            return False
+        left, right = self.env.garment_hold_heights()
+        return min(float(left.mean()), float(right.mean())) >= self.min_hold_height
+
+
 @dataclass(frozen=True)
-class DemonstratorTask:
+class HoldCheckTask(DemonstratorTask):
     """One episode per seed of the demonstrator with ``min_hold_height`` [m] (picklable)."""
 
     min_hold_height: float | None = None
 
-    def make_env(self) -> gym.Env:
-        """Build the v1 env without the camera (the demonstrator does not look)."""
-        return gym.make(V1_ENV_ID, obs_mode="state")
-
-    def env_key(self) -> str:
-        """Identify the env."""
-        return f"{V1_ENV_ID} state"
-
     def demonstrator(self, env: gym.Env, seed: int) -> ScriptedDemonstratorV1:
-        """Build the episode's demonstrator (``human`` style, seeded with the episode)."""
-        return ScriptedDemonstratorV1(
-            env, style="human", seed=seed, min_hold_height=self.min_hold_height
-        )
-
-    def details(self, demonstrator: ScriptedDemonstratorV1) -> dict:
-        """Return what else to record of an episode, from its demonstrator (nothing here)."""
-        return {}
-
-    def run(self, env: gym.Env, seed: int) -> dict:
-        """Run the episode of ``seed``; return its outcome and the demonstrator's checks."""
-        demonstrator = self.demonstrator(env, seed)
-        stage = StageObserver(env.unwrapped.config.success_fraction)
-        outcome = run_episode(env, demonstrator, seed, observers=[stage])
-        return {
-            "seed": seed,
-            "success": outcome.success,
-            "stage": stage.stage(outcome.success),
-            "task_time_s": round(outcome.task_time_s, 2) if outcome.success else None,
-            "attempts": demonstrator.attempts,
-            "events": [name for _, name in demonstrator.events],
-            **self.details(demonstrator),
-        }
+        """Build the episode's demonstrator (:class:`HoldCheck` when a height is set)."""
+        if self.min_hold_height is None:
+            return super().demonstrator(env, seed)
+        return HoldCheck(env, self.min_hold_height, style="human", seed=seed)
 
 
 def summarise(episodes: list[dict]) -> dict:
@@ -121,8 +140,8 @@ def main() -> None:
         if reused != list(seeds):
             parser.error(f"--reuse-plain {args.reuse_plain} holds other seeds than {seeds}")
     else:
-        plain = run_episodes(DemonstratorTask(None), seeds, workers=args.workers)
-    checked = run_episodes(DemonstratorTask(height), seeds, workers=args.workers)
+        plain = run_episodes(HoldCheckTask(), seeds, workers=args.workers)
+    checked = run_episodes(HoldCheckTask(min_hold_height=height), seeds, workers=args.workers)
     for a, b in zip(plain, checked, strict=True):
         print(f"seed {a['seed']}: plain {a['stage']} {a['events']}; checked {b['stage']} "
               f"{b['events']}")  # fmt: skip
