@@ -24,7 +24,7 @@ failures, split by the hold height inside the drum. ``--summarise PATH`` recompu
 of an earlier JSON (e.g. at another ``--split-mm``) without running episodes. The scripted
 demonstrator runs without the camera (``obs_mode="state"``), the SARNN with it. ``--smoother
 NAME`` runs the episodes at 1x through :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`
-(:meth:`dpl_aug_env.evaluation.Smoothing.resolve`: for ``mpc`` the policy's 5-step reference).
+(:meth:`dpl_aug_env.playback.Playback.resolve`: for ``mpc`` the policy's 5-step reference).
 """
 
 from __future__ import annotations
@@ -43,7 +43,8 @@ from dpl_aug_env._jsonio import write_json
 from dpl_aug_env._registration import V1_ENV_ID
 from dpl_aug_env.envs import scene
 from dpl_aug_env.envs.expert_v1 import HELD_OPENING
-from dpl_aug_env.evaluation import Smoothing, StageObserver
+from dpl_aug_env.evaluation import StageObserver
+from dpl_aug_env.playback import Playback
 from dpl_aug_env.rollout import EpisodeObserver, Transition, make_policy, run_episode
 from dpl_aug_env.stats import format_count as rate
 
@@ -173,7 +174,7 @@ def main() -> None:
         parser.error(f"--seeds must be >= 1, got {args.seeds}")
     obs_mode = "pixels" if args.policy == "sarnn" else "state"
     try:
-        smoothing = Smoothing.resolve(1.0, args.smoother)
+        smoothing = Playback.resolve(1.0, args.smoother)
     except ValueError as error:
         parser.error(str(error))
     env = gym.make(V1_ENV_ID, obs_mode=obs_mode)
