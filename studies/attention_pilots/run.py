@@ -12,7 +12,8 @@ stopped training resumes.
 
 Run from the repository's root (about 6 minutes per variant on 2 cores)::
 
-    .venv/bin/python benchmarks/attention_pilots.py --json results/attention_pilots.json
+    python studies/attention_pilots/run.py \
+        --json studies/attention_pilots/results/attention_pilots.json
 """
 
 from __future__ import annotations

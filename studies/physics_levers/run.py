@@ -2,7 +2,8 @@
 
 Usage::
 
-    python benchmarks/physics_levers.py --seeds 40 --workers 2 --json results/physics_levers.json
+    python studies/physics_levers/run.py --seeds 20 --workers 2 \
+        --json studies/physics_levers/results/physics_levers.json
 
 For every setting: ``run_env_benchmark`` times v1 with that setting against v0 in the same
 process on one control stream, v0's demonstrator's (``speedup_vs_v0``; every setting gets the
@@ -36,13 +37,17 @@ SETTINGS = {
 }
 
 
+RESULT = Path(__file__).parent / "results" / "physics_levers.json"
+"""Where the measurements go (and are resumed from) by default."""
+
+
 def main() -> None:
     """Measure the settings not yet in the JSON, then print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=40, help="demonstrator episodes per setting")
     parser.add_argument("--workers", type=int, default=2, help="processes running episodes")
     parser.add_argument("--repeats", type=int, default=3, help="timing repeats per env")
-    parser.add_argument("--json", type=Path, default=Path("results/physics_levers.json"))
+    parser.add_argument("--json", type=Path, default=RESULT)
     args = parser.parse_args()
     results = json.loads(args.json.read_text()) if args.json.exists() else {}
     for name, config in SETTINGS.items():

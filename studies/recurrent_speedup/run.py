@@ -12,7 +12,7 @@ v1-sized 64 x 64 episode, 330 frames by default), in alternating rounds:
 
 Usage::
 
-    python benchmarks/bench_recurrent.py --frames 330 --repeats 5 --threads 2 --json PATH
+    python studies/recurrent_speedup/run.py --frames 330 --repeats 5 --threads 2 --json PATH
 """
 
 from __future__ import annotations

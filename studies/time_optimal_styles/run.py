@@ -9,7 +9,8 @@ much of the bound is set by the jitter rather than by the task's motion.
 
 Run from the repository's root (a few seconds per seed)::
 
-    .venv/bin/python benchmarks/time_optimal_styles.py --json results/time_optimal_styles.json
+    python studies/time_optimal_styles/run.py \
+        --json studies/time_optimal_styles/results/time_optimal_styles.json
 """
 
 from __future__ import annotations

@@ -16,10 +16,11 @@ same settings reuses the finished ones.
 
 Run from the repository's root::
 
-    .venv/bin/python benchmarks/tune_mpc_weights.py --env dpl_aug_env/GarmentPickPlace-v0 \
-        --json results/tune_mpc_weights.json
-    .venv/bin/python benchmarks/tune_mpc_weights.py --policy sarnn --candidates policy \
-        --seeds $(seq 100 139) --workers 2 --json results/tune_mpc_weights_sarnn_v1.json
+    python studies/tune_mpc_weights/run.py --env dpl_aug_env/GarmentPickPlace-v0 \
+        --json studies/tune_mpc_weights/results/tune_mpc_weights.json
+    python studies/tune_mpc_weights/run.py --policy sarnn --candidates policy \
+        --seeds $(seq 100 139) --workers 2 \
+        --json studies/tune_mpc_weights/results/tune_mpc_weights_sarnn_v1.json
 """
 
 from __future__ import annotations

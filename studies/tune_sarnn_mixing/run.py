@@ -1,13 +1,14 @@
 """Sweep SARNN's closed-loop joint input mixing on tuning seeds disjoint from the evaluation's.
 
 ``SARNNPolicy(joint_mix=m)`` feeds the model ``m * observed + (1 - m) * previous prediction``
-(normalised joints). Each value runs the packaged checkpoint at 1x on seeds 100-129 (the
-evaluation uses 0-49, the demonstrations 1000+), and the success rate and mean task time are
-reported per value.
+(normalised joints). Each value runs the env's packaged checkpoint (v0's by default, the
+20-demonstration model) at 1x on seeds 100-129 (the evaluation uses 0-49, the demonstrations
+1000+), and the success rate and mean task time are reported per value.
 
 Run from the repository's root::
 
-    .venv/bin/python benchmarks/tune_sarnn_mixing.py --json results/tune_sarnn_mixing.json
+    python studies/tune_sarnn_mixing/run.py \
+        --json studies/tune_sarnn_mixing/results/tune_sarnn_mixing.json
 """
 
 from __future__ import annotations
@@ -21,9 +22,9 @@ import gymnasium as gym
 import numpy as np
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
-from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env._registration import V0_ENV_ID
 from dpl_aug_env.policies import SARNNPolicy
-from dpl_aug_env.rollout import run_episode
+from dpl_aug_env.rollout import default_checkpoint_for, run_episode
 
 
 def main() -> None:
@@ -32,15 +33,17 @@ def main() -> None:
     parser.add_argument("--mix", type=float, nargs="+", default=[1.0, 0.8, 0.5])
     parser.add_argument("--first-seed", type=int, default=100)
     parser.add_argument("--episodes", type=int, default=30)
-    parser.add_argument("--checkpoint", help="default: the packaged checkpoint")
+    parser.add_argument("--env", default=V0_ENV_ID, help="registered env id (default: v0's)")
+    parser.add_argument("--checkpoint", help="default: the env's packaged checkpoint")
     parser.add_argument("--json", metavar="PATH")
     args = parser.parse_args()
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
-    env = gym.make(DEFAULT_ENV_ID, obs_mode="pixels")
+    checkpoint = args.checkpoint or default_checkpoint_for(args.env)
+    env = gym.make(args.env, obs_mode="pixels")
     rows = []
     try:
         for mix in args.mix:
-            policy = SARNNPolicy(args.checkpoint, joint_mix=mix)
+            policy = SARNNPolicy(checkpoint, joint_mix=mix)
             results = [run_episode(env, policy, seed) for seed in seeds]
             times = [r.final_time_s for r in results if r.success]
             row = {
