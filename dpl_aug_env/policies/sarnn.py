@@ -422,7 +422,7 @@ class SARNN(nn.Module):
 
         The same equations as the cell stepped over time, in one fused kernel (24.5x faster
         forward and backward than a Python loop over the cell for 330 steps on 2 threads,
-        ``benchmarks/bench_recurrent.py``); kept outside the module's registry so that it adds
+        ``studies/recurrent_speedup/run.py``); kept outside the module's registry so that it adds
         nothing to the state dict.
         """
         lstm = self.__dict__.get("_lstm_template")

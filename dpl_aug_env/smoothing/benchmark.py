@@ -15,7 +15,7 @@ Each tick is timed from outside, ``set_reference`` included on the first tick of
 Every backend's closed-loop setpoints are compared with those of the reference run
 (:data:`REFERENCE_SOLVER` with a QP sent on every tick).
 
-Used by ``dpl-aug bench mpc`` and ``benchmarks/bench_mpc.py``; needs ``casadi`` for the baseline
+Used by ``dpl-aug bench mpc``; needs ``casadi`` for the baseline
 (``pip install dpl-aug-env[bench]``), which is skipped with a note when it is missing.
 """
 

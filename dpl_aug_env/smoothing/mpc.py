@@ -110,7 +110,7 @@ DEFAULT_SOLVER_OPTIONS: dict[str, dict[str, Any]] = {
 }
 
 #: Default weights (see :class:`MPCSmoother`), tuned in closed loop on the scripted
-#: demonstrator at 2x (``benchmarks/tune_mpc_weights.py``; docs/smoothing.md, "Tuning").
+#: demonstrator at 2x (``studies/tune_mpc_weights/run.py``; docs/smoothing.md, "Tuning").
 DEFAULT_WEIGHTS: dict[str, Any] = {
     "S": (3e3, 1.0),
     "Q": (3e3, 1.0),
