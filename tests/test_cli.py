@@ -308,3 +308,53 @@ def test_the_hold_check_is_the_v1_demonstrators_and_recorded(tmp_path, capsys):
                  "--json", str(path)])  # fmt: skip
     assert code == 0
     assert json.loads(path.read_text())["min_hold_height"] == pytest.approx(0.0015)
+
+
+def _playback_parser(**kwargs):
+    import argparse
+
+    from dpl_aug_env.cli.args import add_playback_options
+
+    parser = argparse.ArgumentParser()
+    add_playback_options(parser, **kwargs)
+    return parser
+
+
+def test_smoother_option_values_are_typed():
+    from dpl_aug_env.cli.args import playback_from_args
+
+    args = _playback_parser().parse_args(
+        ["--speed", "2", "--smoother", "mpc"]
+        + ["--smoother-option", "solver=osqp", "--smoother-option", "R1=1"]
+        + ["--smoother-option", "soft_penalty=1e5", "--smoother-option", "force_qp=true"]
+        + ["--smoother-option", "mpc_joints=[0,1,2,3,4]"]
+    )
+    playback = playback_from_args(args)
+    assert playback.options == {
+        "solver": "osqp",
+        "R1": 1,
+        "soft_penalty": 1e5,
+        "force_qp": True,
+        "mpc_joints": [0, 1, 2, 3, 4],
+    }
+    assert isinstance(playback.options["R1"], int)
+    assert playback.preview == 3  # the mpc default of every command
+    assert playback_from_args(_playback_parser().parse_args([])) is None
+    linear = playback_from_args(_playback_parser().parse_args(["--speed", "2"]))
+    assert (linear.smoother, linear.preview) == ("linear", 1)
+
+
+@pytest.mark.parametrize(
+    ("option", "message"),
+    [
+        ("bogus=1", r"the mpc smoother takes no option 'bogus'; its options: horizon"),
+        ("solver=nope", r"unknown QP backend 'nope'; installed: .*pip install"),
+        ("horizon=0", r"horizon"),
+    ],
+)
+def test_bad_smoother_option_fails_when_parsed(option, message):
+    from dpl_aug_env.cli.args import playback_from_args
+
+    args = _playback_parser().parse_args(["--smoother", "mpc", "--smoother-option", option])
+    with pytest.raises(ValueError, match=message):
+        playback_from_args(args)

@@ -10,10 +10,13 @@ import argparse
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from dpl_aug_env._registration import DEFAULT_ENV_ID
 from dpl_aug_env.validation import SPEED_RANGE
+
+if TYPE_CHECKING:
+    from dpl_aug_env.playback import Playback
 
 
 class HelpFormatter(argparse.HelpFormatter):
@@ -119,6 +122,147 @@ def key_value(text: str) -> tuple[str, Any]:
         return key, json.loads(value)
     except json.JSONDecodeError:
         return key, value
+
+
+#: The MPC's preview [waypoints] of every command that plays the learned policy through the MPC:
+#: the one Table I uses on v1 (chosen in closed loop on the SARNN, docs/smoothing.md).
+MPC_PREVIEW = 3
+
+
+def option_value(text: str) -> Any:
+    """Parse an option's VALUE: int, float, bool (true/false), a JSON list or object, else str."""
+    lowered = text.strip().lower()
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    if lowered in ("none", "null"):
+        return None
+    for parse in (int, float):
+        try:
+            return parse(text)
+        except ValueError:
+            pass
+    if text.strip()[:1] in ("[", "{"):
+        try:
+            return json.loads(text)
+        except json.JSONDecodeError:
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not a valid JSON list or object"
+            ) from None
+    return text
+
+
+def smoother_option(text: str) -> tuple[str, Any]:
+    """Parse ``--smoother-option KEY=VALUE`` (VALUE by :func:`option_value`)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. solver=osqp), got {text!r}")
+    return key.strip(), option_value(value)
+
+
+def add_playback_options(
+    p: argparse.ArgumentParser,
+    *,
+    default_smoother: str | None = None,
+    default_speed: float = 1.0,
+    speed_flag: bool = True,
+) -> None:
+    """Add ``--speed``, ``--smoother``, ``--preview`` and ``--smoother-option KEY=VALUE``.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The subcommand's parser.
+    default_smoother : str, optional
+        The smoother without ``--smoother``; None: linear when ``--speed`` is not 1, else the
+        bare env.
+    default_speed : float, default 1.0
+        The speed multiplier without ``--speed``.
+    speed_flag : bool, default True
+        Whether to add ``--speed`` (a command with ``--speeds`` adds its own).
+    """
+    if speed_flag:
+        p.add_argument("--speed", type=speed, default=default_speed, help="speed multiplier")
+    if default_smoother is None:
+        p.add_argument(
+            "--smoother",
+            metavar="NAME",
+            help="smoother of SpeedSmoothingWrapper (zoh, linear, minjerk, ruckig, mpc); "
+            "default: linear when --speed is not 1, else the bare env",
+        )
+    else:
+        p.add_argument(
+            "--smoother",
+            metavar="NAME",
+            default=default_smoother,
+            help="smoother of SpeedSmoothingWrapper (zoh, linear, minjerk, ruckig, mpc)",
+        )
+    p.add_argument(
+        "--preview",
+        type=positive_int,
+        metavar="P",
+        help=f"waypoints per step, the MPC's reference; default: {MPC_PREVIEW} for mpc "
+        "(Table I's choice for the learned policy on v1), else 1",
+    )
+    p.add_argument(
+        "--smoother-option",
+        type=smoother_option,
+        action="append",
+        metavar="KEY=VALUE",
+        help="option of the smoother, repeatable; VALUE is an int, a float, true/false, a JSON "
+        "list or a string (e.g. solver=osqp, R1=1, mpc_joints=[0,1,2,3,4])",
+    )
+
+
+def preview_of(smoother: str | None, preview: int | None) -> int | None:
+    """Return ``preview``, or the default of ``smoother`` (:data:`MPC_PREVIEW` for mpc)."""
+    if preview is None and smoother == "mpc":
+        return MPC_PREVIEW
+    return preview
+
+
+def smoother_options_of(args: argparse.Namespace) -> dict[str, Any]:
+    """Return ``--smoother-option`` as a dict (later keys win)."""
+    return dict(getattr(args, "smoother_option", None) or [])
+
+
+def check_smoother_options(smoother: str, options: dict[str, Any]) -> None:
+    """Build ``smoother`` once with ``options``, so that a bad option fails before any episode.
+
+    Raises
+    ------
+    ValueError
+        An option the smoother does not take (the message lists those it takes), or a bad
+        value (e.g. an unknown QP backend, the message listing the installed ones).
+    MissingDependencyError
+        A backend or smoother dependency that is not installed (the message names the extra).
+    """
+    from dpl_aug_env.robot import N_ARM_JOINTS
+    from dpl_aug_env.smoothing import make_smoother
+
+    make_smoother(smoother, n_joints=N_ARM_JOINTS, **options)
+
+
+def playback_from_args(args: argparse.Namespace) -> Playback | None:
+    """Return the :class:`~dpl_aug_env.playback.Playback` of the parsed options, or None.
+
+    The smoother options are checked here (the smoother is built once), so that a bad
+    ``--smoother-option`` ends the command with one line before any progress bar or episode.
+
+    Raises
+    ------
+    ValueError
+        As :meth:`Playback.resolve <dpl_aug_env.playback.Playback.resolve>`, or a bad option.
+    """
+    from dpl_aug_env.playback import Playback
+
+    options = smoother_options_of(args)
+    smoother = getattr(args, "smoother", None)
+    playback = Playback.resolve(
+        getattr(args, "speed", 1.0), smoother, preview_of(smoother, args.preview), options
+    )
+    if playback is not None:
+        check_smoother_options(playback.smoother, dict(playback.options))
+    return playback
 
 
 def add_json(p: argparse.ArgumentParser, what: str = "the figures") -> None:
