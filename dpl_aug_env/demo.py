@@ -1,7 +1,7 @@
 """The main job (``dpl-aug demo``): the paper's result in a few minutes with the packaged policy.
 
 1. A short Table I with the packaged SARNN: {linear, mpc} x {1x, 2x} on the same seeds
-   (:func:`dpl_aug_env.table1.run_table1`, the 5-waypoint preview as the MPC's reference).
+   (:func:`dpl_aug_env.table1.run_table1`, the playback's preview as the MPC's reference).
 2. Figures 4 and 5 of those runs.
 3. A video of the policy at 2x through the MPC, scene camera beside the head camera with the
    policy's attention points (:func:`dpl_aug_env.video.record_rollout`).
@@ -17,10 +17,15 @@ from typing import Any
 
 from dpl_aug_env._jsonio import write_json
 from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env.playback import Playback
 from dpl_aug_env.rollout import NamedPolicy, check_workers, resolve_checkpoint
 
 FAST_STEPS = 20
 """Policy steps per episode in the fast mode (a smoke run: no task is finished)."""
+
+DEMO_PLAYBACK = Playback(speed=2.0, smoother="mpc", preview=5)
+"""The demo's MPC at 2x (``dpl-aug demo`` passes its ``--preview``, by default
+:data:`~dpl_aug_env.playback.MPC_PREVIEW`)."""
 
 
 def run_demo(
@@ -33,6 +38,7 @@ def run_demo(
     *,
     workers: int = 1,
     env_id: str = DEFAULT_ENV_ID,
+    playback: Playback = DEMO_PLAYBACK,
 ) -> dict[str, Any]:
     """Run the demo; return where its files are and its figures.
 
@@ -54,6 +60,9 @@ def run_demo(
         Processes running Table I's episodes (the figures do not depend on it).
     env_id : str
         Registered env id.
+    playback : Playback
+        The MPC of the sped-up conditions and of the video: its speed is the fast speed of the
+        table (the other is 1x), its preview and options go to the ``mpc`` conditions.
 
     Returns
     -------
@@ -78,13 +87,18 @@ def run_demo(
     out.mkdir(parents=True, exist_ok=True)
     max_steps = FAST_STEPS if fast else None
     episodes = 1 if fast else episodes
-    speeds = (1.0, 2.0)
-    conditions = [Condition(name, speed) for speed in speeds for name in ("linear", "mpc")]
+    speeds = (1.0, playback.speed)
+    conditions = [
+        Condition(name, speed, options=dict(playback.options) if name == "mpc" else {})
+        for speed in speeds
+        for name in ("linear", "mpc")
+    ]
     result, traces = run_table1(
         "sarnn",
         episodes=episodes,
         first_seed=first_seed,
         conditions=conditions,
+        preview=playback.preview,
         checkpoint=checkpoint,
         progress=progress,
         max_steps=max_steps,
@@ -95,11 +109,10 @@ def run_demo(
     save_traces(out / "table1.traces.npz", traces)
     figures = write_figures(traces, speeds, out, policy="sarnn", seed=first_seed)
     video = record_rollout(
-        out / "sarnn_2x_mpc.mp4",
+        out / f"sarnn_{playback.speed:g}x_{playback.smoother}.mp4",
         "sarnn",
         seed=first_seed,
-        speed=2.0,
-        smoother="mpc",
+        playback=playback,
         checkpoint=checkpoint,
         fast=fast,
         max_steps=max_steps,

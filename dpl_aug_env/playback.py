@@ -10,7 +10,12 @@ import gymnasium as gym
 
 from dpl_aug_env.validation import check_positive_int, check_speed
 
-__all__ = ["Playback"]
+__all__ = ["MPC_PREVIEW", "Playback"]
+
+MPC_PREVIEW = 3
+"""The MPC's preview [waypoints] of every command that plays a policy through the MPC: the one
+Table I uses with the learned policy on v1 (chosen in closed loop on the SARNN; see the
+smoothing page of the docs)."""
 
 
 @dataclass(frozen=True)
@@ -77,8 +82,11 @@ class Playback:
         check_positive_int(preview, "preview")
         return cls(float(speed), smoother, int(preview), dict(options or {}))
 
-    def wrap(self, env: gym.Env) -> gym.Env:
-        """Return ``env`` inside the wrapper (closing ``env`` if the wrapper cannot be built)."""
+    def wrap(self, env: gym.Env, *, record_ticks: bool = False) -> gym.Env:
+        """Return ``env`` inside the wrapper (closing ``env`` if the wrapper cannot be built).
+
+        ``record_ticks=True`` keeps every control tick's log in ``info["ticks"]``.
+        """
         from dpl_aug_env.wrappers import SpeedSmoothingWrapper
 
         try:
@@ -87,7 +95,7 @@ class Playback:
                 speed=self.speed,
                 smoother=self.smoother,
                 preview=self.preview,
-                record_ticks=False,
+                record_ticks=record_ticks,
                 **dict(self.options),
             )
         except Exception:

@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env.playback import Playback
 from dpl_aug_env.rollout import (
     EpisodeObserver,
     NamedPolicy,
@@ -135,9 +136,7 @@ def record_rollout(
     policy: str = "expert",
     seed: int = 0,
     *,
-    speed: float = 1.0,
-    smoother: str | None = None,
-    preview: int | None = None,
+    playback: Playback | None = None,
     checkpoint: str | None = None,
     fast: bool = False,
     max_steps: int | None = None,
@@ -153,12 +152,10 @@ def record_rollout(
         A name :func:`dpl_aug_env.evaluation.make_policy` knows.
     seed : int
         Seed of the episode.
-    speed : float
-        Speed multiplier (the wrapper's range).
-    smoother : str, optional
-        Smoother of the wrapper; default ``"linear"`` when ``speed != 1``, else the bare env.
-    preview : int, optional
-        Waypoints per step for the smoother; default 5 for ``mpc``, else 1.
+    playback : Playback, optional
+        Speed, smoother, preview and smoother options of the wrapper
+        (:meth:`Playback.resolve <dpl_aug_env.playback.Playback.resolve>`); None: the bare env
+        at 1x.
     checkpoint : str, optional
         SARNN weights for ``policy="sarnn"`` (default: the packaged checkpoint).
     fast : bool
@@ -172,19 +169,19 @@ def record_rollout(
     -------
     dict
         ``success``, ``task_time_s`` [s] (of the first success; NaN without), ``steps``,
-        ``seed``, ``policy``, ``speed``, ``smoother``, ``preview``, ``frames``, ``fps``,
-        ``video`` (the path written).
+        ``seed``, ``policy``, ``speed``, ``smoother``, ``preview``, ``smoother_options``,
+        ``frames``, ``fps``, ``video`` (the path written).
     """
     import imageio.v2 as imageio
 
     from dpl_aug_env.envs.garment_pick_place import GarmentPickPlaceConfig
-    from dpl_aug_env.playback import Playback
 
     path = Path(path)
     if path.suffix.lower() != ".mp4":
         raise ValueError(f"the video must be an .mp4 file, got {path.name!r}")
     checkpoint = NamedPolicy(policy, resolve_checkpoint(checkpoint)).validate(env_id).checkpoint
-    smoothing = Playback.resolve(speed, smoother, preview)
+    smoothing = playback
+    speed = 1.0 if smoothing is None else smoothing.speed
     smoother = None if smoothing is None else smoothing.smoother
     preview = 1 if smoothing is None else smoothing.preview
     size = (240, 320) if fast else (480, 640)
@@ -227,6 +224,7 @@ def record_rollout(
         "speed": speed,
         "smoother": smoother,
         "preview": preview,
+        "smoother_options": {} if smoothing is None else dict(smoothing.options),
         "frames": len(frames),
         "fps": fps,
         "video": str(path),

@@ -92,10 +92,12 @@ def test_demo_fast_runs_table1_figures_and_video(tmp_path, capsys):
 
 
 def test_video_draws_attention_points_for_sarnn(tmp_path):
+    from dpl_aug_env.playback import Playback
     from dpl_aug_env.video import record_rollout
 
-    plain = record_rollout(tmp_path / "a.mp4", "sarnn", seed=0, speed=2.0, smoother="mpc",
-                           fast=True, max_steps=3)  # fmt: skip
+    plain = record_rollout(tmp_path / "a.mp4", "sarnn", seed=0,
+                           playback=Playback.resolve(2.0, "mpc"), fast=True,
+                           max_steps=3)  # fmt: skip
     assert plain["preview"] == 5 and plain["fps"] == 20.0 and plain["frames"] == 3 + 1 + 10
     import imageio.v2 as imageio
 
@@ -290,24 +292,22 @@ def test_evaluate_names_the_smoothers_it_knows(capsys):
     assert "smoother options need a smoother" in capsys.readouterr().err
 
 
-def test_the_hold_check_is_the_v1_demonstrators_and_recorded(tmp_path, capsys):
-    assert main(["evaluate", "--policy", "sarnn", "--min-hold-mm", "1.5"]) == 2
-    assert "policy 'sarnn' takes no hold check" in capsys.readouterr().err
-    assert main(["evaluate", "--policy", "expert", "--min-hold-mm", "nan"]) == 2
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["evaluate", "--min-hold-mm", "1.5"],
+        ["table1", "--mpc-option", "terminal_braking=true"],
+        ["ensemble", "a.pt", "--out", "b.pt"],
+        ["demos-curve", "--data", "x", "--out-dir", "c"],
+        ["augment", "--policy", "expert", "--solver", "osqp"],
+    ],
+)
+def test_the_rejected_variants_and_other_spellings_are_gone(argv, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
     err = capsys.readouterr().err
-    assert "min_hold_height must be None or a height" in err and "evaluate expert" not in err
-    assert main(["demos", "--min-hold-mm", "50", "--env", "dpl_aug_env/GarmentPickPlace-v1",
-                 "--episodes", "1", "--out", str(tmp_path / "d")]) == 2  # fmt: skip
-    assert "min_hold_height must be None or a height" in capsys.readouterr().err
-    v0 = "dpl_aug_env/GarmentPickPlace-v0"
-    assert main(["evaluate", "--env", v0, "--policy", "expert", "--min-hold-mm", "1.5"]) == 2
-    assert "GarmentPickPlace-v1's demonstrator" in capsys.readouterr().err  # v0 has none
-    path = tmp_path / "eval.json"
-    code = main(["evaluate", "--env", "dpl_aug_env/GarmentPickPlace-v1", "--policy", "expert",
-                 "--min-hold-mm", "1.5", "--episodes", "1", "--max-steps", "2",
-                 "--json", str(path)])  # fmt: skip
-    assert code == 0
-    assert json.loads(path.read_text())["min_hold_height"] == pytest.approx(0.0015)
+    assert "unrecognized arguments" in err or "invalid choice" in err, err
 
 
 def _playback_parser(**kwargs):

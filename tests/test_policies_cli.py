@@ -80,10 +80,6 @@ def test_train_command_reports_bad_input(tmp_path, capsys):
                  "--init", str(bad), "--quiet"])  # fmt: skip
     assert code == 2
     assert "not a readable SARNN checkpoint" in capsys.readouterr().err
-    code = main(["demos-curve", "--data", "x", "--out-dir", str(tmp_path / "c"),
-                 "--counts", "20,forty"])  # fmt: skip
-    assert code == 2 and "--counts must be comma-separated integers" in capsys.readouterr().err
-    assert not (tmp_path / "c").exists()
 
 
 def test_bench_policy_reports_the_fast_path_against_plain_eager(tmp_path):
@@ -139,7 +135,7 @@ def test_fast_path_is_at_least_twice_plain_eager():
 
 
 @pytest.mark.parametrize(
-    "argv", [["train"], ["attention"], ["demos-curve"], ["bench", "policy"], ["bench", "train"]]
+    "argv", [["train"], ["attention"], ["bench", "policy"], ["bench", "train"]]
 )
 def test_policy_subcommands_have_help(argv, capsys):
     from dpl_aug_env.cli import build_parser

@@ -221,7 +221,7 @@ def test_mpc_options_reach_the_mpc_conditions_only_and_unknown_ones_are_refused(
     assert conditions[2].smoother_options()["mpc_joints"] == [0, 1, 2, 3, 4]
     with pytest.raises(ValueError, match="bogus"):
         with_mpc_options(conditions, {"bogus": 1})
-    assert main(["table1", "--mpc-option", "bogus=1", "--episodes", "1"]) == 2
+    assert main(["table1", "--smoother-option", "bogus=1", "--episodes", "1"]) == 2
     err = capsys.readouterr().err
     assert "bogus" in err and len(err.strip().splitlines()) == 1
 

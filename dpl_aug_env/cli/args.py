@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env.playback import MPC_PREVIEW
 from dpl_aug_env.validation import SPEED_RANGE
 
 if TYPE_CHECKING:
@@ -124,11 +125,6 @@ def key_value(text: str) -> tuple[str, Any]:
         return key, value
 
 
-#: The MPC's preview [waypoints] of every command that plays the learned policy through the MPC:
-#: the one Table I uses on v1 (chosen in closed loop on the SARNN, docs/smoothing.md).
-MPC_PREVIEW = 3
-
-
 def option_value(text: str) -> Any:
     """Parse an option's VALUE: int, float, bool (true/false), a JSON list or object, else str."""
     lowered = text.strip().lower()
@@ -159,12 +155,20 @@ def smoother_option(text: str) -> tuple[str, Any]:
     return key.strip(), option_value(value)
 
 
+def _add_smoother(p: argparse.ArgumentParser, default: str | None) -> None:
+    what = "smoother of SpeedSmoothingWrapper (zoh, linear, minjerk, ruckig, mpc)"
+    if default is None:
+        what += "; default: linear when --speed is not 1, else the bare env"
+    p.add_argument("--smoother", metavar="NAME", default=default, help=what)
+
+
 def add_playback_options(
     p: argparse.ArgumentParser,
     *,
     default_smoother: str | None = None,
     default_speed: float = 1.0,
     speed_flag: bool = True,
+    smoother_flag: bool = True,
 ) -> None:
     """Add ``--speed``, ``--smoother``, ``--preview`` and ``--smoother-option KEY=VALUE``.
 
@@ -177,25 +181,15 @@ def add_playback_options(
         bare env.
     default_speed : float, default 1.0
         The speed multiplier without ``--speed``.
-    speed_flag : bool, default True
-        Whether to add ``--speed`` (a command with ``--speeds`` adds its own).
+    speed_flag, smoother_flag : bool, default True
+        Whether to add ``--speed`` and ``--smoother`` (a command that runs several speeds or
+        smoothers, as ``table1``, declares its own and takes ``--preview`` and
+        ``--smoother-option`` from here).
     """
     if speed_flag:
         p.add_argument("--speed", type=speed, default=default_speed, help="speed multiplier")
-    if default_smoother is None:
-        p.add_argument(
-            "--smoother",
-            metavar="NAME",
-            help="smoother of SpeedSmoothingWrapper (zoh, linear, minjerk, ruckig, mpc); "
-            "default: linear when --speed is not 1, else the bare env",
-        )
-    else:
-        p.add_argument(
-            "--smoother",
-            metavar="NAME",
-            default=default_smoother,
-            help="smoother of SpeedSmoothingWrapper (zoh, linear, minjerk, ruckig, mpc)",
-        )
+    if smoother_flag:
+        _add_smoother(p, default_smoother)
     p.add_argument(
         "--preview",
         type=positive_int,
@@ -242,11 +236,21 @@ def check_smoother_options(smoother: str, options: dict[str, Any]) -> None:
     make_smoother(smoother, n_joints=N_ARM_JOINTS, **options)
 
 
-def playback_from_args(args: argparse.Namespace) -> Playback | None:
+def playback_from_args(
+    args: argparse.Namespace, *, speed: float | None = None, smoother: str | None = None
+) -> Playback | None:
     """Return the :class:`~dpl_aug_env.playback.Playback` of the parsed options, or None.
 
     The smoother options are checked here (the smoother is built once), so that a bad
     ``--smoother-option`` ends the command with one line before any progress bar or episode.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed by a parser with :func:`add_playback_options`.
+    speed, smoother : optional
+        The speed and smoother of a command that fixes them (no ``--speed`` or ``--smoother``;
+        e.g. ``demo`` plays the MPC at 2x); default: the parsed ``--speed`` and ``--smoother``.
 
     Raises
     ------
@@ -256,10 +260,9 @@ def playback_from_args(args: argparse.Namespace) -> Playback | None:
     from dpl_aug_env.playback import Playback
 
     options = smoother_options_of(args)
-    smoother = getattr(args, "smoother", None)
-    playback = Playback.resolve(
-        getattr(args, "speed", 1.0), smoother, preview_of(smoother, args.preview), options
-    )
+    speed = getattr(args, "speed", 1.0) if speed is None else speed
+    smoother = getattr(args, "smoother", None) if smoother is None else smoother
+    playback = Playback.resolve(speed, smoother, preview_of(smoother, args.preview), options)
     if playback is not None:
         check_smoother_options(playback.smoother, dict(playback.options))
     return playback

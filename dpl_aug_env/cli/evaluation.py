@@ -13,15 +13,16 @@ from dpl_aug_env.cli.args import (
     add_env,
     add_episodes,
     add_garment_resolution,
-    add_hold_check,
     add_json,
+    add_playback_options,
     add_policy,
     add_seed,
     add_workers,
     check_policy_checkpoint,
-    hold_check_height,
-    key_value,
+    playback_from_args,
     positive_int,
+    preview_of,
+    smoother_options_of,
     speed,
     write_json,
 )
@@ -29,12 +30,9 @@ from dpl_aug_env.cli.args import (
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from dpl_aug_env.evaluation import evaluate
-    from dpl_aug_env.playback import Playback
 
     check_policy_checkpoint(args)
-    smoothing = Playback.resolve(
-        args.speed, args.smoother, args.preview, dict(args.smoother_option or [])
-    )
+    smoothing = playback_from_args(args)
     result = evaluate(
         args.policy,
         episodes=args.episodes,
@@ -47,7 +45,6 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         replay_seed=args.replay_seed,
         max_steps=args.max_steps,
         smoothing=smoothing,
-        min_hold_height=hold_check_height(args),
     )
     print(result.summary())
     write_json(args.json, result.to_json())
@@ -76,10 +73,10 @@ def _cmd_table1(args: argparse.Namespace) -> int:
 
     check_policy_checkpoint(args)
     conditions = select_conditions(args.speeds, args.smoothers)
-    if args.mpc_option:
+    if args.smoother_option:
         from dpl_aug_env.table1 import with_mpc_options
 
-        conditions = with_mpc_options(conditions, dict(args.mpc_option))
+        conditions = with_mpc_options(conditions, smoother_options_of(args))
     previous, previous_traces, save = None, None, None
     if args.json is not None:
         from dpl_aug_env.table1 import load_traces, save_traces
@@ -104,7 +101,7 @@ def _cmd_table1(args: argparse.Namespace) -> int:
         episodes=args.episodes,
         first_seed=args.seed,
         conditions=conditions,
-        preview=args.preview,
+        preview=preview_of("mpc", args.preview),
         checkpoint=args.checkpoint,
         previous=previous,
         previous_traces=previous_traces,
@@ -138,9 +135,7 @@ def _cmd_video(args: argparse.Namespace) -> int:
         Path(args.out),
         policy=args.policy,
         seed=args.seed,
-        speed=args.speed,
-        smoother=args.smoother,
-        preview=args.preview,
+        playback=playback_from_args(args),
         checkpoint=args.checkpoint,
         fast=args.fast,
         max_steps=args.max_steps,
@@ -200,6 +195,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     result = run_demo(
         args.out,
+        playback=playback_from_args(args, speed=2.0, smoother="mpc"),
         episodes=args.episodes,
         first_seed=args.seed,
         checkpoint=args.checkpoint,
@@ -217,10 +213,20 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: Any) -> None:
-    """Add ``evaluate``, ``table1``, ``video``, ``attention`` and ``demo`` to ``sub``."""
-    from dpl_aug_env.rollout import PIXEL_MODES, REPLAY_SEED
-    from dpl_aug_env.table1 import CONDITION_NAMES
+def _add_pixels(p: argparse.ArgumentParser, what: str) -> None:
+    from dpl_aug_env.rollout import PIXEL_MODES
+
+    p.add_argument("--pixels", choices=PIXEL_MODES, default="live", help=what)
+
+
+def _add_max_steps(
+    p: argparse.ArgumentParser, what: str = "policy steps per episode at most"
+) -> None:
+    p.add_argument("--max-steps", type=positive_int, help=what)
+
+
+def _add_evaluate(sub: Any) -> None:
+    from dpl_aug_env.rollout import REPLAY_SEED
 
     p = sub.add_parser(
         "evaluate",
@@ -230,8 +236,7 @@ def register(sub: Any) -> None:
         "{policy, success_rate, success_ci95, mean_task_time_s, episodes, "
         "episodes_without_arm_washer_contact, stages, env_id, pixels, "
         "checkpoint, checkpoint_sha256, first_seed, kernels, per_episode} "
-        "(and speed, smoother, preview, "
-        "smoother_options with --speed or --smoother, min_hold_height [m] with --min-hold-mm); "
+        "(and speed, smoother, preview, smoother_options with --speed or --smoother); "
         "kernels names the CPU and the "
         "numerical kernels the run used (dpl_aug_env.machine); stages counts the episodes "
         "by the furthest stage reached (not_grasped, grasped, out_of_drum, in_basket, "
@@ -243,12 +248,9 @@ def register(sub: Any) -> None:
     add_seed(p)
     add_garment_resolution(p)
     add_checkpoint(p)
-    add_hold_check(p)
-    p.add_argument(
-        "--pixels",
-        choices=PIXEL_MODES,
-        default="live",
-        help="what a pixel policy sees: the live camera, the reset frame throughout "
+    _add_pixels(
+        p,
+        "what a pixel policy sees: the live camera, the reset frame throughout "
         "(frozen), or another seed's reset frame throughout (shuffled)",
     )
     p.add_argument(
@@ -257,33 +259,17 @@ def register(sub: Any) -> None:
         default=REPLAY_SEED,
         help="--policy replay: the seed whose demonstration is replayed open loop on every seed",
     )
-    p.add_argument(
-        "--max-steps",
-        type=positive_int,
-        help="policy steps per episode at most (default: the env's limit; cut short: failure)",
+    _add_max_steps(
+        p, "policy steps per episode at most (default: the env's limit; cut short: failure)"
     )
-    p.add_argument("--speed", type=speed, default=1.0, help="speed multiplier")
-    p.add_argument(
-        "--smoother",
-        help="smoother of SpeedSmoothingWrapper (e.g. mpc); default: linear when --speed is "
-        "not 1, else the bare env",
-    )
-    p.add_argument(
-        "--preview", type=positive_int, help="waypoints per step; default: 5 for mpc, else 1"
-    )
-    p.add_argument(
-        "--smoother-option",
-        type=key_value,
-        action="append",
-        metavar="KEY=VALUE",
-        help="option of the smoother (VALUE parsed as JSON if it can be; e.g. solver=osqp), "
-        "repeatable",
-    )
+    add_playback_options(p)
     add_workers(p)
     add_env(p)
     add_json(p)
     p.set_defaults(func=_cmd_evaluate)
 
+
+def _add_compare(sub: Any) -> None:
     p = sub.add_parser(
         "compare",
         formatter_class=HelpFormatter,
@@ -298,6 +284,10 @@ def register(sub: Any) -> None:
     add_json(p)
     p.set_defaults(func=_cmd_compare)
 
+
+def _add_table1(sub: Any) -> None:
+    from dpl_aug_env.table1 import CONDITION_NAMES
+
     p = sub.add_parser(
         "table1",
         formatter_class=HelpFormatter,
@@ -311,7 +301,7 @@ def register(sub: Any) -> None:
         "velocity limit), setpoints (the commanded motion's mean |v|, |a|, |j|), ...}], "
         "reductions (with bootstrap *_ci95, the setpoints' changes and the McNemar "
         "success_test against linear), ...}; the figures go to --plots DIR (default: the "
-        "JSON's folder).",
+        "JSON's folder). --preview and --smoother-option apply to the mpc and mpc5 conditions.",
     )
     add_policy(p)
     add_episodes(p, 20, "seeds per condition")
@@ -324,21 +314,11 @@ def register(sub: Any) -> None:
         choices=CONDITION_NAMES,
         help=f"subset of {' '.join(CONDITION_NAMES)} (linear is always run); default: all",
     )
-    p.add_argument("--preview", type=positive_int, default=5, help="waypoints per step")
-    p.add_argument(
-        "--pixels",
-        choices=PIXEL_MODES,
-        default="live",
-        help="what a pixel policy sees in every condition: the live camera, or the blind "
+    add_playback_options(p, speed_flag=False, smoother_flag=False)
+    _add_pixels(
+        p,
+        "what a pixel policy sees in every condition: the live camera, or the blind "
         "baselines (frozen: the reset frame throughout; shuffled: another seed's)",
-    )
-    p.add_argument(
-        "--mpc-option",
-        type=key_value,
-        action="append",
-        metavar="KEY=VALUE",
-        help="option of the mpc and mpc5 conditions' smoother (VALUE parsed as JSON if it can "
-        "be; e.g. terminal_braking=true), repeatable",
     )
     add_checkpoint(p)
     p.add_argument("--plots", metavar="DIR", help="folder of the figures")
@@ -352,31 +332,29 @@ def register(sub: Any) -> None:
     add_env(p)
     p.set_defaults(func=_cmd_table1)
 
+
+def _add_video(sub: Any) -> None:
     p = sub.add_parser(
         "video",
         formatter_class=HelpFormatter,
         help="an mp4 of one rollout: scene camera beside the head camera (+ attention points)",
         description="Any policy at any speed and smoother (SARNN: attention points on the head "
         "camera). --json writes {success, task_time_s, steps, seed, policy, speed, smoother, "
-        "preview, frames, fps, video}.",
+        "preview, smoother_options, frames, fps, video}.",
     )
     p.add_argument("--out", default="out/rollout.mp4", help="the .mp4 to write")
     add_policy(p)
     add_seed(p, what="seed of the episode")
-    p.add_argument("--speed", type=speed, default=1.0, help="speed multiplier")
-    p.add_argument(
-        "--smoother", help="smoother; default: linear when --speed is not 1, else the bare env"
-    )
-    p.add_argument(
-        "--preview", type=positive_int, help="waypoints per step; default: 5 for mpc, else 1"
-    )
+    add_playback_options(p)
     add_checkpoint(p)
-    p.add_argument("--max-steps", type=positive_int, help="policy steps at most")
+    _add_max_steps(p, "policy steps at most")
     p.add_argument("--fast", action="store_true", help="small frames")
     add_env(p)
     add_json(p, "the rollout's summary")
     p.set_defaults(func=_cmd_video)
 
+
+def _add_attention(sub: Any) -> None:
     p = sub.add_parser(
         "attention",
         formatter_class=HelpFormatter,
@@ -397,21 +375,22 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--episodes", type=positive_int, help="measure over this many episodes (no video)"
     )
-    p.add_argument(
-        "--pixels", choices=PIXEL_MODES, default="live", help="what the policy sees (measuring)"
-    )
-    p.add_argument("--max-steps", type=positive_int, help="policy steps per episode at most")
+    _add_pixels(p, "what the policy sees (measuring)")
+    _add_max_steps(p)
     add_env(p)
     add_json(p, "the summary")
     p.set_defaults(func=_cmd_attention)
 
+
+def _add_demo(sub: Any) -> None:
     p = sub.add_parser(
         "demo",
         formatter_class=HelpFormatter,
         help="the main job: a short Table I with the packaged SARNN, its figures and a video",
         description="With the packaged SARNN checkpoint of --env: {linear, mpc} x {1x, 2x} on "
         "EPISODES seeds (Table I), Figures 4 and 5, and a video of the policy at 2x with MPC and "
-        "its attention points, all under OUT; prints the table and the files. --json writes "
+        "its attention points, all under OUT; prints the table and the files. --preview and "
+        "--smoother-option apply to the MPC. --json writes "
         "{table1_json, figure4, figure5, video, video_success, conditions, reductions, "
         "wall_time_s}.",
     )
@@ -419,8 +398,15 @@ def register(sub: Any) -> None:
     add_episodes(p, 5, "seeds per condition")
     add_seed(p, what="first seed")
     add_checkpoint(p)
+    add_playback_options(p, speed_flag=False, smoother_flag=False)
     p.add_argument("--fast", action="store_true", help="1 episode of 20 steps, small video (CI)")
     add_workers(p)
     add_env(p)
     add_json(p)
     p.set_defaults(func=_cmd_demo)
+
+
+def register(sub: Any) -> None:
+    """Add ``evaluate``, ``compare``, ``table1``, ``video``, ``attention`` and ``demo``."""
+    for add in (_add_evaluate, _add_compare, _add_table1, _add_video, _add_attention, _add_demo):
+        add(sub)

@@ -15,9 +15,7 @@ from typing import Any
 from dpl_aug_env.cli.args import (
     HelpFormatter,
     add_checkpoint,
-    add_episodes,
     add_json,
-    add_workers,
     existing_file,
     fraction,
     non_negative_float,
@@ -111,52 +109,6 @@ def _fresh_architecture(args: argparse.Namespace, train: Any) -> Any:
             "around it only --lstm-size and --heatmap-size can change"
         )
     return config_around_encoder(load_checkpoint(args.attention_init).model_config, **overrides)
-
-
-def _cmd_demos_curve(args: argparse.Namespace) -> int:
-    from dpl_aug_env.policies.demos_curve import plot_demos_curve, run_demos_curve
-    from dpl_aug_env.stats import format_rate
-
-    try:
-        counts = [int(v) for v in args.counts.split(",") if v]
-    except ValueError:
-        raise ValueError(
-            f"--counts must be comma-separated integers, e.g. 20,40,80; got {args.counts!r}"
-        ) from None
-    pixels = [v for v in args.pixels.split(",") if v]
-    curve = run_demos_curve(
-        [s for s in args.data.split(",") if s],
-        counts,
-        args.out_dir,
-        _train_config(args),
-        root=args.root,
-        env_id=args.env,
-        episodes=args.episodes,
-        first_seed=args.eval_seed,
-        workers=args.workers,
-        pixels=pixels,
-        replay=not args.no_replay,
-        max_steps=args.max_steps,
-        progress=not args.quiet,
-        command=_command_line("demos-curve", args),
-        model_overrides=_model_overrides(args),
-        attention_init=args.attention_init,
-    )
-    for point in curve["points"]:
-        rates = ", ".join(
-            f"{mode} {format_rate(point[mode]['success_rate'], point[mode]['success_ci95'])}"
-            for mode in curve["pixels"]
-        )
-        print(f"{point['demos']} demonstrations: {rates}")
-    if not curve["complete"]:
-        print("a training stopped at its time limit: rerun the same command to continue")
-    if curve["replay"]:
-        r = curve["replay"]
-        print(f"open-loop replay: {format_rate(r['success_rate'], r['success_ci95'])}")
-    if args.plot:
-        print(f"wrote {plot_demos_curve(curve, args.plot)}")
-    write_json(args.json, curve)
-    return 0
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -373,17 +325,7 @@ def _add_model_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _cmd_ensemble(args: argparse.Namespace) -> int:
-    from dpl_aug_env.policies.ensemble import save_ensemble
-
-    command = shlex.join(["dpl-aug", "ensemble", *map(str, args.checkpoints), "--out", args.out])
-    path = save_ensemble(args.checkpoints, args.out, {"command": command})
-    print(f"wrote {path}: {len(args.checkpoints)} members merged")
-    return 0
-
-
-def register(subparsers: Any, bench_sub: Any) -> None:
-    """Add ``train``, ``ensemble`` and ``demos-curve`` to ``dpl-aug``, ``policy`` to ``bench``."""
+def _add_train(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "train",
         formatter_class=HelpFormatter,
@@ -427,61 +369,8 @@ def register(subparsers: Any, bench_sub: Any) -> None:
     add_json(p)
     p.set_defaults(func=_cmd_train)
 
-    p = subparsers.add_parser(
-        "ensemble",
-        formatter_class=HelpFormatter,
-        help="merge SARNNs trained around one frozen encoder into one averaging checkpoint",
-        description="Merge checkpoints that share a position encoder (trained with "
-        "--attention-init CKPT --freeze-attention) into one SARNN whose LSTM runs them side by "
-        "side and whose joint prediction is their mean (dpl_aug_env.policies.ensemble). The "
-        "result loads wherever a checkpoint does.",
-    )
-    p.add_argument("checkpoints", nargs="+", type=existing_file, metavar="CKPT")
-    p.add_argument("--out", required=True, metavar="CKPT", help="checkpoint to write (.pt)")
-    p.set_defaults(func=_cmd_ensemble)
 
-    p = subparsers.add_parser(
-        "demos-curve",
-        formatter_class=HelpFormatter,
-        help="success against the number of demonstrations: one SARNN per count, evaluated",
-        description="For each count N, train a SARNN on each dataset's first N episodes (one "
-        "recipe, the options below) and evaluate it on seeds --eval-seed.. under each --pixels "
-        "mode; the open-loop replay runs once on the same seeds. Resumable: training continues "
-        "from its per-epoch state, evaluations of the same checkpoint are reused. --json writes "
-        "{format, env_id, data, counts, seeds, pixels, points: [{demos, checkpoint, "
-        "train_episodes, val_episodes, train_frames, best_epoch, epochs_run, train_wall_s, live: "
-        "{success_rate, success_ci95, successes, episodes}, ...}], replay, complete, "
-        "train_config, command}.",
-    )
-    p.add_argument(
-        "--data",
-        required=True,
-        metavar="DATASET[,DATASET...]",
-        help="Minari dataset ids of demonstrations (under --root)",
-    )
-    p.add_argument("--root", help="Minari datasets directory (default $MINARI_DATASETS_PATH)")
-    p.add_argument("--counts", default="20,40,80", metavar="N[,N...]", help="demonstrations")
-    p.add_argument("--out-dir", required=True, help="checkpoints and evaluations go here")
-    p.add_argument(
-        "--env", metavar="ID", help="env of the evaluations (default: the datasets' env)"
-    )
-    add_episodes(p, 100, "evaluation episodes per checkpoint and pixel mode")
-    p.add_argument("--eval-seed", type=int, default=0, help="seed of the first evaluation")
-    p.add_argument(
-        "--pixels", default="live", metavar="MODE[,MODE...]", help="live, frozen, shuffled"
-    )
-    p.add_argument("--no-replay", action="store_true", help="skip the replay baseline")
-    p.add_argument(
-        "--max-steps", type=positive_int, help="policy steps per evaluation episode at most"
-    )
-    add_workers(p)
-    _add_recipe_options(p)
-    _add_model_options(p)
-    p.add_argument("--plot", metavar="PNG", help="write the curve as a figure")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
-    add_json(p)
-    p.set_defaults(func=_cmd_demos_curve)
-
+def _add_bench_policy(bench_sub: Any) -> None:
     p = bench_sub.add_parser(
         "policy",
         formatter_class=HelpFormatter,
@@ -506,6 +395,8 @@ def register(subparsers: Any, bench_sub: Any) -> None:
     add_json(p)
     p.set_defaults(func=_cmd_bench_policy)
 
+
+def _add_bench_train(bench_sub: Any) -> None:
     p = bench_sub.add_parser(
         "train",
         formatter_class=HelpFormatter,
@@ -518,3 +409,10 @@ def register(subparsers: Any, bench_sub: Any) -> None:
     p.add_argument("--threads", type=positive_int, default=2, help="torch threads")
     add_json(p)
     p.set_defaults(func=_cmd_bench_train)
+
+
+def register(subparsers: Any, bench_sub: Any) -> None:
+    """Add ``train`` to ``dpl-aug``, ``policy`` and ``train`` to ``dpl-aug bench``."""
+    _add_train(subparsers)
+    _add_bench_policy(bench_sub)
+    _add_bench_train(bench_sub)
