@@ -358,3 +358,31 @@ def test_bad_smoother_option_fails_when_parsed(option, message):
     args = _playback_parser().parse_args(["--smoother", "mpc", "--smoother-option", option])
     with pytest.raises(ValueError, match=message):
         playback_from_args(args)
+
+
+def _commands_with(flag):
+    """The argv prefix (e.g. ``["bench", "env"]``) of every subcommand that takes ``flag``."""
+    return [
+        p.prog.split()[1:]
+        for p in _all_parsers(build_parser())
+        if any(flag in a.option_strings for a in p._actions)
+    ]
+
+
+def test_every_command_with_env_is_covered():
+    commands = {" ".join(argv) for argv in _commands_with("--env")}
+    assert {"evaluate", "table1", "video", "demo", "bench env", "demos"} <= commands
+
+
+@pytest.mark.parametrize("argv", _commands_with("--env"), ids=" ".join)
+def test_an_unknown_env_id_is_one_line_listing_the_registered_ones(argv, capsys):
+    from dpl_aug_env._registration import ENV_IDS
+
+    with pytest.raises(SystemExit) as exit_info:
+        main([*argv, "--env", "dpl_aug_env/Nope-v9"])
+    assert exit_info.value.code == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in captured.err, err
+    assert "unknown env id 'dpl_aug_env/Nope-v9'; registered ids: " in err
+    assert all(env_id in err for env_id in ENV_IDS)

@@ -331,9 +331,25 @@ def add_workers(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add_env(p: argparse.ArgumentParser) -> None:
-    """Add ``--env ID``."""
-    p.add_argument("--env", default=DEFAULT_ENV_ID, metavar="ID", help="Gymnasium env id")
+def env_id(text: str) -> str:
+    """Parse a registered Gymnasium env id (the message lists the package's own)."""
+    import gymnasium as gym
+
+    from dpl_aug_env._registration import ENV_IDS, register_envs
+
+    register_envs()
+    if text not in gym.registry:
+        raise argparse.ArgumentTypeError(
+            f"unknown env id {text!r}; registered ids: {', '.join(ENV_IDS)}"
+        )
+    return text
+
+
+def add_env(p: argparse.ArgumentParser, default: str = DEFAULT_ENV_ID, what: str = "") -> None:
+    """Add ``--env ID`` (checked to be registered)."""
+    p.add_argument(
+        "--env", type=env_id, default=default, metavar="ID", help=what or "Gymnasium env id"
+    )
 
 
 def add_policy(p: argparse.ArgumentParser, default: str = "expert") -> None:

@@ -10,6 +10,7 @@ from dpl_aug_env.cli.args import (
     add_env,
     add_json,
     add_policy,
+    env_id,
     positive_int,
     write_json,
 )
@@ -87,10 +88,13 @@ def register(bench_sub: Any) -> None:
         description="--json writes {realtime_factor, v0_realtime_factor, speedup_vs_v0, "
         "mj_step_realtime_factor, overhead_vs_mj_step, env_step_ms, v0_..., ...}.",
     )
-    p.add_argument("--env", default=V1, metavar="ID", help="the env measured")
-    p.add_argument("--baseline-env", default=V0, metavar="ID", help="the env compared with")
+    add_env(p, V1, "the env measured")
+    p.add_argument(
+        "--baseline-env", type=env_id, default=V0, metavar="ID", help="the env compared with"
+    )
     p.add_argument(
         "--stream-env",
+        type=env_id,
         metavar="ID",
         help="the env whose demonstrator records the control stream, closed loop (default: "
         "--env; the figure depends on it, so measure both)",
