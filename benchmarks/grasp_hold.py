@@ -44,7 +44,8 @@ from dpl_aug_env._registration import V1_ENV_ID
 from dpl_aug_env.envs import scene
 from dpl_aug_env.envs.expert_v1 import HELD_OPENING
 from dpl_aug_env.evaluation import Smoothing, StageObserver
-from dpl_aug_env.rollout import EpisodeObserver, Transition, make_policy, run_episode
+from dpl_aug_env.policies.factory import make_policy
+from dpl_aug_env.rollout import EpisodeObserver, Transition, run_episode
 from dpl_aug_env.stats import format_rate, wilson_interval
 
 OUTSIDE_X = scene.DRUM_X_RANGE[0] - 0.03

@@ -41,7 +41,8 @@ from dpl_aug_env._registration import V1_ENV_ID
 from dpl_aug_env.envs import scene
 from dpl_aug_env.envs.expert_v1 import ScriptedDemonstratorV1
 from dpl_aug_env.evaluation import StageObserver
-from dpl_aug_env.rollout import EpisodeObserver, Transition, make_policy, run_episode, run_episodes
+from dpl_aug_env.policies.factory import make_policy
+from dpl_aug_env.rollout import EpisodeObserver, Transition, run_episode, run_episodes
 
 CLOSING_TARGET = 0.02
 """A gripper target below this opening [m] starts the close."""

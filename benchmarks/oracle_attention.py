@@ -124,7 +124,7 @@ def replay_states(env_id: str, seed: int, steps: int, joints: np.ndarray) -> dic
     """
     import gymnasium as gym
 
-    from dpl_aug_env.rollout import make_demonstrator
+    from dpl_aug_env.policies.factory import make_demonstrator
 
     env = gym.make(env_id, obs_mode="state")
     try:

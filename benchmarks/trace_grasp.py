@@ -25,7 +25,8 @@ from grasp_physics import set_pad_half_width
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env._registration import DEFAULT_ENV_ID
-from dpl_aug_env.rollout import EpisodeObserver, Transition, make_policy, run_episode
+from dpl_aug_env.policies.factory import make_policy
+from dpl_aug_env.rollout import EpisodeObserver, Transition, run_episode
 
 LEAST_FORCE = 0.05
 """Contacts with a smaller normal force [N] are left out of ``--contacts`` rows."""

@@ -31,7 +31,7 @@ from typing import Any
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env._registration import DEFAULT_ENV_ID
-from dpl_aug_env.rollout import NamedPolicy
+from dpl_aug_env.policies.factory import NamedPolicy
 from dpl_aug_env.table1 import Condition, reductions, run_condition
 
 DEFAULT_WEIGHTS = {"S": (3e3, 1.0), "Q": (3e3, 1.0), "R1": 3.0, "R2": 1e-4}

@@ -49,7 +49,8 @@ import numpy as np
 from dpl_aug_env._jsonio import json_ready, write_json
 from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
 from dpl_aug_env.data.store import DEMOS_DATASET_ID
-from dpl_aug_env.rollout import NamedPolicy, check_workers
+from dpl_aug_env.policies.factory import NamedPolicy
+from dpl_aug_env.rollout import check_workers
 from dpl_aug_env.stats import format_rate
 from dpl_aug_env.validation import check_positive_int, check_speed
 

@@ -18,7 +18,9 @@ from typing import Any
 from dpl_aug_env._jsonio import write_json
 from dpl_aug_env._registration import DEFAULT_ENV_ID
 from dpl_aug_env.playback import Playback
-from dpl_aug_env.rollout import NamedPolicy, check_workers, resolve_checkpoint
+from dpl_aug_env.policies.factory import NamedPolicy
+from dpl_aug_env.policies.identity import resolve_checkpoint
+from dpl_aug_env.rollout import check_workers
 
 FAST_STEPS = 20
 """Policy steps per episode in the fast mode (a smoke run: no task is finished)."""

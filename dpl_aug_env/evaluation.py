@@ -18,19 +18,20 @@ import numpy as np
 from dpl_aug_env._registration import DEFAULT_ENV_ID
 from dpl_aug_env.machine import cpu_kernels
 from dpl_aug_env.playback import Playback
-from dpl_aug_env.rollout import (
+from dpl_aug_env.policies.factory import (
     PIXEL_POLICIES,
     POLICIES,
     REPLAY_SEED,
+    NamedPolicy,
+    make_policy,
+)
+from dpl_aug_env.policies.identity import checkpoint_identity, resolve_checkpoint
+from dpl_aug_env.rollout import (
     EnvSpec,
     EpisodeObserver,
-    NamedPolicy,
     Transition,
     check_pixel_mode,
     check_workers,
-    checkpoint_identity,
-    make_policy,
-    resolve_checkpoint,
     run_episode,
     run_episodes,
 )

@@ -15,7 +15,7 @@ The policy can be anything the package runs (:func:`policy_actor`): an object wi
 (the scripted demonstrator, :class:`~dpl_aug_env.policies.SARNNPolicy`), one with
 ``reference(obs, P, advance=True)`` for a preview of P waypoints (what the MPC tracks), an
 SB3-style ``predict(obs, deterministic=True)`` (a stable-baselines3 model), or a plain callable
-``obs -> action``. Named policies (:data:`POLICIES`) are built by :func:`make_policy`.
+``obs -> action``. Named policies are built by :mod:`dpl_aug_env.policies.factory`.
 
 How the policy sees the world is a runner option too (``pixels``): ``"live"`` (the camera),
 ``"frozen"`` (the reset frame for the whole episode) or ``"shuffled"`` (the reset frame of
@@ -36,335 +36,20 @@ import multiprocessing
 import os
 import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
-from pathlib import Path
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
 
-from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID, V1_ENV_ID
+from dpl_aug_env._registration import DEFAULT_ENV_ID
 from dpl_aug_env.validation import check_positive_int
 
-POLICIES = ("expert", "expert-clean", "sarnn", "replay")
-"""Policies :func:`make_policy` builds by name: the scripted demonstrator in its two styles
-(``human``: a varied pace; ``clean``: constant), SARNN (the packaged checkpoint, or
-``checkpoint=``), and ``replay``: the demonstrator's actions on one source seed
-(:data:`REPLAY_SEED`), replayed open loop on every seed (:class:`ReplayPolicy`), the baseline
-that a task which needs perception must defeat."""
-DEMONSTRATOR_POLICIES = ("expert", "expert-clean")
-"""The named policies that are the scripted demonstrator (the only ones with a hold check)."""
-REPLAY_SEED = 1000
-"""Default source seed of the ``replay`` policy (the first demonstration seed)."""
-PIXEL_POLICIES = frozenset({"sarnn"})
-"""Named policies that see the head camera (their env needs ``obs_mode="pixels"``)."""
 PIXEL_MODES = ("live", "frozen", "shuffled")
 """What a pixel policy is shown: the live camera, the reset frame throughout, or the reset frame
 of another seed throughout."""
 SHUFFLE_OFFSET = 1_000_003
 """``pixels="shuffled"`` shows seed ``s`` the reset frame of seed ``s + SHUFFLE_OFFSET``."""
-
-
-# ---------------------------------------------------------------------------------- policies
-def make_policy(
-    name: str,
-    env: gym.Env,
-    seed: int | None = None,
-    checkpoint: str | os.PathLike | None = None,
-    replay_seed: int = REPLAY_SEED,
-    min_hold_height: float | None = None,
-) -> Any:
-    """Return the named policy for one episode in ``env``.
-
-    Parameters
-    ----------
-    name : str
-        One of :data:`POLICIES`.
-    env : gymnasium.Env or None
-        The env the policy acts in (the scripted demonstrator reads its privileged state; the
-        ``replay`` policy records its source episode in it, before the episode's own reset).
-        None is accepted for ``"sarnn"`` only: no env id is checked and the default env's
-        packaged checkpoint is the default.
-    seed : int, optional
-        Seed of the demonstrator's randomness (its pace and pauses).
-    checkpoint : path, optional
-        SARNN weights for ``name="sarnn"`` (default: the packaged checkpoint of ``env``'s id,
-        :func:`default_checkpoint_for`); a checkpoint trained on another env id than ``env``'s
-        warns (``UserWarning``).
-    replay_seed : int
-        Source seed of the ``replay`` policy.
-    min_hold_height : float, optional
-        The v1 demonstrator's hold check [m] (:func:`make_demonstrator`); the ``expert`` and
-        ``expert-clean`` policies only.
-
-    Raises
-    ------
-    ValueError
-        Unknown name (the message lists :data:`POLICIES`), a checkpoint given to a policy
-        that has none, or a hold check given to a policy other than the demonstrator.
-    """
-    if name not in POLICIES:
-        raise ValueError(f"unknown policy {name!r}; known policies: {', '.join(POLICIES)}")
-    check_hold_check(name, min_hold_height)
-    if name == "sarnn":
-        from dpl_aug_env.policies import SARNNPolicy
-
-        env_id = env_id_of(env) if env is not None else None
-        if checkpoint is None:
-            checkpoint = default_checkpoint_for(env_id)
-        policy = SARNNPolicy(checkpoint)
-        policy.checkpoint.check_env_id(env_id)
-        return policy
-    if checkpoint is not None:
-        raise ValueError(f"policy {name!r} takes no checkpoint (only 'sarnn' does)")
-    if name == "replay":
-        return ReplayPolicy(recorded_actions(env, replay_seed))
-    style = "human" if name == "expert" else "clean"
-    return make_demonstrator(env, style, seed, min_hold_height=min_hold_height)
-
-
-def check_hold_check(name: str, min_hold_height: float | None) -> None:
-    """Refuse a hold check [m] out of range, or for a policy that is not the demonstrator.
-
-    Raises
-    ------
-    ValueError
-        ``min_hold_height`` is not None and ``name`` is not in :data:`DEMONSTRATOR_POLICIES`,
-        or it is out of :func:`~dpl_aug_env.envs.expert_v1.check_min_hold_height`'s range.
-    """
-    if min_hold_height is None:
-        return
-    if name not in DEMONSTRATOR_POLICIES:
-        raise ValueError(
-            f"policy {name!r} takes no hold check (only the scripted demonstrator, "
-            f"{' or '.join(DEMONSTRATOR_POLICIES)}, does)"
-        )
-    from dpl_aug_env.envs.expert_v1 import check_min_hold_height
-
-    check_min_hold_height(min_hold_height)
-
-
-def env_id_of(env: gym.Env) -> str | None:
-    """Return the registered id of ``env`` (through its wrappers), or None for a bare instance.
-
-    A bare :class:`~dpl_aug_env.envs.GarmentPickPlaceV1Env` or
-    :class:`~dpl_aug_env.envs.GarmentPickPlaceEnv` counts as its own version's id.
-    """
-    spec = getattr(env, "spec", None)
-    if spec is not None:
-        return spec.id
-    from dpl_aug_env.envs.garment_pick_place import GarmentPickPlaceEnv
-    from dpl_aug_env.envs.garment_pick_place_v1 import GarmentPickPlaceV1Env
-
-    base = env.unwrapped
-    if isinstance(base, GarmentPickPlaceV1Env):
-        return V1_ENV_ID
-    if type(base) is GarmentPickPlaceEnv:
-        return V0_ENV_ID
-    return None
-
-
-def default_checkpoint_for(env_id: str | None) -> str:
-    """Return the packaged SARNN checkpoint trained on ``env_id`` (the default env's for None).
-
-    Raises
-    ------
-    ValueError
-        For an env id no packaged checkpoint was trained on, listing those that have one.
-    """
-    from dpl_aug_env.policies.checkpoint import default_checkpoint_path
-
-    return os.fspath(default_checkpoint_path(env_id))
-
-
-def make_demonstrator(
-    env: gym.Env,
-    style: str = "human",
-    seed: int | None = None,
-    min_hold_height: float | None = None,
-) -> Any:
-    """Return the scripted demonstrator of the env's task version.
-
-    v1 (:class:`~dpl_aug_env.envs.GarmentPickPlaceV1Env`) gets the collision-free, closed-loop
-    :class:`~dpl_aug_env.envs.expert_v1.ScriptedDemonstratorV1`; v0 and the other garment envs
-    keep :class:`~dpl_aug_env.envs.expert.ScriptedDemonstrator`, so their figures stay
-    reproducible. ``min_hold_height`` [m] turns on v1's hold check (see
-    :class:`~dpl_aug_env.envs.expert_v1.ScriptedDemonstratorV1`); v0's demonstrator has none.
-    """
-    from dpl_aug_env.envs.garment_pick_place_v1 import GarmentPickPlaceV1Env
-
-    if isinstance(env.unwrapped, GarmentPickPlaceV1Env):
-        from dpl_aug_env.envs.expert_v1 import ScriptedDemonstratorV1
-
-        return ScriptedDemonstratorV1(env, style=style, seed=seed, min_hold_height=min_hold_height)
-    if min_hold_height is not None:
-        raise ValueError(
-            "min_hold_height is a check of GarmentPickPlace-v1's demonstrator; "
-            f"{type(env.unwrapped).__name__}'s demonstrator has no hold check"
-        )
-    from dpl_aug_env.envs.expert import ScriptedDemonstrator
-
-    return ScriptedDemonstrator(env, style=style, seed=seed)
-
-
-class ReplayPolicy:
-    """Plays recorded actions open loop, one per step, whatever it observes.
-
-    Parameters
-    ----------
-    actions : numpy.ndarray
-        (T, 9) actions [rad, gripper m]; after the last one it is held.
-    """
-
-    def __init__(self, actions: np.ndarray) -> None:
-        actions = np.asarray(actions, dtype=np.float32)
-        if actions.ndim != 2 or actions.shape[0] < 1:
-            raise ValueError(f"actions must be (T, dim) with T >= 1, got {actions.shape}")
-        self.actions = actions
-        self._step = 0
-
-    def reset(self) -> None:
-        """Start from the first action."""
-        self._step = 0
-
-    @property
-    def done(self) -> bool:
-        """Whether every recorded action was played (the end of its plan)."""
-        return self._step >= self.actions.shape[0]
-
-    def act(self, obs: Any = None) -> np.ndarray:
-        """Return the next recorded action (the observation is not used)."""
-        row = self.actions[min(self._step, self.actions.shape[0] - 1)]
-        self._step += 1
-        return row.copy()
-
-    def reference(self, obs: Any = None, horizon: int = 1, *, advance: bool = False) -> np.ndarray:
-        """Return the next ``horizon`` recorded actions (the last one repeated past the end)."""
-        rows = np.minimum(np.arange(self._step, self._step + horizon), self.actions.shape[0] - 1)
-        if advance:
-            self._step += 1
-        return self.actions[rows].copy()
-
-
-_RECORDINGS: dict[tuple[str, int], np.ndarray] = {}
-
-
-def recorded_actions(env: gym.Env, seed: int = REPLAY_SEED) -> np.ndarray:
-    """Return the scripted demonstrator's actions in an episode of ``seed`` in ``env``.
-
-    Recorded once per process and env recipe (cached), by :func:`run_episode` in ``env`` itself:
-    call it before the episode the replay is for resets ``env``.
-
-    Returns
-    -------
-    numpy.ndarray
-        (T, 9) float32, T the episode's steps.
-    """
-    spec = env.spec
-    key = (repr((spec.id, sorted((k, repr(v)) for k, v in spec.kwargs.items()))) if spec else
-           repr(type(env.unwrapped)), int(seed))  # fmt: skip
-    if key not in _RECORDINGS:
-        rows: list[np.ndarray] = []
-
-        class Keep(EpisodeObserver):
-            def on_step(self, env: gym.Env, transition: Transition) -> None:
-                rows.append(transition.action)
-
-        run_episode(env, make_demonstrator(env, "human", seed), seed,
-                    observers=[Keep()])  # fmt: skip
-        _RECORDINGS[key] = np.stack(rows)
-    return _RECORDINGS[key].copy()
-
-
-@dataclass(frozen=True)
-class NamedPolicy:
-    """A picklable recipe for a named policy: ``NamedPolicy("sarnn", checkpoint)(env, seed)``.
-
-    Attributes
-    ----------
-    name : str
-        One of :data:`POLICIES`.
-    checkpoint : str, optional
-        SARNN weights (default: the packaged checkpoint).
-    replay_seed : int
-        Source seed of the ``replay`` policy.
-    min_hold_height : float, optional
-        The v1 demonstrator's hold check [m] (``expert`` and ``expert-clean`` only).
-    """
-
-    name: str
-    checkpoint: str | None = None
-    replay_seed: int = REPLAY_SEED
-    min_hold_height: float | None = None
-
-    def __post_init__(self) -> None:
-        if self.name not in POLICIES:
-            raise ValueError(f"unknown policy {self.name!r}; known policies: {', '.join(POLICIES)}")
-        if self.checkpoint is not None and self.name != "sarnn":
-            raise ValueError(f"policy {self.name!r} takes no checkpoint (only 'sarnn' does)")
-        check_hold_check(self.name, self.min_hold_height)
-
-    @property
-    def fingerprint(self) -> dict[str, Any]:
-        """What identifies the recipe in a dataset's fingerprint (a collection resumes on it)."""
-        return {
-            "name": self.name,
-            "checkpoint": self.checkpoint,
-            "replay_seed": self.replay_seed,
-            "min_hold_height": self.min_hold_height,
-        }
-
-    def validate(self, env_id: str | None = None) -> NamedPolicy:
-        """Load the checkpoint once, so that a bad file fails before any episode.
-
-        Parameters
-        ----------
-        env_id : str, optional
-            The env the policy will act in: without a checkpoint, ``"sarnn"`` is given the
-            packaged one of this env (:func:`default_checkpoint_for`).
-
-        Returns
-        -------
-        NamedPolicy
-            ``self``, or a copy naming the packaged checkpoint it resolved to.
-
-        Raises
-        ------
-        FileNotFoundError, dpl_aug_env.policies.checkpoint.CheckpointError
-            For a missing or unreadable checkpoint.
-        ValueError
-            No packaged checkpoint for ``env_id``, or a hold check on an env other than v1.
-        """
-        if self.min_hold_height is not None and env_id is not None and env_id != V1_ENV_ID:
-            raise ValueError(
-                f"min_hold_height is a check of {V1_ENV_ID}'s demonstrator; {env_id}'s "
-                "demonstrator has no hold check"
-            )
-        if self.name != "sarnn":
-            return self
-        from dpl_aug_env.policies import load_checkpoint
-
-        resolved = self
-        if self.checkpoint is None:
-            resolved = replace(self, checkpoint=default_checkpoint_for(env_id))
-        load_checkpoint(resolved.checkpoint)
-        return resolved
-
-    @property
-    def sees_pixels(self) -> bool:
-        """Whether the policy reads the head camera."""
-        return self.name in PIXEL_POLICIES
-
-    def __call__(self, env: gym.Env, seed: int) -> Any:
-        """Build the policy for the episode of ``seed`` in ``env``."""
-        return make_policy(
-            self.name,
-            env,
-            seed=seed,
-            checkpoint=self.checkpoint,
-            replay_seed=self.replay_seed,
-            min_hold_height=self.min_hold_height,
-        )
 
 
 def reset_policy(policy: Any, seed: int) -> None:
@@ -813,95 +498,20 @@ def env_task_fingerprint(env: gym.Env, seed: int = 0) -> str:
     return digest.hexdigest()[:16]
 
 
-PACKAGED_CHECKPOINT_PREFIX = "dpl_aug_env/policies/checkpoints/"
-"""How results name a packaged checkpoint: this prefix and its file name, on every machine."""
-
-
-def resolve_checkpoint(path: str | os.PathLike | None) -> str | None:
-    """Return ``path`` as a string after checking that the file exists (None stays None).
-
-    A path that does not exist but names a packaged checkpoint the way results do
-    (:data:`PACKAGED_CHECKPOINT_PREFIX` and a file name, :func:`checkpoint_identity`) resolves
-    to that file of the installed package, so a recorded checkpoint can be passed back from
-    any directory.
-
-    Raises
-    ------
-    ValueError
-        For a missing file, naming it.
-    """
-    if path is None:
-        return None
-    target = Path(path).expanduser()
-    text = os.fspath(path)
-    if not target.is_file() and text.startswith(PACKAGED_CHECKPOINT_PREFIX):
-        from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
-
-        packaged = CHECKPOINT_DIR / text[len(PACKAGED_CHECKPOINT_PREFIX) :]
-        if packaged.parent == CHECKPOINT_DIR and packaged.is_file():
-            return os.fspath(packaged)
-    if not target.is_file():
-        raise ValueError(f"checkpoint {text!r} does not exist (or is not a file)")
-    return os.fspath(target)
-
-
-def checkpoint_identity(path: str | os.PathLike | None) -> dict[str, str | None]:
-    """Name a checkpoint in a result: where it is, portably, and the SHA-256 of its bytes.
-
-    Parameters
-    ----------
-    path : str or os.PathLike, optional
-        The checkpoint file the episodes ran with; None for a policy without one.
-
-    Returns
-    -------
-    dict
-        ``{"checkpoint": name, "checkpoint_sha256": hex}``: a packaged checkpoint is named
-        :data:`PACKAGED_CHECKPOINT_PREFIX` and its file name (the same on every machine, and
-        accepted back by :func:`resolve_checkpoint`), any other file by ``path`` as given.
-        ``{"checkpoint": None}`` for no checkpoint.
-    """
-    if path is None:
-        return {"checkpoint": None}
-    import hashlib
-
-    from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
-
-    target = Path(path).expanduser()
-    name = os.fspath(path)
-    if target.resolve().parent == CHECKPOINT_DIR:
-        name = PACKAGED_CHECKPOINT_PREFIX + target.name
-    digest = hashlib.sha256(target.read_bytes()).hexdigest()
-    return {"checkpoint": name, "checkpoint_sha256": digest}
-
-
 __all__ = [
-    "DEMONSTRATOR_POLICIES",
-    "PACKAGED_CHECKPOINT_PREFIX",
     "PIXEL_MODES",
-    "PIXEL_POLICIES",
-    "POLICIES",
-    "REPLAY_SEED",
+    "SHUFFLE_OFFSET",
     "EnvSpec",
     "EpisodeObserver",
     "EpisodeOutcome",
     "EpisodeTask",
-    "NamedPolicy",
-    "ReplayPolicy",
     "Transition",
-    "check_hold_check",
     "check_pixel_mode",
     "check_workers",
-    "checkpoint_identity",
-    "default_checkpoint_for",
-    "env_id_of",
+    "env_task_fingerprint",
     "episode_step_limit",
-    "make_demonstrator",
-    "make_policy",
     "policy_actor",
-    "recorded_actions",
     "reset_policy",
-    "resolve_checkpoint",
     "run_episode",
     "run_episodes",
     "shuffled_seed",

@@ -31,7 +31,7 @@ def run_workers_benchmark(
     Parameters
     ----------
     policy : str
-        A name of :data:`dpl_aug_env.rollout.POLICIES`.
+        A name of :data:`dpl_aug_env.policies.factory.POLICIES`.
     episodes : int
         Episodes per run (seeds ``first_seed ..``).
     workers : int

@@ -41,17 +41,15 @@ import numpy as np
 from dpl_aug_env._jsonio import json_ready
 from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
 from dpl_aug_env.metrics import motion_metrics
+from dpl_aug_env.policies.factory import PIXEL_POLICIES, NamedPolicy
+from dpl_aug_env.policies.identity import checkpoint_identity, resolve_checkpoint
 from dpl_aug_env.robot import N_ARM_JOINTS, PAPER_MPC_JOINTS
 from dpl_aug_env.rollout import (
-    PIXEL_POLICIES,
     EnvSpec,
     EpisodeObserver,
-    NamedPolicy,
     Transition,
     check_pixel_mode,
     check_workers,
-    checkpoint_identity,
-    resolve_checkpoint,
     run_episode,
     run_episodes,
     task_fingerprint,
@@ -370,7 +368,7 @@ class ConditionTask:
     condition : Condition
     policy : callable
         ``policy(env, seed)`` returns the policy of one episode (a
-        :class:`~dpl_aug_env.rollout.NamedPolicy`, or any picklable factory for workers).
+        :class:`~dpl_aug_env.policies.factory.NamedPolicy`, or any picklable factory for workers).
     env : EnvSpec
         The env under the wrapper.
     preview : int
@@ -503,7 +501,7 @@ def run_condition(
         Episode seeds.
     make_policy : callable
         ``make_policy(env, seed)`` returns the policy for one episode (picklable, e.g. a
-        :class:`~dpl_aug_env.rollout.NamedPolicy`, when ``workers > 1``).
+        :class:`~dpl_aug_env.policies.factory.NamedPolicy`, when ``workers > 1``).
     preview : int
         Waypoints per wrapper step.
     keep_log_for : int, optional

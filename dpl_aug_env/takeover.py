@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from dpl_aug_env.rollout import make_demonstrator, make_policy, reset_policy
+from dpl_aug_env.policies.factory import make_demonstrator, make_policy
+from dpl_aug_env.rollout import reset_policy
 
 
 class TakeoverPolicy:
@@ -103,7 +104,7 @@ class Takeover:
     ----------
     checkpoint : str
         The learner's SARNN weights (a file; the packaged ones are
-        :func:`dpl_aug_env.rollout.default_checkpoint_for`'s).
+        :func:`dpl_aug_env.policies.factory.default_checkpoint_for`'s).
     first_step, last_step : int
         Range of the hand-over step [policy steps, 10 Hz], both included, ``0 <= first <=
         last``.

@@ -17,15 +17,9 @@ import numpy as np
 
 from dpl_aug_env._registration import DEFAULT_ENV_ID
 from dpl_aug_env.playback import Playback
-from dpl_aug_env.rollout import (
-    EpisodeObserver,
-    NamedPolicy,
-    Transition,
-    default_checkpoint_for,
-    make_policy,
-    resolve_checkpoint,
-    run_episode,
-)
+from dpl_aug_env.policies.factory import NamedPolicy, default_checkpoint_for, make_policy
+from dpl_aug_env.policies.identity import resolve_checkpoint
+from dpl_aug_env.rollout import EpisodeObserver, Transition, run_episode
 
 HOLD_FRAMES = 10
 """Frames the last picture is held at the end of the video (1 s at 1x)."""

@@ -1,6 +1,6 @@
 """Policies for tests that record what the runner shows them."""
 
-from dpl_aug_env.rollout import make_policy
+from dpl_aug_env.policies.factory import make_policy
 
 
 class PixelSpy:

@@ -11,8 +11,9 @@ from dpl_aug_env.policies.attention import (
     project_to_image,
     summarise_attention,
 )
+from dpl_aug_env.policies.factory import make_demonstrator
 from dpl_aug_env.policies.visualize import draw_points
-from dpl_aug_env.rollout import make_demonstrator, run_episode
+from dpl_aug_env.rollout import run_episode
 
 V1 = "dpl_aug_env/GarmentPickPlace-v1"
 

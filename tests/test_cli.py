@@ -138,7 +138,7 @@ def test_every_option_has_help_text():
 
 
 def test_demos_offers_exactly_the_demonstrators_the_runner_knows():
-    from dpl_aug_env.rollout import DEMONSTRATOR_POLICIES
+    from dpl_aug_env.policies.factory import DEMONSTRATOR_POLICIES
 
     demos = next(p for p in _all_parsers(build_parser()) if p.prog.endswith(" demos"))
     policy = next(a for a in demos._actions if "--policy" in a.option_strings)
@@ -323,12 +323,11 @@ def _playback_parser(**kwargs):
 def test_smoother_option_values_are_typed():
     from dpl_aug_env.cli.args import playback_from_args
 
-    args = _playback_parser().parse_args(
-        ["--speed", "2", "--smoother", "mpc"]
-        + ["--smoother-option", "solver=osqp", "--smoother-option", "R1=1"]
-        + ["--smoother-option", "soft_penalty=1e5", "--smoother-option", "force_qp=true"]
-        + ["--smoother-option", "mpc_joints=[0,1,2,3,4]"]
-    )
+    options = ["solver=osqp", "R1=1", "soft_penalty=1e5", "force_qp=true", "mpc_joints=[0,1,2,3,4]"]
+    argv = ["--speed", "2", "--smoother", "mpc"]
+    for option in options:
+        argv += ["--smoother-option", option]
+    args = _playback_parser().parse_args(argv)
     playback = playback_from_args(args)
     assert playback.options == {
         "solver": "osqp",
@@ -361,7 +360,7 @@ def test_bad_smoother_option_fails_when_parsed(option, message):
 
 
 def _commands_with(flag):
-    """The argv prefix (e.g. ``["bench", "env"]``) of every subcommand that takes ``flag``."""
+    """Return the argv prefix (e.g. ``["bench", "env"]``) of every subcommand taking ``flag``."""
     return [
         p.prog.split()[1:]
         for p in _all_parsers(build_parser())

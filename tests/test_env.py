@@ -336,7 +336,8 @@ def test_a_vector_env_forked_after_rendering_fails_clearly_and_spawn_works():
 
 @pytest.mark.slow
 def test_arm_washer_contacts_are_counted_per_tick_and_cleared_by_reset(state_env):
-    from dpl_aug_env.rollout import make_policy, run_episode
+    from dpl_aug_env.policies.factory import make_policy
+    from dpl_aug_env.rollout import run_episode
 
     seen = []
 

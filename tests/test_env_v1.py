@@ -192,7 +192,8 @@ def test_a_demonstrated_episode_keeps_the_cloth_out_of_drum_and_fingers_and_off_
     centre never reaches the panel's far half, so it cannot pass through), into a finger pad
     less than a vertex's radius (6.5 mm).
     """
-    from dpl_aug_env.rollout import EpisodeObserver, make_policy, run_episode
+    from dpl_aug_env.policies.factory import make_policy
+    from dpl_aug_env.rollout import EpisodeObserver, run_episode
 
     env = gym.make(V1, obs_mode="state")
     base = env.unwrapped

@@ -13,8 +13,8 @@ from dpl_aug_env.envs.expert import ScriptedDemonstrator, _pitch
 from dpl_aug_env.envs.expert_v1 import DemonstratorPace, ScriptedDemonstratorV1
 from dpl_aug_env.envs.garment_pick_place import HOME_POSTURE
 from dpl_aug_env.envs.path_ik import CollisionFreeIK, PoseTarget, _turn_axis
+from dpl_aug_env.policies.factory import make_demonstrator
 from dpl_aug_env.robot import arm_limits
-from dpl_aug_env.rollout import make_demonstrator
 
 
 @pytest.fixture(scope="module")

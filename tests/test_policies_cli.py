@@ -285,7 +285,7 @@ def test_a_checkpoint_records_its_env_id_and_warns_on_another(tmp_path):
     import gymnasium as gym
 
     from dpl_aug_env.policies import SARNN, JointNormalizer, save_checkpoint
-    from dpl_aug_env.rollout import make_policy
+    from dpl_aug_env.policies.factory import make_policy
 
     normalizer = JointNormalizer(np.zeros(9, np.float32), np.ones(9, np.float32))
     env = gym.make("dpl_aug_env/GarmentPickPlace-v0", obs_mode="pixels", garment_resolution=5)
@@ -406,7 +406,7 @@ def test_a_sarnn_without_checkpoint_is_the_packaged_one_of_its_env():
     from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID, V1_ENV_ID
     from dpl_aug_env.envs import GarmentPickPlaceV1Env
     from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR, default_checkpoint_path
-    from dpl_aug_env.rollout import NamedPolicy, env_id_of, make_policy
+    from dpl_aug_env.policies.factory import NamedPolicy, env_id_of, make_policy
 
     assert DEFAULT_ENV_ID == V1_ENV_ID
     assert default_checkpoint_path() == default_checkpoint_path(V1_ENV_ID)

@@ -11,10 +11,10 @@ from spies import PixelSpy
 
 from dpl_aug_env._jsonio import json_ready
 from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
+from dpl_aug_env.policies.factory import make_policy
 from dpl_aug_env.rollout import (
     EpisodeObserver,
     episode_step_limit,
-    make_policy,
     policy_actor,
     run_episode,
     shuffled_seed,
@@ -290,7 +290,7 @@ def test_two_workers_give_the_json_of_one():
 
 
 def test_replay_policy_plays_its_actions_open_loop():
-    from dpl_aug_env.rollout import ReplayPolicy
+    from dpl_aug_env.policies.replay import ReplayPolicy
 
     actions = np.arange(27, dtype=np.float32).reshape(3, 9)
     policy = ReplayPolicy(actions)
@@ -386,7 +386,8 @@ def test_smoothing_resolves_the_command_line_defaults_and_refuses_bad_settings()
 def test_evaluate_through_the_wrapper_plays_the_policy_at_its_speed():
     from dpl_aug_env.evaluation import evaluate
     from dpl_aug_env.playback import Playback
-    from dpl_aug_env.rollout import make_policy, run_episode
+    from dpl_aug_env.policies.factory import make_policy
+    from dpl_aug_env.rollout import run_episode
     from dpl_aug_env.wrappers import SpeedSmoothingWrapper
 
     settings = dict(episodes=1, first_seed=3, progress=False, max_steps=30,
@@ -427,7 +428,7 @@ def test_the_hold_check_reaches_only_v1s_demonstrator():
     from dpl_aug_env._registration import V1_ENV_ID
     from dpl_aug_env.data.config import policy_identity
     from dpl_aug_env.envs.expert_v1 import ScriptedDemonstratorV1
-    from dpl_aug_env.rollout import NamedPolicy, make_demonstrator
+    from dpl_aug_env.policies.factory import NamedPolicy, make_demonstrator
 
     for name in ("sarnn", "replay"):
         with pytest.raises(ValueError, match="takes no hold check"):
@@ -458,7 +459,7 @@ def test_checkpoint_identity_names_a_packaged_checkpoint_the_same_on_every_machi
     import hashlib
 
     from dpl_aug_env.policies.checkpoint import default_checkpoint_path
-    from dpl_aug_env.rollout import checkpoint_identity, resolve_checkpoint
+    from dpl_aug_env.policies.identity import checkpoint_identity, resolve_checkpoint
 
     packaged = default_checkpoint_path("dpl_aug_env/GarmentPickPlace-v1")
     identity = checkpoint_identity(packaged)

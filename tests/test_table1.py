@@ -296,7 +296,7 @@ def test_a_policy_without_plan_end_is_measured_until_success():
     import gymnasium as gym
 
     from dpl_aug_env._registration import DEFAULT_ENV_ID as ENV_ID
-    from dpl_aug_env.rollout import make_policy
+    from dpl_aug_env.policies.factory import make_policy
     from dpl_aug_env.table1 import run_episode_motion
     from dpl_aug_env.wrappers import SpeedSmoothingWrapper
 

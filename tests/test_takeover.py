@@ -10,7 +10,7 @@ import dpl_aug_env  # noqa: F401  (registers the envs)
 from dpl_aug_env._registration import V0_ENV_ID, V1_ENV_ID
 from dpl_aug_env.envs import expert_v1
 from dpl_aug_env.envs.expert_v1 import ScriptedDemonstratorV1
-from dpl_aug_env.rollout import default_checkpoint_for, make_demonstrator
+from dpl_aug_env.policies.factory import default_checkpoint_for, make_demonstrator
 from dpl_aug_env.takeover import Takeover, TakeoverPolicy
 
 CHECKPOINT = default_checkpoint_for(V1_ENV_ID)

@@ -106,7 +106,7 @@ def existing_checkpoint(text: str) -> str:
     """Parse the path of a checkpoint file, or a packaged one named as results name it."""
     if Path(text).expanduser().is_file():
         return text
-    from dpl_aug_env.rollout import resolve_checkpoint
+    from dpl_aug_env.policies.identity import resolve_checkpoint
 
     try:
         return resolve_checkpoint(text)
@@ -301,7 +301,7 @@ def add_hold_check(p: argparse.ArgumentParser) -> None:
 
 def hold_check_height(args: argparse.Namespace) -> float | None:
     """Return ``--min-hold-mm`` in metres (None without it); refuse it for a learned policy."""
-    from dpl_aug_env.rollout import check_hold_check
+    from dpl_aug_env.policies.factory import check_hold_check
 
     value = getattr(args, "min_hold_mm", None)
     height = None if value is None else value / 1000.0
@@ -353,8 +353,8 @@ def add_env(p: argparse.ArgumentParser, default: str = DEFAULT_ENV_ID, what: str
 
 
 def add_policy(p: argparse.ArgumentParser, default: str = "expert") -> None:
-    """Add ``--policy NAME`` (one of :data:`dpl_aug_env.rollout.POLICIES`)."""
-    from dpl_aug_env.rollout import POLICIES
+    """Add ``--policy NAME`` (one of :data:`dpl_aug_env.policies.factory.POLICIES`)."""
+    from dpl_aug_env.policies.factory import POLICIES
 
     p.add_argument("--policy", choices=POLICIES, default=default, help="policy to run")
 

@@ -121,7 +121,7 @@ def _add_source(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_demos(args: argparse.Namespace) -> int:
-    from dpl_aug_env.rollout import NamedPolicy
+    from dpl_aug_env.policies.factory import NamedPolicy
 
     if args.dataset_id is None:
         args.dataset_id = demos_dataset_id(args.env)
@@ -132,7 +132,7 @@ def _cmd_demos(args: argparse.Namespace) -> int:
 
 
 def _cmd_takeover(args: argparse.Namespace) -> int:
-    from dpl_aug_env.rollout import default_checkpoint_for
+    from dpl_aug_env.policies.factory import default_checkpoint_for
     from dpl_aug_env.takeover import Takeover
 
     checkpoint = args.checkpoint or default_checkpoint_for(args.env)
@@ -231,7 +231,7 @@ def register(subparsers: Any, bench_subparsers: Any | None = None) -> None:
     bench_subparsers
         The sub-parsers of ``dpl-aug bench``, if any.
     """
-    from dpl_aug_env.rollout import POLICIES
+    from dpl_aug_env.policies.factory import POLICIES
 
     p = subparsers.add_parser(
         "demos",

@@ -226,7 +226,7 @@ def _add_max_steps(
 
 
 def _add_evaluate(sub: Any) -> None:
-    from dpl_aug_env.rollout import REPLAY_SEED
+    from dpl_aug_env.policies.factory import REPLAY_SEED
 
     p = sub.add_parser(
         "evaluate",

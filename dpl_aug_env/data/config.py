@@ -2,8 +2,8 @@
 
 A dataset's settings are its fingerprint (:meth:`CollectionConfig.fingerprint`): a rerun with
 equal settings resumes the dataset, other settings are refused. The policy of a collection is a
-name of :data:`dpl_aug_env.rollout.POLICIES`, a SARNN checkpoint path, or a picklable factory
-``factory(env, seed) -> policy`` (:data:`PolicySpec`).
+name of :data:`dpl_aug_env.policies.factory.POLICIES`, a SARNN checkpoint path, or a picklable
+factory ``factory(env, seed) -> policy`` (:data:`PolicySpec`).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from dpl_aug_env.data.resample import (
     frames_per_dataset_period,
     observations_per_dataset_period,
 )
-from dpl_aug_env.rollout import POLICIES, make_policy
+from dpl_aug_env.policies.factory import POLICIES, make_policy
 from dpl_aug_env.validation import check_positive_int, check_speed
 
 KEEP_MODES = ("success", "all")
@@ -33,7 +33,7 @@ ENV_SMOOTHER = "env-linear"
 """Name recorded as the smoother of episodes driven by the env's own linear interpolation."""
 
 PolicySpec = str | os.PathLike | Callable[[gym.Env, int], Any]
-"""A policy name of :data:`dpl_aug_env.rollout.POLICIES`, a SARNN checkpoint path, or a
+"""A policy name of :data:`dpl_aug_env.policies.factory.POLICIES`, a SARNN checkpoint path, or a
 factory ``factory(env, seed) -> policy`` (picklable for ``workers > 1``)."""
 
 
@@ -51,7 +51,7 @@ def _json_ready(value: Any, what: str) -> Any:
 
 
 def _checkpoint_identity(path: Path) -> dict[str, str]:
-    from dpl_aug_env.rollout import PACKAGED_CHECKPOINT_PREFIX, checkpoint_identity
+    from dpl_aug_env.policies.identity import PACKAGED_CHECKPOINT_PREFIX, checkpoint_identity
 
     identity = checkpoint_identity(path)  # a packaged file already has its portable name
     name = identity["checkpoint"]

@@ -36,7 +36,8 @@ def _stream(env: Any, steps: int, seed: int) -> list[np.ndarray]:
 
     An episode that ends sooner is padded with its last action (the arm holds still).
     """
-    from dpl_aug_env.rollout import make_demonstrator, reset_policy
+    from dpl_aug_env.policies.factory import make_demonstrator
+    from dpl_aug_env.rollout import reset_policy
 
     obs, _ = env.reset(seed=seed)
     expert = make_demonstrator(env, "clean", seed)

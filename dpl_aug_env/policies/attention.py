@@ -243,13 +243,10 @@ def measure_attention(
         before the grasp, the two fractions), ``env_id``, ``checkpoint``, ``seeds``, ``pixels``.
     """
     from dpl_aug_env._registration import DEFAULT_ENV_ID
+    from dpl_aug_env.policies.factory import default_checkpoint_for
+    from dpl_aug_env.policies.identity import checkpoint_identity, resolve_checkpoint
     from dpl_aug_env.policies.policy import SARNNPolicy
-    from dpl_aug_env.rollout import (
-        checkpoint_identity,
-        default_checkpoint_for,
-        resolve_checkpoint,
-        run_episode,
-    )
+    from dpl_aug_env.rollout import run_episode
 
     env_id = env_id or DEFAULT_ENV_ID
     path = resolve_checkpoint(checkpoint) or default_checkpoint_for(env_id)

@@ -24,10 +24,10 @@ import torch
 import torch.nn.functional as F
 
 from dpl_aug_env.policies.checkpoint import Checkpoint, default_checkpoint_path, load_checkpoint
+from dpl_aug_env.policies.identity import checkpoint_identity
 from dpl_aug_env.policies.normalization import JointNormalizer
 from dpl_aug_env.policies.policy import SARNNPolicy
 from dpl_aug_env.policies.sarnn import SARNN, SARNNConfig
-from dpl_aug_env.rollout import checkpoint_identity
 
 
 class PlainEagerSARNN:
@@ -219,8 +219,8 @@ def run_policy_benchmark(
         ``plain_reference_median_s`` (plain eager), ``act_speedup``, ``reference_speedup``,
         ``act_p90_s``, ``reference_p90_s``, ``max_abs_diff_act`` (fast vs plain outputs, physical
         units), ``threads``, ``horizon``, ``repeats``, ``checkpoint`` and ``checkpoint_sha256``
-        (:func:`~dpl_aug_env.rollout.checkpoint_identity`), ``loadavg`` (1, 5, 15 min before the
-        run), ``torch_version`` and, with ``drift_episodes``, ``drift``.
+        (:func:`~dpl_aug_env.policies.identity.checkpoint_identity`), ``loadavg`` (1, 5, 15 min
+        before the run), ``torch_version`` and, with ``drift_episodes``, ``drift``.
     """
     path = Path(checkpoint) if checkpoint is not None else default_checkpoint_path()
     if checkpoint is None and not path.is_file():
