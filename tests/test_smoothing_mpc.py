@@ -557,3 +557,33 @@ def test_bad_stream_input_raises_value_error(call):
     s.reset([0.0, 0.0])
     with pytest.raises(ValueError):
         call(s)
+
+
+def _osqp_run(ticks=300, **options):
+    s = make_smoother("mpc", n_joints=2, solver="osqp", force_qp=True, **options)
+    s.reset([0.0, 0.0])
+    for k in range(ticks):
+        if k % 10 == 0:
+            s.set_reference([[0.8 * np.sin(k / 20), -0.9]], 0.05)
+        s.tick()
+    return s
+
+
+def test_an_osqp_run_prints_nothing(capfd):
+    pytest.importorskip("osqp")
+    s = _osqp_run(300)
+    out, err = capfd.readouterr()
+    assert (out, err) == ("", ""), "OSQP's per-solve lines (e.g. 'Polishing not needed') leak"
+    assert s.stats_summary()["qp_ticks"] == 300
+
+
+def test_repeated_backend_warnings_are_counted_and_reported_once(capfd):
+    pytest.importorskip("osqp")
+    with pytest.warns(RuntimeWarning, match="osqp backend warned: .*maximum iterations") as got:
+        s = _osqp_run(100, solver_options={"max_iter": 1})
+    assert len(got) == 1, "a repeated backend warning is reported once per run"
+    summary = s.stats_summary()
+    assert summary["solver_warnings"] >= 100, summary
+    assert capfd.readouterr() == ("", "")
+    s.reset([0.0, 0.0])
+    assert s.stats_summary()["solver_warnings"] == 0

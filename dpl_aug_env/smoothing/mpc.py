@@ -34,6 +34,8 @@ setpoint is clipped into the position and velocity bounds, so setpoints never vi
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import warnings
 from collections.abc import Mapping, Sequence
@@ -100,6 +102,7 @@ _NATIVE_BOX_BACKENDS = frozenset({"daqp", "piqp", "highs"})
 #: ``solver_options`` given by the user override these key by key.
 DEFAULT_SOLVER_OPTIONS: dict[str, dict[str, Any]] = {
     "osqp": {
+        "verbose": False,
         "eps_abs": 1e-6,
         "eps_rel": 1e-6,
         "polishing": True,
@@ -108,6 +111,17 @@ DEFAULT_SOLVER_OPTIONS: dict[str, dict[str, Any]] = {
     "proxqp": {"eps_abs": 1e-8, "eps_rel": 0.0, "max_iter": 1000},
     "clarabel": {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9},
 }
+
+
+class _Discard(io.TextIOBase):
+    """A text stream that keeps nothing: where a quiet backend call's prints go."""
+
+    def write(self, text: str) -> int:
+        return len(text)
+
+
+_DISCARD = _Discard()
+
 
 #: Default weights (see :class:`MPCSmoother`), tuned in closed loop on the scripted
 #: demonstrator at 2x (``benchmarks/tune_mpc_weights.py``; docs/smoothing.md, "Tuning").
@@ -550,7 +564,12 @@ class CondensedMPC:
         self.fallback_joints: list[int] = []
         self.status = "unconstrained"
         self.solver_errors = 0  # backend calls that raised, since the last reset
+        self.solver_warnings = 0  # warnings the backend raised, since the last reset
         self._warned_error = False
+        self._warned_warning = False
+        # A backend's per-solve prints go nowhere unless solver_options ask for verbose output
+        # (OSQP prints "Polishing not needed ..." on every solve whatever its verbose setting).
+        self._quiet = not self.solver_options.get("verbose", False)
         if solver_options:
             self._check_solver_options(sorted(solver_options))
 
@@ -558,8 +577,10 @@ class CondensedMPC:
         """Solve joint 0's QP once with the options: a backend that rejects them raises here."""
         qp = self._qps[0]
         qp.update(np.zeros(self.horizon), np.zeros(2))
+        quiet = contextlib.redirect_stdout(_DISCARD) if self._quiet else contextlib.nullcontext()
         try:
-            qpsolvers.solve_problem(qp.problem, self.solver, **self.solver_options)
+            with quiet:
+                qpsolvers.solve_problem(qp.problem, self.solver, **self.solver_options)
         except Exception as exc:
             raise ValueError(
                 f"the {self.solver} backend rejects solver_options {given}: "
@@ -594,6 +615,7 @@ class CondensedMPC:
         self._u_prev_plan[:] = 0.0
         self.qp_joints, self.fallback_joints, self.status = [], [], "unconstrained"
         self.solver_errors = 0
+        self.solver_warnings = 0
 
     # -- solving ---------------------------------------------------------------------------
 
@@ -672,25 +694,51 @@ class CondensedMPC:
 
     def _call(self, problem: Any, init: FloatArray | None) -> tuple[FloatArray | None, str]:
         """Send one problem to the backend; returns (x or None, backend status)."""
-        try:
-            sol = qpsolvers.solve_problem(
-                problem, self.solver, initvals=init, **self.solver_options
-            )
-        except Exception as exc:  # a failed solve must never stop the control loop
+        sol, error = self._quiet_solve(problem, init)
+        if error is not None:  # a failed solve must never stop the control loop
             self.solver_errors += 1
             if not self._warned_error:
                 self._warned_error = True
                 warnings.warn(
-                    f"the {self.solver} backend raised {type(exc).__name__} ({exc}); the MPC "
+                    f"the {self.solver} backend raised {type(error).__name__} ({error}); the MPC "
                     "falls back on such ticks (counted in stats_summary()['solver_errors'])",
                     RuntimeWarning,
-                    stacklevel=2,
+                    stacklevel=3,
                 )
-            return None, f"error: {type(exc).__name__}"
+            return None, f"error: {type(error).__name__}"
         x = sol.x
         if not sol.found or x is None or not np.isfinite(x).all():
             return None, _backend_status(sol)
         return x, "solved"
+
+    def _quiet_solve(self, problem: Any, init: FloatArray | None) -> tuple[Any, Exception | None]:
+        """Solve with the backend's prints discarded and its warnings counted.
+
+        Returns the qpsolvers solution (None if the backend raised) and the exception raised.
+        The first warning of the backend is reported once per smoother (the others are counted
+        in ``solver_warnings``, :meth:`MPCSmoother.stats_summary`).
+        """
+        quiet = contextlib.redirect_stdout(_DISCARD) if self._quiet else contextlib.nullcontext()
+        sol, error = None, None
+        with warnings.catch_warnings(record=True) as caught, quiet:
+            warnings.simplefilter("always")
+            try:
+                sol = qpsolvers.solve_problem(
+                    problem, self.solver, initvals=init, **self.solver_options
+                )
+            except Exception as exc:
+                error = exc
+        if caught:
+            self.solver_warnings += len(caught)
+            if not self._warned_warning:
+                self._warned_warning = True
+                warnings.warn(
+                    f"the {self.solver} backend warned: {caught[0].message} (reported once; "
+                    "every warning is counted in stats_summary()['solver_warnings'])",
+                    RuntimeWarning,
+                    stacklevel=4,
+                )
+        return sol, error
 
     def _solve_joint(self, jj: int, u_old: FloatArray) -> tuple[bool, str]:
         """Solve joint ``jj``'s QP (with fallbacks); writes ``U[:, jj]``."""
@@ -878,8 +926,17 @@ class MPCSmoother(Smoother):
         self._grid_vel: FloatArray = np.zeros((0, len(self.mpc_joints)))
 
     def stats_summary(self) -> dict[str, float | int | str]:
-        """:meth:`Smoother.stats_summary` plus ``solver_errors`` (backend calls that raised)."""
-        return {**super().stats_summary(), "solver_errors": self.mpc.solver_errors}
+        """:meth:`Smoother.stats_summary` plus ``solver_errors`` and ``solver_warnings``.
+
+        ``solver_errors`` counts the backend calls that raised, ``solver_warnings`` the
+        warnings the backend gave (e.g. OSQP's "maximum iterations reached"), since the last
+        reset; the first of each is reported once per smoother, as a ``RuntimeWarning``.
+        """
+        return {
+            **super().stats_summary(),
+            "solver_errors": self.mpc.solver_errors,
+            "solver_warnings": self.mpc.solver_warnings,
+        }
 
     def _reset(self, position: FloatArray, velocity: FloatArray) -> None:
         self.mpc.reset()
