@@ -72,6 +72,25 @@ class EpisodeResult:
     stage: str | None = None
 
 
+CONTROL_PERIOD_S = 0.005
+"""The garment envs' control period [s] (``GarmentPickPlaceConfig.control_period``): the
+resolution of every simulated time a result reports."""
+
+
+def round_time(seconds: float | None, period: float = CONTROL_PERIOD_S) -> float | None:
+    """Round a simulated time [s] to the control period, without float noise (NaN, None stay).
+
+    >>> round_time(31.100000000006684)
+    31.1
+    >>> round_time(0.0126)
+    0.015
+    """
+    if seconds is None or not math.isfinite(seconds):
+        return seconds
+    digits = max(0, -math.floor(math.log10(period))) + 1
+    return round(round(seconds / period) * period, digits)
+
+
 class StageObserver(EpisodeObserver):
     """Track the furthest of :data:`STAGES` short of success an episode reaches, from its infos.
 
@@ -141,7 +160,7 @@ class EvaluationResult:
 
     def to_json(self) -> dict[str, Any]:
         """Return the JSON object: ``success_rate``, ``success_ci95``, ``mean_task_time_s``, ..."""
-        mean = None if np.isnan(self.mean_task_time_s) else self.mean_task_time_s
+        mean = None if np.isnan(self.mean_task_time_s) else round_time(self.mean_task_time_s)
         contacts = [r.arm_washer_contact_ticks for r in self.episode_results]
         clean = None if None in contacts else sum(c == 0 for c in contacts)
         return {
@@ -153,7 +172,10 @@ class EvaluationResult:
             "episodes_without_arm_washer_contact": clean,
             "stages": self.stage_counts(),
             **self.settings,
-            "per_episode": [asdict(r) for r in self.episode_results],
+            "per_episode": [
+                {**asdict(r), "task_time_s": round_time(r.task_time_s)}
+                for r in self.episode_results
+            ],
         }
 
     def stage_counts(self) -> dict[str, int] | None:
@@ -414,6 +436,7 @@ def format_comparison(comparison: dict[str, Any]) -> str:
 
 
 __all__ = [
+    "CONTROL_PERIOD_S",
     "PIXEL_POLICIES",
     "POLICIES",
     "EpisodeResult",
@@ -424,4 +447,5 @@ __all__ = [
     "evaluate",
     "format_comparison",
     "make_policy",
+    "round_time",
 ]

@@ -40,6 +40,7 @@ import numpy as np
 
 from dpl_aug_env._jsonio import json_ready
 from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
+from dpl_aug_env.evaluation import CONTROL_PERIOD_S, round_time
 from dpl_aug_env.metrics import motion_metrics
 from dpl_aug_env.policies.factory import PIXEL_POLICIES, NamedPolicy
 from dpl_aug_env.policies.identity import checkpoint_identity, resolve_checkpoint
@@ -443,7 +444,7 @@ def _episode_row(
     row = {
         "seed": int(seed),
         "success": outcome["success"],
-        "task_time_s": outcome["task_time_s"],
+        "task_time_s": round_time(outcome["task_time_s"], dt),
         "window_steps": outcome["window_steps"],
         "metrics": {key: getattr(main, key) for key in METRIC_KEYS},
         "metrics_all_joints": {key: getattr(every, key) for key in METRIC_KEYS},
@@ -549,7 +550,9 @@ def run_condition(
         "solver": solvers[0],
         "episodes": len(episodes),
         **_success_fields(episodes),
-        "mean_task_time_s": _mean([e["task_time_s"] for e in episodes if e["success"]]),
+        "mean_task_time_s": round_time(
+            _mean([e["task_time_s"] for e in episodes if e["success"]]), CONTROL_PERIOD_S
+        ),
         "tick_time_median_s": _mean([e["tick_time_median_s"] for e in episodes]),
         "tick_time_p99_s": _mean([e["tick_time_p99_s"] for e in episodes]),
         "fallbacks": int(sum(e["fallbacks"] for e in episodes)),
@@ -901,7 +904,7 @@ def _result(
         **{key: settings[key] for key in ("env_id", "policy", "episodes", "seeds", "preview")},
         **checkpoint_identity(checkpoint),
         "settings": settings,
-        "control_period_s": 0.005,
+        "control_period_s": CONTROL_PERIOD_S,
         "metrics_scheme": "measured joint angles every control period; central differences "
         "(numpy.gradient, edge_order=2) three times; motion window = the policy's plan",
         "conditions": list(rows),

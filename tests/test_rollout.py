@@ -483,3 +483,19 @@ def test_checkpoint_identity_names_a_packaged_checkpoint_the_same_on_every_machi
                     "dpl_aug_env/policies/checkpoints/missing.pt"):  # fmt: skip
         with pytest.raises(ValueError, match="does not exist"):
             resolve_checkpoint(outside)
+
+
+def test_reported_simulated_times_are_rounded_to_the_control_period():
+    from dpl_aug_env.evaluation import EpisodeResult, EvaluationResult, round_time
+
+    assert round_time(31.100000000006684) == 31.1
+    assert repr(round_time(17.399999999999675)) == "17.4"
+    assert round_time(0.0126) == 0.015 and round_time(None) is None
+    assert math.isnan(round_time(math.nan))
+    episodes = [EpisodeResult(0, True, 31.100000000006684, 311),
+                EpisodeResult(1, True, 31.100000000006684, 311)]  # fmt: skip
+    result = EvaluationResult("expert", 2, 1.0, 31.100000000006684, [0.5, 1.0], episodes)
+    payload = json.loads(json.dumps(result.to_json()))
+    assert payload["mean_task_time_s"] == 31.1
+    assert [e["task_time_s"] for e in payload["per_episode"]] == [31.1, 31.1]
+    assert '"mean_task_time_s": 31.1,' in json.dumps(result.to_json())
