@@ -385,3 +385,27 @@ def test_an_unknown_env_id_is_one_line_listing_the_registered_ones(argv, capsys)
     assert len(err.splitlines()) == 1 and "Traceback" not in captured.err, err
     assert "unknown env id 'dpl_aug_env/Nope-v9'; registered ids: " in err
     assert all(env_id in err for env_id in ENV_IDS)
+
+
+SMOOTHING_COMMANDS = ("evaluate", "table1", "video", "demo", "augment", "continual")
+"""Every command that plays a policy through a smoother (augment and continual included)."""
+
+
+def _help_of(command, capsys):
+    with pytest.raises(SystemExit):
+        build_parser().parse_args([command, "--help"])
+    return " ".join(capsys.readouterr().out.split())  # unwrapped
+
+
+@pytest.mark.parametrize("command", SMOOTHING_COMMANDS)
+def test_every_smoothing_command_shows_the_same_preview_default_and_option_spelling(
+    command, capsys
+):
+    from dpl_aug_env.playback import MPC_PREVIEW
+
+    text = _help_of(command, capsys)
+    assert MPC_PREVIEW == 3  # Table I's preview with the learned policy on v1
+    preview = f"--preview P waypoints per step, the MPC's reference; default: {MPC_PREVIEW} for mpc"
+    assert preview in text
+    assert "--smoother-option KEY=VALUE" in text and "solver=osqp" in text
+    assert "--solver " not in text and "--mpc-option" not in text
