@@ -34,7 +34,7 @@ def test_registry_names_and_unknown_name():
 def test_smoothing_package_imports_only_numpy_scipy_qpsolvers():
     allowed = {"numpy", "scipy", "qpsolvers", "dpl_aug_env", "__future__"}
     stdlib = {"math", "time", "abc", "collections", "dataclasses", "typing", "platform", "os"}
-    stdlib |= {"sys", "json", "argparse", "statistics", "warnings", "functools"}
+    stdlib |= {"sys", "json", "argparse", "statistics", "warnings", "functools", "contextlib", "io"}
     lazy = {"ruckig", "casadi"}
     folder = pathlib.Path(smoothing.__file__).parent
     for path in folder.glob("*.py"):

@@ -241,7 +241,7 @@ def test_terminal_braking_keeps_a_run_at_a_position_limit_feasible(braking):
     bounds, _, pos0, v0 = braking_problem()
     smoother = make_smoother(
         "mpc", n_joints=1, control_period=DT, bounds=bounds, horizon=30,
-        weights={"S": (1e4, 1.0), "Q": (1e4, 1.0), "R1": 1e-3, "R2": 1e-5},
+        S=(1e4, 1.0), Q=(1e4, 1.0), R1=1e-3, R2=1e-5,
         terminal_braking=braking,
     )  # fmt: skip
     smoother.reset(pos0, velocity=v0)
@@ -489,9 +489,15 @@ def test_non_integer_tick_ratio_is_handled():
 def test_weights_accept_scalars_pairs_and_matrices():
     for value in (10.0, (10.0, 1.0), [[10.0, 0.5], [0.5, 1.0]]):
         make_smoother("mpc", n_joints=1, S=value, Q=value)
-    m = make_smoother("mpc", n_joints=1, weights={"S": 5.0, "R1": 0.1})
+    m = make_smoother("mpc", n_joints=1, S=5.0, R1=0.1)
     np.testing.assert_array_equal(m.weights.S, 5.0 * np.eye(2))
     assert m.weights.R1 == 0.1
+    np.testing.assert_array_equal(m.weights.Q, np.diag([3e3, 1.0]))  # the default
+
+
+def test_weights_are_taken_one_way_as_keywords():
+    with pytest.raises(ValueError, match="the mpc smoother takes no option 'weights'; its options"):
+        make_smoother("mpc", n_joints=1, weights={"S": 5.0})
 
 
 @pytest.mark.parametrize(
@@ -508,7 +514,7 @@ def test_weights_accept_scalars_pairs_and_matrices():
         {"S": (1.0, -2.0)},
         {"R1": float("nan")},
         {"S": np.ones(3)},
-        {"weights": {"R3": 1.0}},
+        {"R3": 1.0},
         {"R1": 0.0, "R2": 0.0, "Q": 0.0, "S": 0.0},
         {"reference_interpolation": "cubic"},
         {"reference_velocity": "predicted"},

@@ -28,6 +28,7 @@ import sys
 import time
 import warnings
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -410,6 +411,123 @@ def run_mpc_benchmark(
         return _run_mpc_benchmark(joints, horizon, ticks, seed, solvers, progress, baseline)
 
 
+@dataclass
+class _Bench:
+    """The benchmark's stream and set-up, shared by every run of :func:`_run_mpc_benchmark`."""
+
+    joints: int
+    horizon: int
+    bounds: JointBounds
+    waypoints: np.ndarray
+    period: float
+    preview: int
+
+    def smoother(
+        self, solver: str | None, bounds: JointBounds | None = None, **kw: Any
+    ) -> MPCSmoother:
+        """Return an MPC over the benchmark's joints (its bounds unless ``bounds``)."""
+        b = self.bounds if bounds is None else bounds
+        return MPCSmoother(
+            self.joints, CONTROL_PERIOD, b, horizon=self.horizon, solver=solver, **kw
+        )
+
+    def run(self, smoother: Any, warm_up: bool = False) -> tuple[np.ndarray, ...]:
+        """Run ``smoother`` on the stream (its first 20 waypoints with ``warm_up``)."""
+        waypoints = self.waypoints[:20] if warm_up else self.waypoints
+        return _run(smoother, waypoints, self.period, self.preview)
+
+
+def _backend_names(solvers: Sequence[str] | None) -> tuple[list[str], str]:
+    """Return the backends to time (the default one included) and the default's name."""
+    names = list(solvers) if solvers is not None else installed_backends()
+    for name in names:
+        resolve_solver(name)
+    default_solver = resolve_solver(None)
+    if default_solver not in names:
+        names.insert(0, default_solver)
+    return names, default_solver
+
+
+def _floor(bench: _Bench) -> dict[str, float]:
+    """Time the unconstrained MPC (no bounds) and the bare bound-check matmul [s]."""
+    floor_s = bench.smoother(None, JointBounds.unbounded(bench.joints))
+    bench.run(floor_s, warm_up=True)
+    floor_times, _, _ = bench.run(floor_s)
+    mpc = floor_s.mpc
+    reps = 2000
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        np.matmul(mpc._t, mpc.z, out=mpc._y)
+    matmul_floor = (time.perf_counter() - t0) / reps
+    return {
+        "median_s": float(np.median(floor_times)),
+        "p99_s": float(np.percentile(floor_times, 99)),
+        "matmul_only_s": matmul_floor,
+    }
+
+
+def _backend_row(
+    bench: _Bench, name: str, ref_sp: np.ndarray, default_solver: str
+) -> tuple[dict[str, Any], np.ndarray]:
+    """Time one backend on the stream; return its row and which ticks needed a QP."""
+    s = bench.smoother(name)
+    bench.run(s, warm_up=True)
+    times, sp, qp = bench.run(s)
+    dev = _deviation(sp, ref_sp)
+    summary = s.stats_summary()
+    row = {
+        "solver": name,
+        "median_s": float(np.median(times)),
+        "p99_s": float(np.percentile(times, 99)),
+        "max_s": float(times.max()),
+        "median_unconstrained_s": float(np.median(times[~qp])) if (~qp).any() else None,
+        "median_qp_tick_s": float(np.median(times[qp])) if qp.any() else None,
+        "p99_qp_tick_s": float(np.percentile(times[qp], 99)) if qp.any() else None,
+        "qp_fraction": float(qp.mean()),
+        "fallbacks": int(summary["fallbacks"]),
+        "agrees": _agrees(dev),
+        "max_deviation": dev,
+        "default": name == default_solver,
+    }
+    return row, qp
+
+
+def _baseline(
+    bench: _Bench, ref_name: str, ref_sp: np.ndarray, qp: np.ndarray, progress: bool
+) -> dict[str, Any]:
+    """Time the CasADi + OSQP baseline on the stream (``skipped`` without CasADi)."""
+    base: dict[str, Any] = {"stack": "CasADi Opti('conic') + OSQP (CasADi defaults)"}
+    try:
+        cas = CasadiOsqpBaseline(
+            bench.bounds,
+            bench.horizon,
+            CONTROL_PERIOD,
+            MPCWeights.from_options(**dict(DEFAULT_WEIGHTS)),
+        )
+    except ImportError as exc:
+        base["skipped"] = str(exc)
+        return base
+    _log(progress, "baseline CasADi + OSQP")
+    ref_track = bench.smoother(ref_name)
+    _run_baseline(cas, ref_track, bench.waypoints[:20], bench.period, bench.preview)
+    b_times, b_sp = _run_baseline(cas, ref_track, bench.waypoints, bench.period, bench.preview)
+    dev = _deviation(b_sp, ref_sp)
+    base.update(
+        {
+            "median_s": float(np.median(b_times)),
+            "p99_s": float(np.percentile(b_times, 99)),
+            "max_s": float(b_times.max()),
+            "median_on_qp_ticks_s": float(np.median(b_times[qp])) if qp.any() else None,
+            "failures": cas.failures,
+            "solves": int(b_times.size),
+            "failure_reasons": dict(cas.failure_reasons),
+            "agrees": _agrees(dev),
+            "max_deviation": dev,
+        }
+    )
+    return base
+
+
 def _run_mpc_benchmark(
     joints: int,
     horizon: int,
@@ -421,112 +539,41 @@ def _run_mpc_benchmark(
 ) -> dict[str, Any]:
     bounds, bounds_source = benchmark_bounds(joints)
     period = POLICY_PERIOD / SPEED
-    per_wp = round(period / CONTROL_PERIOD)
-    n_wp = math.ceil(ticks / per_wp) + 1
-    waypoints = make_stream(bounds, n_wp, seed)
+    n_wp = math.ceil(ticks / round(period / CONTROL_PERIOD)) + 1
     preview = math.ceil(horizon * CONTROL_PERIOD / period) + 1
-    weights = dict(DEFAULT_WEIGHTS)
-    names = list(solvers) if solvers is not None else installed_backends()
-    for name in names:
-        resolve_solver(name)
-    default_solver = resolve_solver(None)
-    if default_solver not in names:
-        names.insert(0, default_solver)
-
-    def smoother(solver: str | None, b: JointBounds = bounds, **kw: Any) -> MPCSmoother:
-        return MPCSmoother(joints, CONTROL_PERIOD, b, horizon=horizon, solver=solver, **kw)
+    bench = _Bench(joints, horizon, bounds, make_stream(bounds, n_wp, seed), period, preview)
+    names, default_solver = _backend_names(solvers)
 
     # Warm-up (imports, caches), then the reference run: a QP on every tick, exact backend.
     ref_name = REFERENCE_SOLVER if REFERENCE_SOLVER in installed_backends() else "piqp"
-    _run(smoother(ref_name), waypoints[:20], period, preview)
+    bench.run(bench.smoother(ref_name), warm_up=True)
     _log(progress, f"reference run ({ref_name}, a QP every tick), {joints} joints, N={horizon}")
-    _, ref_sp, _ = _run(smoother(ref_name, force_qp=True), waypoints, period, preview)
-
+    _, ref_sp, _ = bench.run(bench.smoother(ref_name, force_qp=True))
     _log(progress, "unconstrained floor")
-    floor_s = smoother(None, JointBounds.unbounded(joints))
-    _run(floor_s, waypoints[:20], period, preview)
-    floor_times, _, _ = _run(floor_s, waypoints, period, preview)
-    mpc = floor_s.mpc
-    reps = 2000
-    t0 = time.perf_counter()
-    for _ in range(reps):
-        np.matmul(mpc._t, mpc.z, out=mpc._y)
-    matmul_floor = (time.perf_counter() - t0) / reps
-
-    backends = []
-    qp_ticks: dict[str, np.ndarray] = {}
+    floor = _floor(bench)
+    backends, qp_ticks = [], {}
     for name in names:
         _log(progress, f"backend {name}")
-        s = smoother(name)
-        _run(s, waypoints[:20], period, preview)
-        times, sp, qp = _run(s, waypoints, period, preview)
-        qp_ticks[name] = qp
-        dev = _deviation(sp, ref_sp)
-        summary = s.stats_summary()
-        backends.append(
-            {
-                "solver": name,
-                "median_s": float(np.median(times)),
-                "p99_s": float(np.percentile(times, 99)),
-                "max_s": float(times.max()),
-                "median_unconstrained_s": float(np.median(times[~qp])) if (~qp).any() else None,
-                "median_qp_tick_s": float(np.median(times[qp])) if qp.any() else None,
-                "p99_qp_tick_s": float(np.percentile(times[qp], 99)) if qp.any() else None,
-                "qp_fraction": float(qp.mean()),
-                "fallbacks": int(summary["fallbacks"]),
-                "agrees": _agrees(dev),
-                "max_deviation": dev,
-                "default": name == default_solver,
-            }
-        )
+        row, qp_ticks[name] = _backend_row(bench, name, ref_sp, default_solver)
+        backends.append(row)
     default = next(b for b in backends if b["solver"] == default_solver)
-
     base: dict[str, Any] = {"stack": "CasADi Opti('conic') + OSQP (CasADi defaults)"}
     speedup = speedup_qp = None
     if baseline:
-        try:
-            cas = CasadiOsqpBaseline(
-                bounds, horizon, CONTROL_PERIOD, MPCWeights.from_options(**weights)
-            )
-        except ImportError as exc:
-            base["skipped"] = str(exc)
-        else:
-            _log(progress, "baseline CasADi + OSQP")
-            ref_track = smoother(ref_name)
-            _run_baseline(cas, ref_track, waypoints[:20], period, preview)
-            b_times, b_sp = _run_baseline(cas, ref_track, waypoints, period, preview)
-            dev = _deviation(b_sp, ref_sp)
-            qp = qp_ticks[default_solver]
-            base.update(
-                {
-                    "median_s": float(np.median(b_times)),
-                    "p99_s": float(np.percentile(b_times, 99)),
-                    "max_s": float(b_times.max()),
-                    "median_on_qp_ticks_s": float(np.median(b_times[qp])) if qp.any() else None,
-                    "failures": cas.failures,
-                    "solves": int(b_times.size),
-                    "failure_reasons": dict(cas.failure_reasons),
-                    "agrees": _agrees(dev),
-                    "max_deviation": dev,
-                }
-            )
+        qp = qp_ticks[default_solver]
+        base = _baseline(bench, ref_name, ref_sp, qp, progress)
+        if "median_s" in base:
             speedup = base["median_s"] / default["median_s"]
             if qp.any():
                 speedup_qp = base["median_on_qp_ticks_s"] / default["median_qp_tick_s"]
-
-    floor = {
-        "median_s": float(np.median(floor_times)),
-        "p99_s": float(np.percentile(floor_times, 99)),
-        "matmul_only_s": matmul_floor,
-    }
     ratio = (
         default["median_unconstrained_s"] / floor["median_s"]
         if default["median_unconstrained_s"] is not None
         else None
     )
-    _, lin_sp, _ = _run(LinearSmoother(joints, CONTROL_PERIOD, bounds), waypoints, period, preview)
-    resolved = MPCSmoother(joints, CONTROL_PERIOD, bounds, horizon=horizon).weights
-    result = {
+    _, lin_sp, _ = bench.run(LinearSmoother(joints, CONTROL_PERIOD, bounds))
+    resolved = bench.smoother(None).weights
+    return {
         "config": {
             "joints": joints,
             "horizon": horizon,
@@ -565,7 +612,6 @@ def _run_mpc_benchmark(
             "unconstrained_within_5x_floor": ratio is not None and ratio <= 5,
         },
     }
-    return result
 
 
 def format_mpc_benchmark(result: dict[str, Any]) -> str:

@@ -366,6 +366,22 @@ def _backend_status(solution: Any) -> str:
     return "found" if getattr(solution, "found", False) else "not found"
 
 
+def _check_mpc_arguments(
+    horizon: Any, soft_penalty: float, feasibility_tol: float, solver_options: Any
+) -> None:
+    """Refuse a horizon that is not an int >= 1, a bad penalty or tolerance, or bad options."""
+    if isinstance(horizon, bool) or not isinstance(horizon, int | np.integer):
+        raise ValueError(f"horizon must be an int, got {horizon!r}")
+    if horizon < 1:
+        raise ValueError(f"horizon must be >= 1, got {horizon}")
+    if not (math.isfinite(soft_penalty) and soft_penalty > 0):
+        raise ValueError(f"soft_penalty must be finite and > 0, got {soft_penalty}")
+    if not (math.isfinite(feasibility_tol) and feasibility_tol > 0):
+        raise ValueError(f"feasibility_tol must be finite and > 0, got {feasibility_tol}")
+    if solver_options is not None and not isinstance(solver_options, Mapping):
+        raise ValueError(f"solver_options must be a mapping, got {solver_options!r}")
+
+
 class CondensedMPC:
     """The condensed per-joint MPC: constant Hessian factored once, one QP per binding joint.
 
@@ -423,16 +439,7 @@ class CondensedMPC:
         force_qp: bool = False,
         terminal_braking: bool = False,
     ) -> None:
-        if isinstance(horizon, bool) or not isinstance(horizon, int | np.integer):
-            raise ValueError(f"horizon must be an int, got {horizon!r}")
-        if horizon < 1:
-            raise ValueError(f"horizon must be >= 1, got {horizon}")
-        if not (math.isfinite(soft_penalty) and soft_penalty > 0):
-            raise ValueError(f"soft_penalty must be finite and > 0, got {soft_penalty}")
-        if not (math.isfinite(feasibility_tol) and feasibility_tol > 0):
-            raise ValueError(f"feasibility_tol must be finite and > 0, got {feasibility_tol}")
-        if solver_options is not None and not isinstance(solver_options, Mapping):
-            raise ValueError(f"solver_options must be a mapping, got {solver_options!r}")
+        _check_mpc_arguments(horizon, soft_penalty, feasibility_tol, solver_options)
         self.solver = resolve_solver(solver)
         options = dict(DEFAULT_SOLVER_OPTIONS.get(self.solver, {}))
         options.update(solver_options or {})
@@ -442,13 +449,23 @@ class CondensedMPC:
         self.feasibility_tol = float(feasibility_tol)
         self.bounds = bounds
         self.weights = weights
-        n = int(horizon)
-        self.horizon = n
-        self.dt = h = float(control_period)
-        j = bounds.n_joints
-        self.n_joints = j
+        self.horizon = int(horizon)
+        self.dt = float(control_period)
+        self.n_joints = bounds.n_joints
+        self._build_dynamics()
+        self._build_cost()
+        self._build_bounds(terminal_braking)
+        self._build_qps(soft_penalty)
+        self._allocate_buffers()
+        # A backend's per-solve prints go nowhere unless solver_options ask for verbose output
+        # (OSQP prints "Polishing not needed ..." on every solve whatever its verbose setting).
+        self._quiet = not self.solver_options.get("verbose", False)
+        if solver_options:
+            self._check_solver_options(sorted(solver_options))
 
-        # Free response and input-to-state maps for x_1 .. x_N.
+    def _build_dynamics(self) -> None:
+        """Build the free response and input-to-state maps of x_1 .. x_N (positions, velocities)."""
+        n, h = self.horizon, self.dt
         k = np.arange(1, n + 1, dtype=float)
         phi_p = np.column_stack([np.ones(n), k * h])
         phi_v = np.column_stack([np.zeros(n), np.ones(n)])
@@ -457,6 +474,16 @@ class CondensedMPC:
         gam_v = np.where(lag >= 0, h, 0.0)
         self._phi_p, self._phi_v, self._gam_p, self._gam_v = phi_p, phi_v, gam_p, gam_v
 
+    def _build_cost(self) -> None:
+        """Build the scaled Hessian, the linear map ``g = F z``, the gain ``U* = gain z``, ``T``.
+
+        Raises
+        ------
+        ValueError
+            A zero or not positive definite Hessian (the message names the weights to raise).
+        """
+        n, weights = self.horizon, self.weights
+        phi_p, phi_v, gam_p, gam_v = self._phi_p, self._phi_v, self._gam_p, self._gam_v
         # Per-step state weights: Q for k = 1..N-1, S for k = N.
         w_pp = np.full(n, weights.Q[0, 0])
         w_pv = np.full(n, weights.Q[0, 1])
@@ -496,6 +523,10 @@ class CondensedMPC:
         self.gain = gain
         # Y = [U; θ_1..N; θ̇_1..N] = T z, for the bound check of the unconstrained optimum.
         self._t = np.vstack([gain, gam_p @ gain + free[:n], gam_v @ gain + free[n:]])
+
+    def _build_bounds(self, terminal_braking: bool) -> None:
+        """Set the bounds of ``Y`` per joint and the terminal braking constants ``c`` [s]."""
+        n, j, bounds = self.horizon, self.n_joints, self.bounds
         lo = np.empty((3 * n, j))
         hi = np.empty((3 * n, j))
         lo[:n], hi[:n] = -bounds.acceleration_max, bounds.acceleration_max
@@ -514,44 +545,58 @@ class CondensedMPC:
         self._term_bad = np.zeros(j, dtype=bool)
         self._term_tmp = np.zeros(j, dtype=bool)
 
-        # One QP per joint, constant matrices, vectors updated in place.
+    def _build_qps(self, soft_penalty: float) -> None:
+        """Build one QP per joint: constant matrices, vectors updated in place on every solve."""
         sparse = self.solver not in qpsolvers.dense_solvers
         native_box = self.solver in _NATIVE_BOX_BACKENDS
         self._qps: list[_JointQP] = []
-        for jj in range(j):
-            g_rows, e_rows, c_rows = [], [], []
-            c = self._brake_c[jj]
-            g_term = (gam_p[-1] + c * gam_v[-1])[None]
-            e_term = (phi_p[-1] + c * phi_v[-1])[None]
-            for finite, g_blk, e_blk, c_val in (
-                (bounds.position_max[jj] < np.inf, gam_p, phi_p, bounds.position_max[jj]),
-                (bounds.position_min[jj] > -np.inf, -gam_p, -phi_p, -bounds.position_min[jj]),
-                (bounds.velocity_max[jj] < np.inf, gam_v, phi_v, bounds.velocity_max[jj]),
-                (bounds.velocity_max[jj] < np.inf, -gam_v, -phi_v, bounds.velocity_max[jj]),
-                (c > 0 and bounds.position_max[jj] < np.inf, g_term, e_term,
-                 bounds.position_max[jj]),
-                (c > 0 and bounds.position_min[jj] > -np.inf, -g_term, -e_term,
-                 -bounds.position_min[jj]),
-            ):  # fmt: skip
-                if finite:
-                    g_rows.append(g_blk)
-                    e_rows.append(e_blk)
-                    c_rows.append(np.full(g_blk.shape[0], c_val))
+        for jj in range(self.n_joints):
+            g, e, c = self._joint_constraints(jj)
             self._qps.append(
                 _JointQP(
-                    hess,
-                    np.vstack(g_rows) if g_rows else np.zeros((0, n)),
-                    np.vstack(e_rows) if e_rows else np.zeros((0, 2)),
-                    np.concatenate(c_rows) if c_rows else np.zeros(0),
-                    float(bounds.acceleration_max[jj]),
+                    self.hessian,
+                    g,
+                    e,
+                    c,
+                    float(self.bounds.acceleration_max[jj]),
                     sparse,
                     native_box,
                     soft_penalty,
                 )
             )
 
-        # Per-tick buffers.
-        self.z = np.zeros((nz, j))
+    def _joint_constraints(self, jj: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Return joint ``jj``'s rows ``G U <= c - E x0`` (finite position, velocity bounds)."""
+        n, bounds = self.horizon, self.bounds
+        phi_p, phi_v, gam_p, gam_v = self._phi_p, self._phi_v, self._gam_p, self._gam_v
+        g_rows, e_rows, c_rows = [], [], []
+        c = self._brake_c[jj]
+        g_term = (gam_p[-1] + c * gam_v[-1])[None]
+        e_term = (phi_p[-1] + c * phi_v[-1])[None]
+        for finite, g_blk, e_blk, c_val in (
+            (bounds.position_max[jj] < np.inf, gam_p, phi_p, bounds.position_max[jj]),
+            (bounds.position_min[jj] > -np.inf, -gam_p, -phi_p, -bounds.position_min[jj]),
+            (bounds.velocity_max[jj] < np.inf, gam_v, phi_v, bounds.velocity_max[jj]),
+            (bounds.velocity_max[jj] < np.inf, -gam_v, -phi_v, bounds.velocity_max[jj]),
+            (c > 0 and bounds.position_max[jj] < np.inf, g_term, e_term,
+             bounds.position_max[jj]),
+            (c > 0 and bounds.position_min[jj] > -np.inf, -g_term, -e_term,
+             -bounds.position_min[jj]),
+        ):  # fmt: skip
+            if finite:
+                g_rows.append(g_blk)
+                e_rows.append(e_blk)
+                c_rows.append(np.full(g_blk.shape[0], c_val))
+        return (
+            np.vstack(g_rows) if g_rows else np.zeros((0, n)),
+            np.vstack(e_rows) if e_rows else np.zeros((0, 2)),
+            np.concatenate(c_rows) if c_rows else np.zeros(0),
+        )
+
+    def _allocate_buffers(self) -> None:
+        """Allocate the per-tick buffers and the outcome of the last solve."""
+        n, j = self.horizon, self.n_joints
+        self.z = np.zeros((2 * n + 3, j))
         self.U = np.zeros((n, j))
         self._u_prev_plan = np.zeros((n, j))
         self._y = np.zeros((3 * n, j))
@@ -559,7 +604,6 @@ class CondensedMPC:
         self._bad_hi = np.zeros((3 * n, j), dtype=bool)
         self._init = np.zeros(n)
         self._q = np.zeros(n)
-        # Outcome of the last solve.
         self.qp_joints: list[int] = []
         self.fallback_joints: list[int] = []
         self.status = "unconstrained"
@@ -567,11 +611,6 @@ class CondensedMPC:
         self.solver_warnings = 0  # warnings the backend raised, since the last reset
         self._warned_error = False
         self._warned_warning = False
-        # A backend's per-solve prints go nowhere unless solver_options ask for verbose output
-        # (OSQP prints "Polishing not needed ..." on every solve whatever its verbose setting).
-        self._quiet = not self.solver_options.get("verbose", False)
-        if solver_options:
-            self._check_solver_options(sorted(solver_options))
 
     def _check_solver_options(self, given: list[str]) -> None:
         """Solve joint 0's QP once with the options: a backend that rejects them raises here."""
@@ -821,14 +860,13 @@ class MPCSmoother(Smoother):
         joints (position and velocity on x_1..x_N, acceleration on u_0..u_{N-1}).
     horizon : int, default 30
         N_m ≥ 1 [ticks].
-    weights : mapping, optional
-        ``{"S": ..., "Q": ..., "R1": ..., "R2": ...}``; any key missing falls back to the separate
-        argument, then to :data:`DEFAULT_WEIGHTS`.
     S, Q : float, pair or 2x2 array, optional
         Terminal and stage weights on the (position [rad], velocity [rad/s]) error: a scalar ``w``
         means ``w I``, a pair ``(w_θ, w_θ̇)`` a diagonal, or a symmetric PSD 2x2 matrix.
     R1, R2 : float, optional
         Weights ≥ 0 on the input change and on the input [1/(rad/s²)²]; R1 is the smoothing knob.
+        The weights are given this one way, as keywords (``--smoother-option R1=1`` on the
+        command line); each one not given is :data:`DEFAULT_WEIGHTS`'.
     solver : str, optional
         Any installed qpsolvers backend; default: the first installed of
         :data:`DEFAULT_SOLVER_ORDER`.
@@ -856,7 +894,6 @@ class MPCSmoother(Smoother):
         bounds: JointBounds | None = None,
         *,
         horizon: int = 30,
-        weights: Mapping[str, Any] | None = None,
         S: ArrayLike | None = None,
         Q: ArrayLike | None = None,
         R1: ArrayLike | None = None,
@@ -874,36 +911,17 @@ class MPCSmoother(Smoother):
         terminal_braking: bool = False,
     ) -> None:
         super().__init__(n_joints, control_period, bounds)
-        if reference_interpolation not in ("linear", "zoh"):
-            raise ValueError(
-                "reference_interpolation must be 'linear' or 'zoh', "
-                f"got {reference_interpolation!r}"
-            )
-        if reference_velocity not in ("finite_difference", "constant"):
-            raise ValueError(
-                "reference_velocity must be 'finite_difference' or 'constant', "
-                f"got {reference_velocity!r}"
-            )
-        v_const = float(reference_velocity_value)
-        if not math.isfinite(v_const):
-            raise ValueError(f"reference_velocity_value must be finite, got {v_const}")
-        given = dict(weights or {})
-        unknown = set(given) - {"S", "Q", "R1", "R2"}
-        if unknown:
-            raise ValueError(f"unknown weight names {sorted(unknown)}; use S, Q, R1, R2")
-        explicit = {"S": S, "Q": Q, "R1": R1, "R2": R2}
-        resolved = {}
-        for key in ("S", "Q", "R1", "R2"):
-            fallback = explicit[key] if explicit[key] is not None else DEFAULT_WEIGHTS[key]
-            resolved[key] = given.get(key, fallback)
-        self.weights = MPCWeights.from_options(**resolved)
-        self.mpc_joints = _as_joint_list(mpc_joints, self.n_joints)
-        self._mj = np.asarray(self.mpc_joints, dtype=int)
-        self._all = self.mpc_joints == list(range(self.n_joints))
-        self._lin = np.setdiff1d(np.arange(self.n_joints), self._mj)
-        self.reference_interpolation = reference_interpolation
-        self.reference_velocity = reference_velocity
-        self.reference_velocity_value = v_const
+        self._set_reference_options(
+            reference_interpolation, reference_velocity, reference_velocity_value
+        )
+        given = {"S": S, "Q": Q, "R1": R1, "R2": R2}
+        self.weights = MPCWeights.from_options(
+            **{
+                key: DEFAULT_WEIGHTS[key] if value is None else value
+                for key, value in given.items()
+            }
+        )
+        self._set_joints(mpc_joints)
         self.mpc = CondensedMPC(
             self.bounds.subset(self.mpc_joints),
             horizon,
@@ -919,6 +937,32 @@ class MPCSmoother(Smoother):
         )
         self.horizon = self.mpc.horizon
         self.solver = self.mpc.solver
+
+    def _set_reference_options(
+        self, interpolation: str, velocity: str, velocity_value: float
+    ) -> None:
+        """Check and keep how the reference is interpolated and its velocity made."""
+        if interpolation not in ("linear", "zoh"):
+            raise ValueError(
+                f"reference_interpolation must be 'linear' or 'zoh', got {interpolation!r}"
+            )
+        if velocity not in ("finite_difference", "constant"):
+            raise ValueError(
+                f"reference_velocity must be 'finite_difference' or 'constant', got {velocity!r}"
+            )
+        v_const = float(velocity_value)
+        if not math.isfinite(v_const):
+            raise ValueError(f"reference_velocity_value must be finite, got {v_const}")
+        self.reference_interpolation = interpolation
+        self.reference_velocity = velocity
+        self.reference_velocity_value = v_const
+
+    def _set_joints(self, mpc_joints: Sequence[int] | None) -> None:
+        """Split the joints into the MPC's and the linear ones; keep the MPC joints' bounds."""
+        self.mpc_joints = _as_joint_list(mpc_joints, self.n_joints)
+        self._mj = np.asarray(self.mpc_joints, dtype=int)
+        self._all = self.mpc_joints == list(range(self.n_joints))
+        self._lin = np.setdiff1d(np.arange(self.n_joints), self._mj)
         b = self.bounds.subset(self.mpc_joints)
         self._pmin, self._pmax = b.position_min, b.position_max
         self._vmax, self._neg_vmax = b.velocity_max, -b.velocity_max
