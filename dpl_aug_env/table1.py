@@ -42,6 +42,7 @@ from dpl_aug_env._jsonio import json_ready
 from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
 from dpl_aug_env.evaluation import CONTROL_PERIOD_S, round_time
 from dpl_aug_env.metrics import motion_metrics
+from dpl_aug_env.playback import Playback
 from dpl_aug_env.policies.factory import PIXEL_POLICIES, NamedPolicy
 from dpl_aug_env.policies.identity import checkpoint_identity, resolve_checkpoint
 from dpl_aug_env.robot import N_ARM_JOINTS, PAPER_MPC_JOINTS
@@ -130,6 +131,10 @@ class Condition:
         if self.smoother == "mpc" and self.mpc_joints is not None:
             options["mpc_joints"] = list(self.mpc_joints)
         return options
+
+    def playback(self, preview: int) -> Playback:
+        """Return the condition's speed, smoother and options with ``preview`` waypoints."""
+        return Playback(self.speed, self.smoother, preview, self.smoother_options())
 
 
 def default_conditions(speeds: Sequence[float] = (1.0, 2.0)) -> list[Condition]:
@@ -392,18 +397,7 @@ class ConditionTask:
 
     def make_env(self) -> gym.Env:
         """Build the env inside :class:`SpeedSmoothingWrapper` with the condition's smoother."""
-        env = self.env.make()
-        try:
-            return SpeedSmoothingWrapper(
-                env,
-                speed=self.condition.speed,
-                smoother=self.condition.smoother,
-                preview=self.preview,
-                **self.condition.smoother_options(),
-            )
-        except Exception:
-            env.close()
-            raise
+        return self.condition.playback(self.preview).wrap(self.env.make(), record_ticks=True)
 
     def env_key(self) -> str:
         """Identify the env and its wrapper."""
@@ -536,10 +530,15 @@ def run_condition(
         on_result=(lambda _: on_episode()) if on_episode is not None else None,
     )
     trace = None
-    solvers = [episode.pop("solver") for episode in episodes]
     for episode in episodes:
         if "trace" in episode:
             trace = episode.pop("trace")
+    return {"row": _condition_row(condition, episodes), "trace": trace}
+
+
+def _condition_row(condition: Condition, episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """Aggregate a condition's episodes (each without its trace) into its row of the table."""
+    solvers = [episode.pop("solver") for episode in episodes]
     row: dict[str, Any] = {
         "label": condition.label,
         "smoother": condition.smoother,
@@ -581,7 +580,7 @@ def run_condition(
         for key in ("mean_abs_vel", "mean_abs_acc", "mean_abs_jerk")
     }
     row["per_episode"] = episodes
-    return {"row": row, "trace": trace}
+    return row
 
 
 def _success_fields(episodes: list[dict[str, Any]]) -> dict[str, Any]:
@@ -766,41 +765,11 @@ def run_table1(
         env_kwargs = {**(env_kwargs or {}), "obs_mode": "pixels"}
     conditions = list(conditions) if conditions is not None else default_conditions()
     seeds = list(range(first_seed, first_seed + episodes))
+    settings = _table1_settings(
+        env_id, policy, checkpoint, seeds, preview, env_kwargs, max_steps, pixels
+    )
+    reuse = _reusable_rows(previous, settings, conditions)
     bar = tqdm(total=len(conditions) * episodes, desc="table1", unit="ep", disable=not progress)
-    settings = {
-        "env_id": env_id,
-        "policy": policy,
-        "checkpoint": checkpoint,
-        "episodes": episodes,
-        "seeds": seeds,
-        "preview": preview,
-        "env_kwargs": dict(env_kwargs or {}),
-        "task_fingerprint": task_fingerprint(env_id, seeds[0], env_kwargs),
-    }
-    if max_steps is not None:
-        settings["max_steps"] = max_steps
-    if pixels != "live":
-        settings["pixels"] = pixels
-    reuse = {}
-    if previous is not None:
-        earlier = dict(previous.get("settings") or {})
-        earlier.setdefault("env_id", V0_ENV_ID)  # results written before the settings held it
-        if earlier == settings:
-            reuse = {row["label"]: _with_interval(row) for row in previous.get("conditions", [])}
-            for condition in conditions:  # a row is reused by label: its options must match too
-                row = reuse.get(condition.label)
-                if row is not None and row.get("options", {}) != json_ready(condition.options):
-                    raise ValueError(
-                        f"the earlier result's {condition.label!r} was made with smoother options "
-                        f"{row.get('options', {})}, these are {condition.options}: pass "
-                        "--overwrite to dpl-aug table1, or choose another output"
-                    )
-        else:
-            raise ValueError(
-                "the earlier result was made with other settings "
-                f"({previous.get('settings')}); these are {settings}: pass --overwrite "
-                "to dpl-aug table1, or choose another output"
-            )
     rows, traces = [], {}
     try:
         for condition in conditions:
@@ -830,6 +799,67 @@ def run_table1(
     finally:
         bar.close()
     return _result(settings, rows, factory.checkpoint), traces
+
+
+def _table1_settings(
+    env_id: str,
+    policy: str,
+    checkpoint: str | None,
+    seeds: list[int],
+    preview: int,
+    env_kwargs: dict[str, Any] | None,
+    max_steps: int | None,
+    pixels: str,
+) -> dict[str, Any]:
+    """Return the settings a result is resumed on (:func:`run_table1`'s ``previous``)."""
+    settings = {
+        "env_id": env_id,
+        "policy": policy,
+        "checkpoint": checkpoint,
+        "episodes": len(seeds),
+        "seeds": seeds,
+        "preview": preview,
+        "env_kwargs": dict(env_kwargs or {}),
+        "task_fingerprint": task_fingerprint(env_id, seeds[0], env_kwargs),
+    }
+    if max_steps is not None:
+        settings["max_steps"] = max_steps
+    if pixels != "live":
+        settings["pixels"] = pixels
+    return settings
+
+
+def _reusable_rows(
+    previous: dict[str, Any] | None, settings: dict[str, Any], conditions: Sequence[Condition]
+) -> dict[str, dict[str, Any]]:
+    """Return the rows of an earlier result that this run can reuse, by label.
+
+    Raises
+    ------
+    ValueError
+        The earlier result was made with other settings, or a reused row with other smoother
+        options (the message says to pass ``--overwrite`` or choose another output).
+    """
+    if previous is None:
+        return {}
+    earlier = dict(previous.get("settings") or {})
+    earlier.setdefault("env_id", V0_ENV_ID)  # results written before the settings held it
+    if earlier != settings:
+        raise ValueError(
+            "the earlier result was made with other settings "
+            f"({previous.get('settings')}); these are {settings}: pass --overwrite "
+            "to dpl-aug table1, or choose another output"
+        )
+    reuse = {row["label"]: _with_interval(row) for row in previous.get("conditions", [])}
+    for condition in conditions:  # a row is reused by label: its options must match too
+        row = reuse.get(condition.label)
+        if row is not None and row.get("options", {}) != json_ready(condition.options):
+            raise ValueError(
+                f"the earlier result's {condition.label!r} was made with smoother options "
+                f"{row.get('options', {})}, these are {condition.options}: pass "
+                "--overwrite to dpl-aug table1, or choose another output"
+            )
+    return reuse
 
 
 def write_figures(

@@ -303,8 +303,8 @@ def test_evaluate_names_the_smoothers_it_knows(capsys):
     ],
 )
 def test_the_rejected_variants_and_other_spellings_are_gone(argv, capsys):
-    with pytest.raises(SystemExit) as exit_info:
-        main(argv)
+    with pytest.raises(SystemExit) as exit_info:  # parsed only: nothing may run
+        build_parser().parse_args(argv)
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
     assert "unrecognized arguments" in err or "invalid choice" in err, err
@@ -409,3 +409,29 @@ def test_every_smoothing_command_shows_the_same_preview_default_and_option_spell
     assert preview in text
     assert "--smoother-option KEY=VALUE" in text and "solver=osqp" in text
     assert "--solver " not in text and "--mpc-option" not in text
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["evaluate", "--smoother", "mpc"], "unknown QP backend 'nope'; installed: "),
+        (["video", "--speed", "2", "--smoother", "mpc"], "unknown QP backend 'nope'; installed: "),
+        (["demo"], "unknown QP backend 'nope'; installed: "),
+        (["table1"], "unknown QP backend 'nope'; installed: "),
+    ],
+    ids=lambda value: value[0] if isinstance(value, list) else "",
+)
+def test_a_bad_smoother_option_is_one_line_before_any_episode(argv, message, tmp_path, capsys):
+    code = main([*argv, "--smoother-option", "solver=nope", "--episodes", "1"]
+                if argv[0] != "video" else [*argv, "--smoother-option", "solver=nope",
+                                            "--out", str(tmp_path / "v.mp4")])  # fmt: skip
+    assert code == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], captured.err
+    assert "%|" not in captured.err and captured.out == ""  # no progress bar, no table
+    assert not (tmp_path / "v.mp4").exists()
+    unknown = main([*argv, "--smoother-option", "bogus=1"] + (["--out", str(tmp_path / "v.mp4")]
+                   if argv[0] == "video" else ["--episodes", "1"]))  # fmt: skip
+    assert unknown == 2
+    assert "takes no option 'bogus'" in capsys.readouterr().err

@@ -74,8 +74,7 @@ def _cmd_bench_workers(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(bench_sub: Any) -> None:
-    """Add ``env`` and ``mpc`` to the ``dpl-aug bench`` sub-parsers."""
+def _add_bench_env(bench_sub: Any) -> None:
     from dpl_aug_env._registration import V0_ENV_ID as V0
     from dpl_aug_env._registration import V1_ENV_ID as V1
     from dpl_aug_env.envs.garment_pick_place import OBS_MODES
@@ -108,6 +107,8 @@ def register(bench_sub: Any) -> None:
     add_json(p)
     p.set_defaults(func=_cmd_bench_env)
 
+
+def _add_bench_mpc(bench_sub: Any) -> None:
     p = bench_sub.add_parser(
         "mpc",
         formatter_class=HelpFormatter,
@@ -127,6 +128,8 @@ def register(bench_sub: Any) -> None:
     add_json(p)
     p.set_defaults(func=_cmd_bench_mpc)
 
+
+def _add_bench_workers(bench_sub: Any) -> None:
     p = bench_sub.add_parser(
         "workers",
         formatter_class=HelpFormatter,
@@ -142,3 +145,9 @@ def register(bench_sub: Any) -> None:
     add_env(p)
     add_json(p)
     p.set_defaults(func=_cmd_bench_workers)
+
+
+def register(bench_sub: Any) -> None:
+    """Add ``env``, ``mpc`` and ``workers`` to the ``dpl-aug bench`` sub-parsers."""
+    for add in (_add_bench_env, _add_bench_mpc, _add_bench_workers):
+        add(bench_sub)

@@ -79,7 +79,11 @@ def register(subparsers: Any) -> None:
         description="Train and evaluate PPO/SAC on the reach-and-grasp variant (docs/rl.md).",
     )
     sub = rl.add_subparsers(dest="rl_command", required=True)
+    for add in (_add_train, _add_evaluate, _add_study):
+        add(sub)
 
+
+def _add_train(sub: Any) -> None:
     p = sub.add_parser(
         "train", formatter_class=HelpFormatter, help="train one run (resumes from OUT/last.zip)"
     )
@@ -98,6 +102,8 @@ def register(subparsers: Any) -> None:
     add_json(p)
     p.set_defaults(func=_cmd_train)
 
+
+def _add_evaluate(sub: Any) -> None:
     p = sub.add_parser(
         "evaluate",
         formatter_class=HelpFormatter,
@@ -112,6 +118,8 @@ def register(subparsers: Any) -> None:
     add_json(p)
     p.set_defaults(func=_cmd_evaluate)
 
+
+def _add_study(sub: Any) -> None:
     p = sub.add_parser(
         "study",
         formatter_class=HelpFormatter,
