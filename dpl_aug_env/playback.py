@@ -51,10 +51,12 @@ class Playback:
         preview: int | None = None,
         options: Mapping[str, Any] | None = None,
     ) -> Playback | None:
-        """Return the smoothing of ``dpl-aug evaluate --speed --smoother --preview``, or None.
+        """Return the playback of a speed, a smoother, a preview and options, or None.
 
         No smoother at speed 1 is the bare env (None); another speed without a smoother is
-        linear interpolation; the preview defaults to 5 waypoints for ``mpc``, else 1.
+        linear interpolation; the preview defaults to 5 waypoints for ``mpc`` (the smoother's
+        tuning on the demonstrator), else 1. The commands pass theirs: :data:`MPC_PREVIEW` for
+        ``mpc`` unless ``--preview`` is given (``dpl_aug_env.cli.args.playback_from_args``).
 
         Raises
         ------
