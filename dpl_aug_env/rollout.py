@@ -498,6 +498,44 @@ def env_task_fingerprint(env: gym.Env, seed: int = 0) -> str:
     return digest.hexdigest()[:16]
 
 
+_MOVED = {
+    **dict.fromkeys(
+        (
+            "DEMONSTRATOR_POLICIES",
+            "PIXEL_POLICIES",
+            "POLICIES",
+            "REPLAY_SEED",
+            "NamedPolicy",
+            "check_hold_check",
+            "default_checkpoint_for",
+            "env_id_of",
+            "make_demonstrator",
+            "make_policy",
+            "recorded_actions",
+        ),
+        "dpl_aug_env.policies.factory",
+    ),
+    "ReplayPolicy": "dpl_aug_env.policies.replay",
+    **dict.fromkeys(
+        ("PACKAGED_CHECKPOINT_PREFIX", "checkpoint_identity", "resolve_checkpoint"),
+        "dpl_aug_env.policies.identity",
+    ),
+}
+"""Names that moved to :mod:`dpl_aug_env.policies` (factory, replay, identity), and where: the
+old spelling ``from dpl_aug_env.rollout import make_policy`` still works while importers move
+(resolved on first use, so this module imports none of them)."""
+
+
+def __getattr__(name: str) -> Any:
+    """Resolve a name that moved to :mod:`dpl_aug_env.policies` (PEP 562)."""
+    home = _MOVED.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    return getattr(importlib.import_module(home), name)
+
+
 __all__ = [
     "PIXEL_MODES",
     "SHUFFLE_OFFSET",

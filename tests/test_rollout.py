@@ -499,3 +499,15 @@ def test_reported_simulated_times_are_rounded_to_the_control_period():
     assert payload["mean_task_time_s"] == 31.1
     assert [e["task_time_s"] for e in payload["per_episode"]] == [31.1, 31.1]
     assert '"mean_task_time_s": 31.1,' in json.dumps(result.to_json())
+
+
+def test_the_names_that_moved_to_policies_resolve_from_rollout_too():
+    import dpl_aug_env.rollout as rollout
+    from dpl_aug_env.policies import factory, identity, replay
+
+    assert rollout.make_policy is factory.make_policy
+    assert rollout.NamedPolicy is factory.NamedPolicy
+    assert rollout.ReplayPolicy is replay.ReplayPolicy
+    assert rollout.checkpoint_identity is identity.checkpoint_identity
+    with pytest.raises(AttributeError, match="has no attribute 'make_policies'"):
+        rollout.make_policies  # noqa: B018
