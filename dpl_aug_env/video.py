@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env.evaluation import round_time
 from dpl_aug_env.playback import Playback
 from dpl_aug_env.policies.factory import NamedPolicy, default_checkpoint_for, make_policy
 from dpl_aug_env.policies.identity import resolve_checkpoint
@@ -211,7 +212,7 @@ def record_rollout(
     tmp.replace(path)
     return {
         "success": success,
-        "task_time_s": task_time,
+        "task_time_s": round_time(task_time),
         "steps": steps,
         "seed": seed,
         "policy": policy,
