@@ -18,19 +18,20 @@ import numpy as np
 from dpl_aug_env._registration import DEFAULT_ENV_ID
 from dpl_aug_env.machine import cpu_kernels
 from dpl_aug_env.playback import Playback
-from dpl_aug_env.rollout import (
+from dpl_aug_env.policies.factory import (
     PIXEL_POLICIES,
     POLICIES,
     REPLAY_SEED,
+    NamedPolicy,
+    make_policy,
+)
+from dpl_aug_env.policies.identity import checkpoint_identity, resolve_checkpoint
+from dpl_aug_env.rollout import (
     EnvSpec,
     EpisodeObserver,
-    NamedPolicy,
     Transition,
     check_pixel_mode,
     check_workers,
-    checkpoint_identity,
-    make_policy,
-    resolve_checkpoint,
     run_episode,
     run_episodes,
 )
@@ -69,6 +70,25 @@ class EpisodeResult:
     steps: int
     arm_washer_contact_ticks: int | None = None
     stage: str | None = None
+
+
+CONTROL_PERIOD_S = 0.005
+"""The garment envs' control period [s] (``GarmentPickPlaceConfig.control_period``): the
+resolution of every simulated time a result reports."""
+
+
+def round_time(seconds: float | None, period: float = CONTROL_PERIOD_S) -> float | None:
+    """Round a simulated time [s] to the control period, without float noise (NaN, None stay).
+
+    >>> round_time(31.100000000006684)
+    31.1
+    >>> round_time(0.0126)
+    0.015
+    """
+    if seconds is None or not math.isfinite(seconds):
+        return seconds
+    digits = max(0, -math.floor(math.log10(period))) + 1
+    return round(round(seconds / period) * period, digits)
 
 
 class StageObserver(EpisodeObserver):
@@ -140,7 +160,7 @@ class EvaluationResult:
 
     def to_json(self) -> dict[str, Any]:
         """Return the JSON object: ``success_rate``, ``success_ci95``, ``mean_task_time_s``, ..."""
-        mean = None if np.isnan(self.mean_task_time_s) else self.mean_task_time_s
+        mean = None if np.isnan(self.mean_task_time_s) else round_time(self.mean_task_time_s)
         contacts = [r.arm_washer_contact_ticks for r in self.episode_results]
         clean = None if None in contacts else sum(c == 0 for c in contacts)
         return {
@@ -152,7 +172,10 @@ class EvaluationResult:
             "episodes_without_arm_washer_contact": clean,
             "stages": self.stage_counts(),
             **self.settings,
-            "per_episode": [asdict(r) for r in self.episode_results],
+            "per_episode": [
+                {**asdict(r), "task_time_s": round_time(r.task_time_s)}
+                for r in self.episode_results
+            ],
         }
 
     def stage_counts(self) -> dict[str, int] | None:
@@ -406,6 +429,7 @@ def format_comparison(comparison: dict[str, Any]) -> str:
 
 
 __all__ = [
+    "CONTROL_PERIOD_S",
     "PIXEL_POLICIES",
     "POLICIES",
     "EpisodeResult",
@@ -416,4 +440,5 @@ __all__ = [
     "evaluate",
     "format_comparison",
     "make_policy",
+    "round_time",
 ]

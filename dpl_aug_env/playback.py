@@ -10,7 +10,12 @@ import gymnasium as gym
 
 from dpl_aug_env.validation import check_positive_int, check_speed
 
-__all__ = ["Playback"]
+__all__ = ["MPC_PREVIEW", "Playback"]
+
+MPC_PREVIEW = 3
+"""The MPC's preview [waypoints] of every command that plays a policy through the MPC: the one
+Table I uses with the learned policy on v1 (chosen in closed loop on the SARNN; see the
+smoothing page of the docs)."""
 
 
 @dataclass(frozen=True)
@@ -46,10 +51,12 @@ class Playback:
         preview: int | None = None,
         options: Mapping[str, Any] | None = None,
     ) -> Playback | None:
-        """Return the smoothing of ``dpl-aug evaluate --speed --smoother --preview``, or None.
+        """Return the playback of a speed, a smoother, a preview and options, or None.
 
         No smoother at speed 1 is the bare env (None); another speed without a smoother is
-        linear interpolation; the preview defaults to 5 waypoints for ``mpc``, else 1.
+        linear interpolation; the preview defaults to 5 waypoints for ``mpc`` (the smoother's
+        tuning on the demonstrator), else 1. The commands pass theirs: :data:`MPC_PREVIEW` for
+        ``mpc`` unless ``--preview`` is given (``dpl_aug_env.cli.args.playback_from_args``).
 
         Raises
         ------
@@ -77,8 +84,11 @@ class Playback:
         check_positive_int(preview, "preview")
         return cls(float(speed), smoother, int(preview), dict(options or {}))
 
-    def wrap(self, env: gym.Env) -> gym.Env:
-        """Return ``env`` inside the wrapper (closing ``env`` if the wrapper cannot be built)."""
+    def wrap(self, env: gym.Env, *, record_ticks: bool = False) -> gym.Env:
+        """Return ``env`` inside the wrapper (closing ``env`` if the wrapper cannot be built).
+
+        ``record_ticks=True`` keeps every control tick's log in ``info["ticks"]``.
+        """
         from dpl_aug_env.wrappers import SpeedSmoothingWrapper
 
         try:
@@ -87,7 +97,7 @@ class Playback:
                 speed=self.speed,
                 smoother=self.smoother,
                 preview=self.preview,
-                record_ticks=False,
+                record_ticks=record_ticks,
                 **dict(self.options),
             )
         except Exception:

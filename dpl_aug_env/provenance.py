@@ -198,7 +198,7 @@ def stamp(
 
     Where the arguments leave a value open, the payload's own fields fill it: ``env_id`` from
     its ``env_id``; the checkpoint from its ``checkpoint`` (a path, or ``{"name", "sha256"}``)
-    and its ``checkpoint_sha256`` (what :func:`dpl_aug_env.rollout.checkpoint_identity`
+    and its ``checkpoint_sha256`` (what :func:`dpl_aug_env.policies.identity.checkpoint_identity`
     records, also for a default checkpoint).
 
     Parameters

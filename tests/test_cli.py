@@ -92,10 +92,12 @@ def test_demo_fast_runs_table1_figures_and_video(tmp_path, capsys):
 
 
 def test_video_draws_attention_points_for_sarnn(tmp_path):
+    from dpl_aug_env.playback import Playback
     from dpl_aug_env.video import record_rollout
 
-    plain = record_rollout(tmp_path / "a.mp4", "sarnn", seed=0, speed=2.0, smoother="mpc",
-                           fast=True, max_steps=3)  # fmt: skip
+    plain = record_rollout(tmp_path / "a.mp4", "sarnn", seed=0,
+                           playback=Playback.resolve(2.0, "mpc"), fast=True,
+                           max_steps=3)  # fmt: skip
     assert plain["preview"] == 5 and plain["fps"] == 20.0 and plain["frames"] == 3 + 1 + 10
     import imageio.v2 as imageio
 
@@ -136,7 +138,7 @@ def test_every_option_has_help_text():
 
 
 def test_demos_offers_exactly_the_demonstrators_the_runner_knows():
-    from dpl_aug_env.rollout import DEMONSTRATOR_POLICIES
+    from dpl_aug_env.policies.factory import DEMONSTRATOR_POLICIES
 
     demos = next(p for p in _all_parsers(build_parser()) if p.prog.endswith(" demos"))
     policy = next(a for a in demos._actions if "--policy" in a.option_strings)
@@ -290,24 +292,23 @@ def test_evaluate_names_the_smoothers_it_knows(capsys):
     assert "smoother options need a smoother" in capsys.readouterr().err
 
 
-def test_the_hold_check_is_the_v1_demonstrators_and_recorded(tmp_path, capsys):
-    assert main(["evaluate", "--policy", "sarnn", "--min-hold-mm", "1.5"]) == 2
-    assert "policy 'sarnn' takes no hold check" in capsys.readouterr().err
-    assert main(["evaluate", "--policy", "expert", "--min-hold-mm", "nan"]) == 2
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["evaluate", "--min-hold-mm", "1.5"],
+        ["demos", "--min-hold-mm", "1.5"],
+        ["table1", "--mpc-option", "terminal_braking=true"],
+        ["ensemble", "a.pt", "--out", "b.pt"],
+        ["demos-curve", "--data", "x", "--out-dir", "c"],
+        ["augment", "--policy", "expert", "--solver", "osqp"],
+    ],
+)
+def test_the_rejected_variants_and_other_spellings_are_gone(argv, capsys):
+    with pytest.raises(SystemExit) as exit_info:  # parsed only: nothing may run
+        build_parser().parse_args(argv)
+    assert exit_info.value.code == 2
     err = capsys.readouterr().err
-    assert "min_hold_height must be None or a height" in err and "evaluate expert" not in err
-    assert main(["demos", "--min-hold-mm", "50", "--env", "dpl_aug_env/GarmentPickPlace-v1",
-                 "--episodes", "1", "--out", str(tmp_path / "d")]) == 2  # fmt: skip
-    assert "min_hold_height must be None or a height" in capsys.readouterr().err
-    v0 = "dpl_aug_env/GarmentPickPlace-v0"
-    assert main(["evaluate", "--env", v0, "--policy", "expert", "--min-hold-mm", "1.5"]) == 2
-    assert "GarmentPickPlace-v1's demonstrator" in capsys.readouterr().err  # v0 has none
-    path = tmp_path / "eval.json"
-    code = main(["evaluate", "--env", "dpl_aug_env/GarmentPickPlace-v1", "--policy", "expert",
-                 "--min-hold-mm", "1.5", "--episodes", "1", "--max-steps", "2",
-                 "--json", str(path)])  # fmt: skip
-    assert code == 0
-    assert json.loads(path.read_text())["min_hold_height"] == pytest.approx(0.0015)
+    assert "unrecognized arguments" in err or "invalid choice" in err, err
 
 
 def _playback_parser(**kwargs):
@@ -323,12 +324,11 @@ def _playback_parser(**kwargs):
 def test_smoother_option_values_are_typed():
     from dpl_aug_env.cli.args import playback_from_args
 
-    args = _playback_parser().parse_args(
-        ["--speed", "2", "--smoother", "mpc"]
-        + ["--smoother-option", "solver=osqp", "--smoother-option", "R1=1"]
-        + ["--smoother-option", "soft_penalty=1e5", "--smoother-option", "force_qp=true"]
-        + ["--smoother-option", "mpc_joints=[0,1,2,3,4]"]
-    )
+    options = ["solver=osqp", "R1=1", "soft_penalty=1e5", "force_qp=true", "mpc_joints=[0,1,2,3,4]"]
+    argv = ["--speed", "2", "--smoother", "mpc"]
+    for option in options:
+        argv += ["--smoother-option", option]
+    args = _playback_parser().parse_args(argv)
     playback = playback_from_args(args)
     assert playback.options == {
         "solver": "osqp",
@@ -358,3 +358,81 @@ def test_bad_smoother_option_fails_when_parsed(option, message):
     args = _playback_parser().parse_args(["--smoother", "mpc", "--smoother-option", option])
     with pytest.raises(ValueError, match=message):
         playback_from_args(args)
+
+
+def _commands_with(flag):
+    """Return the argv prefix (e.g. ``["bench", "env"]``) of every subcommand taking ``flag``."""
+    return [
+        p.prog.split()[1:]
+        for p in _all_parsers(build_parser())
+        if any(flag in a.option_strings for a in p._actions)
+    ]
+
+
+def test_every_command_with_env_is_covered():
+    commands = {" ".join(argv) for argv in _commands_with("--env")}
+    assert {"evaluate", "table1", "video", "demo", "bench env", "demos"} <= commands
+
+
+@pytest.mark.parametrize("argv", _commands_with("--env"), ids=" ".join)
+def test_an_unknown_env_id_is_one_line_listing_the_registered_ones(argv, capsys):
+    from dpl_aug_env._registration import ENV_IDS
+
+    with pytest.raises(SystemExit) as exit_info:
+        main([*argv, "--env", "dpl_aug_env/Nope-v9"])
+    assert exit_info.value.code == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in captured.err, err
+    assert "unknown env id 'dpl_aug_env/Nope-v9'; registered ids: " in err
+    assert all(env_id in err for env_id in ENV_IDS)
+
+
+SMOOTHING_COMMANDS = ("evaluate", "table1", "video", "demo", "augment", "continual")
+"""Every command that plays a policy through a smoother (augment and continual included)."""
+
+
+def _help_of(command, capsys):
+    with pytest.raises(SystemExit):
+        build_parser().parse_args([command, "--help"])
+    return " ".join(capsys.readouterr().out.split())  # unwrapped
+
+
+@pytest.mark.parametrize("command", SMOOTHING_COMMANDS)
+def test_every_smoothing_command_shows_the_same_preview_default_and_option_spelling(
+    command, capsys
+):
+    from dpl_aug_env.playback import MPC_PREVIEW
+
+    text = _help_of(command, capsys)
+    assert MPC_PREVIEW == 3  # Table I's preview with the learned policy on v1
+    preview = f"--preview P waypoints per step, the MPC's reference; default: {MPC_PREVIEW} for mpc"
+    assert preview in text
+    assert "--smoother-option KEY=VALUE" in text and "solver=osqp" in text
+    assert "--solver " not in text and "--mpc-option" not in text
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["evaluate", "--smoother", "mpc"], "unknown QP backend 'nope'; installed: "),
+        (["video", "--speed", "2", "--smoother", "mpc"], "unknown QP backend 'nope'; installed: "),
+        (["demo"], "unknown QP backend 'nope'; installed: "),
+        (["table1"], "unknown QP backend 'nope'; installed: "),
+    ],
+    ids=lambda value: value[0] if isinstance(value, list) else "",
+)
+def test_a_bad_smoother_option_is_one_line_before_any_episode(argv, message, tmp_path, capsys):
+    code = main([*argv, "--smoother-option", "solver=nope", "--episodes", "1"]
+                if argv[0] != "video" else [*argv, "--smoother-option", "solver=nope",
+                                            "--out", str(tmp_path / "v.mp4")])  # fmt: skip
+    assert code == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], captured.err
+    assert "%|" not in captured.err and captured.out == ""  # no progress bar, no table
+    assert not (tmp_path / "v.mp4").exists()
+    unknown = main([*argv, "--smoother-option", "bogus=1"] + (["--out", str(tmp_path / "v.mp4")]
+                   if argv[0] == "video" else ["--episodes", "1"]))  # fmt: skip
+    assert unknown == 2
+    assert "takes no option 'bogus'" in capsys.readouterr().err

@@ -48,7 +48,7 @@ def record_frames(env_id: str) -> tuple[np.ndarray, np.ndarray]:
     """Return the demonstrator's frames (FRAMES, 64, 64, 3) and joints (FRAMES, 9) on seed 0."""
     import gymnasium as gym
 
-    from dpl_aug_env.rollout import make_policy
+    from dpl_aug_env.policies.factory import make_policy
 
     env = gym.make(env_id, obs_mode="pixels")
     try:

@@ -80,10 +80,6 @@ def test_train_command_reports_bad_input(tmp_path, capsys):
                  "--init", str(bad), "--quiet"])  # fmt: skip
     assert code == 2
     assert "not a readable SARNN checkpoint" in capsys.readouterr().err
-    code = main(["demos-curve", "--data", "x", "--out-dir", str(tmp_path / "c"),
-                 "--counts", "20,forty"])  # fmt: skip
-    assert code == 2 and "--counts must be comma-separated integers" in capsys.readouterr().err
-    assert not (tmp_path / "c").exists()
 
 
 def test_bench_policy_reports_the_fast_path_against_plain_eager(tmp_path):
@@ -139,7 +135,7 @@ def test_fast_path_is_at_least_twice_plain_eager():
 
 
 @pytest.mark.parametrize(
-    "argv", [["train"], ["attention"], ["demos-curve"], ["bench", "policy"], ["bench", "train"]]
+    "argv", [["train"], ["attention"], ["bench", "policy"], ["bench", "train"]]
 )
 def test_policy_subcommands_have_help(argv, capsys):
     from dpl_aug_env.cli import build_parser
@@ -296,7 +292,7 @@ def test_a_checkpoint_records_its_env_id_and_warns_on_another(tmp_path):
     import gymnasium as gym
 
     from dpl_aug_env.policies import SARNN, JointNormalizer, save_checkpoint
-    from dpl_aug_env.rollout import make_policy
+    from dpl_aug_env.policies.factory import make_policy
 
     normalizer = JointNormalizer(np.zeros(9, np.float32), np.ones(9, np.float32))
     env = gym.make("dpl_aug_env/GarmentPickPlace-v0", obs_mode="pixels", garment_resolution=5)
@@ -401,7 +397,7 @@ def test_a_sarnn_without_checkpoint_is_the_packaged_one_of_its_env():
     from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID, V1_ENV_ID
     from dpl_aug_env.envs import GarmentPickPlaceV1Env
     from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR, default_checkpoint_path
-    from dpl_aug_env.rollout import NamedPolicy, env_id_of, make_policy
+    from dpl_aug_env.policies.factory import NamedPolicy, env_id_of, make_policy
 
     assert DEFAULT_ENV_ID == V1_ENV_ID
     assert default_checkpoint_path() == default_checkpoint_path(V1_ENV_ID)

@@ -11,10 +11,10 @@ from spies import PixelSpy
 
 from dpl_aug_env._jsonio import json_ready
 from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
+from dpl_aug_env.policies.factory import make_policy
 from dpl_aug_env.rollout import (
     EpisodeObserver,
     episode_step_limit,
-    make_policy,
     policy_actor,
     run_episode,
     shuffled_seed,
@@ -290,7 +290,7 @@ def test_two_workers_give_the_json_of_one():
 
 
 def test_replay_policy_plays_its_actions_open_loop():
-    from dpl_aug_env.rollout import ReplayPolicy
+    from dpl_aug_env.policies.replay import ReplayPolicy
 
     actions = np.arange(27, dtype=np.float32).reshape(3, 9)
     policy = ReplayPolicy(actions)
@@ -386,7 +386,8 @@ def test_smoothing_resolves_the_command_line_defaults_and_refuses_bad_settings()
 def test_evaluate_through_the_wrapper_plays_the_policy_at_its_speed():
     from dpl_aug_env.evaluation import evaluate
     from dpl_aug_env.playback import Playback
-    from dpl_aug_env.rollout import make_policy, run_episode
+    from dpl_aug_env.policies.factory import make_policy
+    from dpl_aug_env.rollout import run_episode
     from dpl_aug_env.wrappers import SpeedSmoothingWrapper
 
     settings = dict(episodes=1, first_seed=3, progress=False, max_steps=30,
@@ -427,7 +428,7 @@ def test_checkpoint_identity_names_a_packaged_checkpoint_the_same_on_every_machi
     import hashlib
 
     from dpl_aug_env.policies.checkpoint import default_checkpoint_path
-    from dpl_aug_env.rollout import checkpoint_identity, resolve_checkpoint
+    from dpl_aug_env.policies.identity import checkpoint_identity, resolve_checkpoint
 
     packaged = default_checkpoint_path("dpl_aug_env/GarmentPickPlace-v1")
     identity = checkpoint_identity(packaged)
@@ -451,3 +452,19 @@ def test_checkpoint_identity_names_a_packaged_checkpoint_the_same_on_every_machi
                     "dpl_aug_env/policies/checkpoints/missing.pt"):  # fmt: skip
         with pytest.raises(ValueError, match="does not exist"):
             resolve_checkpoint(outside)
+
+
+def test_reported_simulated_times_are_rounded_to_the_control_period():
+    from dpl_aug_env.evaluation import EpisodeResult, EvaluationResult, round_time
+
+    assert round_time(31.100000000006684) == 31.1
+    assert repr(round_time(17.399999999999675)) == "17.4"
+    assert round_time(0.0126) == 0.015 and round_time(None) is None
+    assert math.isnan(round_time(math.nan))
+    episodes = [EpisodeResult(0, True, 31.100000000006684, 311),
+                EpisodeResult(1, True, 31.100000000006684, 311)]  # fmt: skip
+    result = EvaluationResult("expert", 2, 1.0, 31.100000000006684, [0.5, 1.0], episodes)
+    payload = json.loads(json.dumps(result.to_json()))
+    assert payload["mean_task_time_s"] == 31.1
+    assert [e["task_time_s"] for e in payload["per_episode"]] == [31.1, 31.1]
+    assert '"mean_task_time_s": 31.1,' in json.dumps(result.to_json())

@@ -221,7 +221,7 @@ def test_mpc_options_reach_the_mpc_conditions_only_and_unknown_ones_are_refused(
     assert conditions[2].smoother_options()["mpc_joints"] == [0, 1, 2, 3, 4]
     with pytest.raises(ValueError, match="bogus"):
         with_mpc_options(conditions, {"bogus": 1})
-    assert main(["table1", "--mpc-option", "bogus=1", "--episodes", "1"]) == 2
+    assert main(["table1", "--smoother-option", "bogus=1", "--episodes", "1"]) == 2
     err = capsys.readouterr().err
     assert "bogus" in err and len(err.strip().splitlines()) == 1
 
@@ -296,7 +296,7 @@ def test_a_policy_without_plan_end_is_measured_until_success():
     import gymnasium as gym
 
     from dpl_aug_env._registration import DEFAULT_ENV_ID as ENV_ID
-    from dpl_aug_env.rollout import make_policy
+    from dpl_aug_env.policies.factory import make_policy
     from dpl_aug_env.table1 import run_episode_motion
     from dpl_aug_env.wrappers import SpeedSmoothingWrapper
 

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from dpl_aug_env._registration import DEFAULT_ENV_ID
+from dpl_aug_env.playback import MPC_PREVIEW
 from dpl_aug_env.validation import SPEED_RANGE
 
 if TYPE_CHECKING:
@@ -105,7 +106,7 @@ def existing_checkpoint(text: str) -> str:
     """Parse the path of a checkpoint file, or a packaged one named as results name it."""
     if Path(text).expanduser().is_file():
         return text
-    from dpl_aug_env.rollout import resolve_checkpoint
+    from dpl_aug_env.policies.identity import resolve_checkpoint
 
     try:
         return resolve_checkpoint(text)
@@ -122,11 +123,6 @@ def key_value(text: str) -> tuple[str, Any]:
         return key, json.loads(value)
     except json.JSONDecodeError:
         return key, value
-
-
-#: The MPC's preview [waypoints] of every command that plays the learned policy through the MPC:
-#: the one Table I uses on v1 (chosen in closed loop on the SARNN, docs/smoothing.md).
-MPC_PREVIEW = 3
 
 
 def option_value(text: str) -> Any:
@@ -159,12 +155,20 @@ def smoother_option(text: str) -> tuple[str, Any]:
     return key.strip(), option_value(value)
 
 
+def _add_smoother(p: argparse.ArgumentParser, default: str | None) -> None:
+    what = "smoother of SpeedSmoothingWrapper (zoh, linear, minjerk, ruckig, mpc)"
+    if default is None:
+        what += "; default: linear when --speed is not 1, else the bare env"
+    p.add_argument("--smoother", metavar="NAME", default=default, help=what)
+
+
 def add_playback_options(
     p: argparse.ArgumentParser,
     *,
     default_smoother: str | None = None,
     default_speed: float = 1.0,
     speed_flag: bool = True,
+    smoother_flag: bool = True,
 ) -> None:
     """Add ``--speed``, ``--smoother``, ``--preview`` and ``--smoother-option KEY=VALUE``.
 
@@ -177,25 +181,15 @@ def add_playback_options(
         bare env.
     default_speed : float, default 1.0
         The speed multiplier without ``--speed``.
-    speed_flag : bool, default True
-        Whether to add ``--speed`` (a command with ``--speeds`` adds its own).
+    speed_flag, smoother_flag : bool, default True
+        Whether to add ``--speed`` and ``--smoother`` (a command that runs several speeds or
+        smoothers, as ``table1``, declares its own and takes ``--preview`` and
+        ``--smoother-option`` from here).
     """
     if speed_flag:
         p.add_argument("--speed", type=speed, default=default_speed, help="speed multiplier")
-    if default_smoother is None:
-        p.add_argument(
-            "--smoother",
-            metavar="NAME",
-            help="smoother of SpeedSmoothingWrapper (zoh, linear, minjerk, ruckig, mpc); "
-            "default: linear when --speed is not 1, else the bare env",
-        )
-    else:
-        p.add_argument(
-            "--smoother",
-            metavar="NAME",
-            default=default_smoother,
-            help="smoother of SpeedSmoothingWrapper (zoh, linear, minjerk, ruckig, mpc)",
-        )
+    if smoother_flag:
+        _add_smoother(p, default_smoother)
     p.add_argument(
         "--preview",
         type=positive_int,
@@ -242,11 +236,21 @@ def check_smoother_options(smoother: str, options: dict[str, Any]) -> None:
     make_smoother(smoother, n_joints=N_ARM_JOINTS, **options)
 
 
-def playback_from_args(args: argparse.Namespace) -> Playback | None:
+def playback_from_args(
+    args: argparse.Namespace, *, speed: float | None = None, smoother: str | None = None
+) -> Playback | None:
     """Return the :class:`~dpl_aug_env.playback.Playback` of the parsed options, or None.
 
     The smoother options are checked here (the smoother is built once), so that a bad
     ``--smoother-option`` ends the command with one line before any progress bar or episode.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed by a parser with :func:`add_playback_options`.
+    speed, smoother : optional
+        The speed and smoother of a command that fixes them (no ``--speed`` or ``--smoother``;
+        e.g. ``demo`` plays the MPC at 2x); default: the parsed ``--speed`` and ``--smoother``.
 
     Raises
     ------
@@ -256,10 +260,9 @@ def playback_from_args(args: argparse.Namespace) -> Playback | None:
     from dpl_aug_env.playback import Playback
 
     options = smoother_options_of(args)
-    smoother = getattr(args, "smoother", None)
-    playback = Playback.resolve(
-        getattr(args, "speed", 1.0), smoother, preview_of(smoother, args.preview), options
-    )
+    speed = getattr(args, "speed", 1.0) if speed is None else speed
+    smoother = getattr(args, "smoother", None) if smoother is None else smoother
+    playback = Playback.resolve(speed, smoother, preview_of(smoother, args.preview), options)
     if playback is not None:
         check_smoother_options(playback.smoother, dict(playback.options))
     return playback
@@ -284,28 +287,6 @@ def add_checkpoint(p: argparse.ArgumentParser, *aliases: str) -> None:
     )
 
 
-def add_hold_check(p: argparse.ArgumentParser) -> None:
-    """Add ``--min-hold-mm MM``: the v1 demonstrator's hold check, in millimetres."""
-    p.add_argument(
-        "--min-hold-mm",
-        type=_number,
-        metavar="MM",
-        help="v1's demonstrator: after lifting the garment inside the drum, lay it down and "
-        "grasp again if the cloth sits lower than MM above either pad's tip (e.g. 1.5); "
-        "default: no such check",
-    )
-
-
-def hold_check_height(args: argparse.Namespace) -> float | None:
-    """Return ``--min-hold-mm`` in metres (None without it); refuse it for a learned policy."""
-    from dpl_aug_env.rollout import check_hold_check
-
-    value = getattr(args, "min_hold_mm", None)
-    height = None if value is None else value / 1000.0
-    check_hold_check(getattr(args, "policy", "expert"), height)
-    return height
-
-
 def add_episodes(p: argparse.ArgumentParser, default: int, what: str = "episodes") -> None:
     """Add ``--episodes N``."""
     p.add_argument("--episodes", type=positive_int, default=default, help=what)
@@ -328,14 +309,30 @@ def add_workers(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add_env(p: argparse.ArgumentParser) -> None:
-    """Add ``--env ID``."""
-    p.add_argument("--env", default=DEFAULT_ENV_ID, metavar="ID", help="Gymnasium env id")
+def env_id(text: str) -> str:
+    """Parse a registered Gymnasium env id (the message lists the package's own)."""
+    import gymnasium as gym
+
+    from dpl_aug_env._registration import ENV_IDS, register_envs
+
+    register_envs()
+    if text not in gym.registry:
+        raise argparse.ArgumentTypeError(
+            f"unknown env id {text!r}; registered ids: {', '.join(ENV_IDS)}"
+        )
+    return text
+
+
+def add_env(p: argparse.ArgumentParser, default: str = DEFAULT_ENV_ID, what: str = "") -> None:
+    """Add ``--env ID`` (checked to be registered)."""
+    p.add_argument(
+        "--env", type=env_id, default=default, metavar="ID", help=what or "Gymnasium env id"
+    )
 
 
 def add_policy(p: argparse.ArgumentParser, default: str = "expert") -> None:
-    """Add ``--policy NAME`` (one of :data:`dpl_aug_env.rollout.POLICIES`)."""
-    from dpl_aug_env.rollout import POLICIES
+    """Add ``--policy NAME`` (one of :data:`dpl_aug_env.policies.factory.POLICIES`)."""
+    from dpl_aug_env.policies.factory import POLICIES
 
     p.add_argument("--policy", choices=POLICIES, default=default, help="policy to run")
 

@@ -10,6 +10,7 @@ from dpl_aug_env.cli.args import (
     add_env,
     add_json,
     add_policy,
+    env_id,
     positive_int,
     write_json,
 )
@@ -73,8 +74,7 @@ def _cmd_bench_workers(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(bench_sub: Any) -> None:
-    """Add ``env`` and ``mpc`` to the ``dpl-aug bench`` sub-parsers."""
+def _add_bench_env(bench_sub: Any) -> None:
     from dpl_aug_env._registration import V0_ENV_ID as V0
     from dpl_aug_env._registration import V1_ENV_ID as V1
     from dpl_aug_env.envs.garment_pick_place import OBS_MODES
@@ -87,10 +87,13 @@ def register(bench_sub: Any) -> None:
         description="--json writes {realtime_factor, v0_realtime_factor, speedup_vs_v0, "
         "mj_step_realtime_factor, overhead_vs_mj_step, env_step_ms, v0_..., ...}.",
     )
-    p.add_argument("--env", default=V1, metavar="ID", help="the env measured")
-    p.add_argument("--baseline-env", default=V0, metavar="ID", help="the env compared with")
+    add_env(p, V1, "the env measured")
+    p.add_argument(
+        "--baseline-env", type=env_id, default=V0, metavar="ID", help="the env compared with"
+    )
     p.add_argument(
         "--stream-env",
+        type=env_id,
         metavar="ID",
         help="the env whose demonstrator records the control stream, closed loop (default: "
         "--env; the figure depends on it, so measure both)",
@@ -104,6 +107,8 @@ def register(bench_sub: Any) -> None:
     add_json(p)
     p.set_defaults(func=_cmd_bench_env)
 
+
+def _add_bench_mpc(bench_sub: Any) -> None:
     p = bench_sub.add_parser(
         "mpc",
         formatter_class=HelpFormatter,
@@ -123,6 +128,8 @@ def register(bench_sub: Any) -> None:
     add_json(p)
     p.set_defaults(func=_cmd_bench_mpc)
 
+
+def _add_bench_workers(bench_sub: Any) -> None:
     p = bench_sub.add_parser(
         "workers",
         formatter_class=HelpFormatter,
@@ -138,3 +145,9 @@ def register(bench_sub: Any) -> None:
     add_env(p)
     add_json(p)
     p.set_defaults(func=_cmd_bench_workers)
+
+
+def register(bench_sub: Any) -> None:
+    """Add ``env``, ``mpc`` and ``workers`` to the ``dpl-aug bench`` sub-parsers."""
+    for add in (_add_bench_env, _add_bench_mpc, _add_bench_workers):
+        add(bench_sub)

@@ -15,10 +15,8 @@ from typing import Any
 from dpl_aug_env.cli.args import (
     HelpFormatter,
     add_env,
-    add_hold_check,
     add_json,
     add_playback_options,
-    hold_check_height,
     key_value,
     playback_from_args,
     positive_float,
@@ -122,18 +120,13 @@ def _add_source(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_demos(args: argparse.Namespace) -> int:
-    from dpl_aug_env.rollout import NamedPolicy
-
     if args.dataset_id is None:
         args.dataset_id = demos_dataset_id(args.env)
-    height = hold_check_height(args)
-    if height is None:
-        return _collect(args, policy=args.policy)
-    return _collect(args, policy=NamedPolicy(args.policy, min_hold_height=height))
+    return _collect(args, policy=args.policy)
 
 
 def _cmd_takeover(args: argparse.Namespace) -> int:
-    from dpl_aug_env.rollout import default_checkpoint_for
+    from dpl_aug_env.policies.factory import default_checkpoint_for
     from dpl_aug_env.takeover import Takeover
 
     checkpoint = args.checkpoint or default_checkpoint_for(args.env)
@@ -244,14 +237,13 @@ def _add_demos(subparsers: Any) -> None:
         help="dataset id (default: the env's, dpl_aug_env/demos-v1 for v1, "
         "dpl_aug_env/demos-v0 for v0)",
     )
-    add_hold_check(p)
     _add_common(p)
     p.set_defaults(func=_cmd_demos)
 
 
 def _add_augment(subparsers: Any) -> None:
     """Add ``augment``."""
-    from dpl_aug_env.rollout import POLICIES
+    from dpl_aug_env.policies.factory import POLICIES
 
     p = subparsers.add_parser(
         "augment",

@@ -1,6 +1,6 @@
 """Success against the number of demonstrations: one SARNN per count, evaluated on fresh seeds.
 
-Usage (the v1 curve of ``studies/demos_curve/results/demos_curve_v1.json`` in this folder, with its recipe)::
+Usage (the v1 curve of ``results/demos_curve_v1.json`` in this folder, with its recipe)::
 
     python studies/demos_curve/run.py --data dpl_aug_env/demos-v1 --root out/data \
         --counts 20,40,80 --out-dir runs/points/curve --episodes 50 --pixels live --no-replay \

@@ -41,7 +41,8 @@ from dpl_aug_env.envs import scene
 from dpl_aug_env.envs.expert_v1 import ScriptedDemonstratorV1
 from dpl_aug_env.evaluation import StageObserver
 from dpl_aug_env.paired_arms import add_seed_arguments, seeds_of
-from dpl_aug_env.rollout import EpisodeObserver, Transition, make_policy, run_episode, run_episodes
+from dpl_aug_env.policies.factory import make_policy
+from dpl_aug_env.rollout import EpisodeObserver, Transition, run_episode, run_episodes
 from dpl_aug_env.stats import format_count as rate
 
 CLOSING_TARGET = 0.02

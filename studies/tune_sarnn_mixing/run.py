@@ -24,7 +24,8 @@ import numpy as np
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env._registration import V0_ENV_ID
 from dpl_aug_env.policies import SARNNPolicy
-from dpl_aug_env.rollout import default_checkpoint_for, run_episode
+from dpl_aug_env.policies.factory import default_checkpoint_for
+from dpl_aug_env.rollout import run_episode
 
 
 def main() -> None:
