@@ -55,6 +55,7 @@ import numpy as np
 from dpl_aug_env._jsonio import json_ready, write_json
 from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
 from dpl_aug_env.data.store import DEMOS_DATASET_ID
+from dpl_aug_env.playback import MPC_PREVIEW
 from dpl_aug_env.policies.factory import NamedPolicy
 from dpl_aug_env.rollout import check_workers
 from dpl_aug_env.stats import format_rate
@@ -95,7 +96,8 @@ class ContinualConfig:
     smoother : str
         Smoother of the augmentation run (a :func:`dpl_aug_env.smoothing.list_smoothers` name).
     preview : int
-        Waypoints the policy predicts per step for the smoother (the MPC's reference).
+        Waypoints the policy predicts per step for the smoother (the MPC's reference; default
+        :data:`~dpl_aug_env.playback.MPC_PREVIEW`).
     smoother_options : dict
         Keyword options of the smoother (e.g. ``{"solver": "osqp"}`` for ``mpc``; JSON-ready).
     episodes : int
@@ -170,7 +172,7 @@ class ContinualConfig:
     rounds: int = 2
     speed: float = 2.0
     smoother: str = "mpc"
-    preview: int = 3
+    preview: int = MPC_PREVIEW
     smoother_options: dict[str, Any] = field(default_factory=dict)
     episodes: int = 20
     keep: str = "success"

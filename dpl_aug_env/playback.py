@@ -12,10 +12,11 @@ from dpl_aug_env.validation import check_positive_int, check_speed
 
 __all__ = ["MPC_PREVIEW", "Playback"]
 
-MPC_PREVIEW = 3
+MPC_PREVIEW = 5
 """The MPC's preview [waypoints] of every command that plays a policy through the MPC: the one
-Table I uses with the learned policy on v1 (chosen in closed loop on the SARNN; see the
-smoothing page of the docs)."""
+Table I and the 2x evaluations of v1's default SARNN use (and the smoother's own tuning on the
+demonstrator). An earlier v1 checkpoint's Table I used 3, chosen in closed loop on that policy;
+the smoothing page of the docs has both."""
 
 
 @dataclass(frozen=True)
@@ -40,7 +41,7 @@ class Playback:
 
     speed: float = 1.0
     smoother: str = "mpc"
-    preview: int = 5
+    preview: int = MPC_PREVIEW
     options: Mapping[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -54,9 +55,8 @@ class Playback:
         """Return the playback of a speed, a smoother, a preview and options, or None.
 
         No smoother at speed 1 is the bare env (None); another speed without a smoother is
-        linear interpolation; the preview defaults to 5 waypoints for ``mpc`` (the smoother's
-        tuning on the demonstrator), else 1. The commands pass theirs: :data:`MPC_PREVIEW` for
-        ``mpc`` unless ``--preview`` is given (``dpl_aug_env.cli.args.playback_from_args``).
+        linear interpolation; the preview defaults to :data:`MPC_PREVIEW` waypoints for
+        ``mpc``, else 1, as in every command (``dpl_aug_env.cli.args.playback_from_args``).
 
         Raises
         ------
@@ -80,7 +80,7 @@ class Playback:
                 f"unknown smoother {smoother!r}; known smoothers: {', '.join(list_smoothers())}"
             )
         if preview is None:
-            preview = 5 if smoother == "mpc" else 1
+            preview = MPC_PREVIEW if smoother == "mpc" else 1
         check_positive_int(preview, "preview")
         return cls(float(speed), smoother, int(preview), dict(options or {}))
 

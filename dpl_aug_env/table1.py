@@ -42,7 +42,7 @@ from dpl_aug_env._jsonio import json_ready
 from dpl_aug_env._registration import DEFAULT_ENV_ID, V0_ENV_ID
 from dpl_aug_env.evaluation import CONTROL_PERIOD_S, round_time
 from dpl_aug_env.metrics import motion_metrics
-from dpl_aug_env.playback import Playback
+from dpl_aug_env.playback import MPC_PREVIEW, Playback
 from dpl_aug_env.policies.factory import PIXEL_POLICIES, NamedPolicy
 from dpl_aug_env.policies.identity import checkpoint_identity, resolve_checkpoint
 from dpl_aug_env.robot import N_ARM_JOINTS, PAPER_MPC_JOINTS
@@ -390,7 +390,7 @@ class ConditionTask:
     condition: Condition
     policy: Callable[[gym.Env, int], Any]
     env: EnvSpec
-    preview: int = 5
+    preview: int = MPC_PREVIEW
     max_steps: int | None = None
     keep_log_for: int | None = None
     pixels: str = "live"
@@ -476,7 +476,7 @@ def run_condition(
     condition: Condition,
     seeds: Sequence[int],
     make_policy: Callable[[gym.Env, int], Any],
-    preview: int = 5,
+    preview: int = MPC_PREVIEW,
     keep_log_for: int | None = None,
     on_episode: Callable[[], None] | None = None,
     env_kwargs: dict[str, Any] | None = None,
@@ -690,7 +690,7 @@ def run_table1(
     episodes: int = 20,
     first_seed: int = 0,
     conditions: Sequence[Condition] | None = None,
-    preview: int = 5,
+    preview: int = MPC_PREVIEW,
     progress: bool = True,
     env_kwargs: dict[str, Any] | None = None,
     checkpoint: str | None = None,

@@ -338,7 +338,7 @@ def test_smoother_option_values_are_typed():
         "mpc_joints": [0, 1, 2, 3, 4],
     }
     assert isinstance(playback.options["R1"], int)
-    assert playback.preview == 3  # the mpc default of every command
+    assert playback.preview == 5  # the mpc default of every command
     assert playback_from_args(_playback_parser().parse_args([])) is None
     linear = playback_from_args(_playback_parser().parse_args(["--speed", "2"]))
     assert (linear.smoother, linear.preview) == ("linear", 1)
@@ -405,7 +405,7 @@ def test_every_smoothing_command_shows_the_same_preview_default_and_option_spell
     from dpl_aug_env.playback import MPC_PREVIEW
 
     text = _help_of(command, capsys)
-    assert MPC_PREVIEW == 3  # Table I's preview with the learned policy on v1
+    assert MPC_PREVIEW == 5  # Table I's preview with v1's default SARNN
     preview = f"--preview P waypoints per step, the MPC's reference; default: {MPC_PREVIEW} for mpc"
     assert preview in text
     assert "--smoother-option KEY=VALUE" in text and "solver=osqp" in text

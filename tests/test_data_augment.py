@@ -298,11 +298,11 @@ def test_augment_records_with_the_mpc_preview_of_every_command(tmp_path):
             "--garment-resolution", "7", "--no-progress"]  # fmt: skip
     assert main(argv) == 0
     (meta,) = episode_metadata(open_dataset("dpl_aug_env/augmented-2x-mpc-v0", out))
-    assert meta["preview"] == 3  # Table I's, as evaluate, video and continual
+    assert meta["preview"] == 5  # Table I's, as evaluate, video and continual
 
     from dpl_aug_env.cli.args import MPC_PREVIEW
 
-    assert MPC_PREVIEW == 3
+    assert MPC_PREVIEW == 5
 
 
 def test_a_checkpoint_collection_resumes_from_another_directory_and_a_legacy_fingerprint(
