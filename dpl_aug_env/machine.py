@@ -3,7 +3,8 @@
 A closed-loop episode turns a difference in the last digit of a matrix product into another
 trajectory, and the BLAS and PyTorch libraries choose their code for the CPU at hand when they
 load. The variables in :data:`KERNEL_PINS` fix that choice (which still leaves a closed-loop SARNN
-episode free to end differently on another CPU: README, "What is bit-identical where"); results
+episode free to end differently on another CPU: docs/reproducibility.md, "What is bit-identical
+where"); results
 record them with :func:`cpu_kernels` so that two runs on different machines can be told apart
 from a change in the code.
 """
