@@ -641,9 +641,7 @@ class SARNNTrainer:
     pass, :meth:`_validate`, :meth:`_record`, :meth:`_save_state` and the best checkpoint) and
     ends with the best weights (:meth:`_finish`).
 
-    Parameters
-    ----------
-    The parameters of :func:`train_sarnn`.
+    Its parameters are those of :func:`train_sarnn`.
     """
 
     def __init__(
