@@ -4,7 +4,7 @@
 object with ``act(obs)`` or ``predict(obs)``) in ``GarmentPickPlace``, either through the env's own
 10 Hz linear interpolation (demonstrations: no ``playback``) or through
 :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper` (augmented data:
-``playback=Playback(2.0, "mpc", preview=3)``), and appends each finished episode to a Minari
+``playback=Playback(2.0, "mpc", preview=5)``), and appends each finished episode to a Minari
 dataset.
 
 What one dataset step holds (T steps, T + 1 observations per episode; period ``dataset_period``):
