@@ -7,6 +7,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+from checkers import JOINT_TARGET_ACTIONS, check_env_strictly
 
 from dpl_aug_env.envs import (
     GarmentPickPlaceConfig,
@@ -35,7 +36,7 @@ def test_gymnasium_check_env(obs_mode):
     from gymnasium.utils.env_checker import check_env
 
     env = GarmentPickPlaceEnv(obs_mode=obs_mode)
-    check_env(env, skip_render_check=True)
+    check_env_strictly(check_env, env, JOINT_TARGET_ACTIONS, skip_render_check=True)
     env.close()
 
 
@@ -43,7 +44,7 @@ def test_sb3_check_env(pixel_env):
     pytest.importorskip("stable_baselines3")
     from stable_baselines3.common.env_checker import check_env
 
-    check_env(pixel_env, warn=True)
+    check_env_strictly(check_env, pixel_env, JOINT_TARGET_ACTIONS, warn=True)
 
 
 def test_spaces_and_dtypes(pixel_env):

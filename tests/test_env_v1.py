@@ -4,6 +4,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+from checkers import JOINT_TARGET_ACTIONS, check_env_strictly
 
 from dpl_aug_env.envs.garment_pick_place_v1 import (
     GarmentPickPlaceV1Env,
@@ -179,7 +180,7 @@ def test_check_env_is_clean():
 
     env = gym.make(V1, obs_mode="state")
     try:
-        check_env(env.unwrapped, skip_render_check=True)
+        check_env_strictly(check_env, env.unwrapped, JOINT_TARGET_ACTIONS, skip_render_check=True)
     finally:
         env.close()
 

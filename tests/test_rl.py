@@ -5,6 +5,7 @@ import json
 import gymnasium as gym
 import numpy as np
 import pytest
+from checkers import JOINT_TARGET_ACTIONS, check_env_strictly
 
 from dpl_aug_env.envs import GarmentPickPlaceEnv
 from dpl_aug_env.envs.reach_grasp import (
@@ -26,8 +27,8 @@ def test_variant_is_registered_and_sb3_conformant():
     np.testing.assert_array_equal(env.action_space.low, -1.0)
     np.testing.assert_array_equal(env.action_space.high, 1.0)
     assert "pixels" not in env.observation_space.spaces
-    check_env(env.unwrapped, warn=True)
-    check_env(env, warn=True)
+    check_env_strictly(check_env, env.unwrapped, JOINT_TARGET_ACTIONS, warn=True)
+    check_env_strictly(check_env, env, warn=True)
     env.close()
 
 
@@ -35,7 +36,7 @@ def test_variant_through_mpc_wrapper_with_action_rescaling():
     # Joint-target action, MPC on it, RescaleAction outside the smoothing wrapper.
     env = normalized(SpeedSmoothingWrapper(GarmentReachGraspEnv(), speed=1.0, smoother="mpc"))
     np.testing.assert_array_equal(env.action_space.low, -1.0)
-    check_env(env, warn=True)
+    check_env_strictly(check_env, env, warn=True)
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.zeros(9, np.float32))
     assert info["ticks"]["position"].shape == (20, 8)
@@ -44,7 +45,7 @@ def test_variant_through_mpc_wrapper_with_action_rescaling():
     np.testing.assert_allclose(env.action(np.ones(9, np.float32)), base.action_space.high)
     # The Cartesian action goes outside the smoothing wrapper too.
     cart = CartesianDeltaAction(SpeedSmoothingWrapper(GarmentReachGraspEnv(), smoother="mpc"))
-    check_env(cart, warn=True)
+    check_env_strictly(check_env, cart, warn=True)
     with pytest.raises(ValueError, match="absolute"):
         CartesianDeltaAction(SpeedSmoothingWrapper(GarmentReachGraspEnv(), preview=3))
 
@@ -56,7 +57,7 @@ def test_main_env_sb3_check_env_with_rescaled_mpc(obs_mode):
             gym.make("dpl_aug_env/GarmentPickPlace-v0", obs_mode=obs_mode), speed=2.0
         )
     )
-    check_env(env, warn=True)
+    check_env_strictly(check_env, env, warn=True)
     env.close()
 
 
@@ -127,7 +128,7 @@ def test_multi_input_policy_on_pixels_and_joints():
 
     env = gym.make(REACH_GRASP_ID, obs_mode="pixels")
     assert set(env.observation_space.spaces) == {"pixels", "agent_pos"}
-    check_env(env, warn=True)
+    check_env_strictly(check_env, env, warn=True)
     model = PPO("MultiInputPolicy", env, n_steps=32, batch_size=16, n_epochs=1, seed=0)
     assert isinstance(model.policy.features_extractor.extractors["pixels"], NatureCNN)
     model.learn(32)
