@@ -144,7 +144,10 @@ def test_quintic_meets_its_boundary_conditions():
     np.testing.assert_allclose(
         np.array([i * (i - 1) * t ** (i - 2) for i in range(2, 6)]) @ c[2:], a1
     )
-    np.testing.assert_allclose(c[0], p0) and np.testing.assert_allclose(c[1], v0)
+    # At t = 0 the polynomial is c0 + c1 t + c2 t^2 + ...: position c0, speed c1, acceleration 2 c2.
+    np.testing.assert_allclose(c[0], p0)
+    np.testing.assert_allclose(c[1], v0)
+    np.testing.assert_allclose(2 * c[2], a0)
 
 
 def test_minjerk_reaches_waypoints_and_is_continuous():
