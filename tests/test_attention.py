@@ -127,5 +127,19 @@ def test_the_attention_command_measures_the_packaged_v1_sarnn(tmp_path, capsys):
     assert result["seeds"] == [4, 5] and result["pixels"] == "frozen"
     assert result["gripper"]["frames"] == 12 and len(result["per_episode"]) == 2
     assert len(result["gripper"]["per_point_median_px"]) == 5  # the packaged SARNN's k
-    assert 0.0 <= result["garment"]["fraction_with_a_point_within"] <= 1.0
+    for target in ("garment", "gripper", "basket"):
+        entry = result[target]
+        # Counted again from the per-episode summaries, each over its own frames.
+        frames = "frames_before_grasp" if target == "garment" else "frames"
+        counted = sum(one[frames] * one[f"{target}_fraction"] for one in result["per_episode"])
+        total = sum(one[frames] for one in result["per_episode"])
+        assert entry["fraction_with_a_point_within"] == pytest.approx(counted / total)
+        # Some point within the radius: at least as often as the best point, at most the sum.
+        per_point = entry["per_point_fraction_within"]
+        assert max(per_point) <= entry["fraction_with_a_point_within"] <= min(1.0, sum(per_point))
+    # The packaged v1 SARNN's attention was trained on the targets: on these 12 frames, before
+    # any grasp, three of its points lie on the garment and one on the hand, on every frame.
+    assert result["garment"]["fraction_with_a_point_within"] == 1.0
+    assert result["garment"]["per_point_fraction_within"].count(1.0) == 3
+    assert result["gripper"]["fraction_with_a_point_within"] == 1.0
     assert "some point within 4 px" in capsys.readouterr().out

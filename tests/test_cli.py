@@ -49,7 +49,11 @@ def test_evaluate_writes_the_documented_json(tmp_path):
     )
     payload = json.loads(path.read_text())
     assert payload["episodes"] == 1
-    assert 0.0 <= payload["success_rate"] <= 1.0
+    # The clean demonstrator succeeds on v1's seed 0, in 255 steps (25.5 s).
+    successes = sum(episode["success"] for episode in payload["per_episode"])
+    assert payload["success_rate"] == successes / payload["episodes"] == 1.0
+    assert payload["per_episode"][0]["steps"] == 255
+    assert payload["mean_task_time_s"] == pytest.approx(25.5)
     assert payload["per_episode"][0]["seed"] == 0
     assert "mean_task_time_s" in payload
     stage = payload["per_episode"][0]["stage"]

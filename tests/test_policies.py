@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 import pickle
 from dataclasses import replace
 
@@ -852,6 +853,35 @@ def test_bfloat16_training_warns_on_a_cpu_without_native_bf16(monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         train_sarnn(eps, config, model_config=TINY, progress=False, plot=False)
-    from dpl_aug_env.policies.sarnn import native_bfloat16
 
-    assert isinstance(native_bfloat16(), bool)
+
+def _onednn_has_native_bf16(flags: set[str], max_isa: str | None) -> bool:
+    """Read off the CPU flags: oneDNN's bf16 kernels need AVX-512 (F, BW, VL, DQ) or better.
+
+    ``ONEDNN_MAX_CPU_ISA`` below ``AVX512_CORE`` withholds them whatever the CPU has.
+    """
+    below = {"SSE41", "AVX", "AVX2", "AVX2_VNNI"}
+    if max_isa is not None and max_isa.upper() in below:
+        return False
+    return {"avx512f", "avx512bw", "avx512vl", "avx512dq"} <= flags
+
+
+@pytest.mark.parametrize("max_isa", ["AVX2", None])
+def test_the_bf16_detector_agrees_with_the_cpu_flags(max_isa):
+    import platform
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    cpuinfo = Path("/proc/cpuinfo")
+    if platform.machine() != "x86_64" or not cpuinfo.exists():
+        pytest.skip("reads the x86 CPU flags from /proc/cpuinfo")
+    line = next(x for x in cpuinfo.read_text().splitlines() if x.startswith("flags"))
+    flags = set(line.split(":", 1)[1].split())
+    env = {k: v for k, v in os.environ.items() if k != "ONEDNN_MAX_CPU_ISA"}
+    if max_isa is not None:
+        env["ONEDNN_MAX_CPU_ISA"] = max_isa
+    code = "from dpl_aug_env.policies.sarnn import native_bfloat16; print(native_bfloat16())"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == str(_onednn_has_native_bf16(flags, max_isa))

@@ -107,7 +107,8 @@ def test_bench_train_times_each_conv_precision(tmp_path):
     result = json.loads(report.read_text())
     assert set(result["ms_per_frame"]) == {"float32", "bfloat16"}
     assert all(v > 0 for v in result["ms_per_frame"].values())
-    assert result["speedup_vs_float32"]["float32"] == 1.0
+    ms = result["ms_per_frame"]
+    assert result["speedup_vs_float32"]["bfloat16"] == pytest.approx(ms["float32"] / ms["bfloat16"])
     with pytest.raises(ValueError, match="precisions must be among"):
         run_training_benchmark(frames=4, repeats=1, precisions=("float16",))
     with pytest.raises(ValueError, match="frames must be >= 2"):
