@@ -23,6 +23,14 @@ from dpl_aug_env.rollout import (
 BASELINE = json.loads((Path(__file__).parent / "data" / "rollout_baseline.json").read_text())
 """Per-episode results on v0 recorded with the loops as they were before the runner (same seeds).
 
+What it guards: **unchanged behaviour through refactors** (the runner, the evaluation, Table I's
+loop, the wrapper, the MPC's code path give the figures they gave before). What it does not
+guard: **correctness**. Its values were recorded from the code itself, and recorded again more
+than once; a fault present when they were recorded is in them. Correctness is checked
+independently by :data:`INDEPENDENT_CHECKS` (the MPC against a sparse QP written apart from the
+condensed one, the MPC smoother than linear interpolation on a swing), which
+``test_the_independent_checks_sit_beside_the_baseline`` keeps in the suite.
+
 ``table1_expert``'s ``mpc 2x`` row depends on the CPU's BLAS; it was recorded again with the
 kernels the suite pins (``tests/conftest.py``), the other demonstrator rows are the first
 recording, and they hold on the Intel Xeon and the AMD EPYC tried. ``sarnn_open_loop`` holds the
@@ -32,6 +40,14 @@ A closed-loop SARNN episode is not recorded: with the same pins it ended at 16.6
 Xeon and at 16.5 s on an AMD EPYC, so its outcome is checked on one machine only (one worker
 against two, success).
 """
+INDEPENDENT_CHECKS = {
+    "test_smoothing_mpc.py": (
+        "test_condensed_qp_matches_sparse_qp",
+        "test_terminal_braking_matches_sparse_qp_with_the_same_rows",
+    ),
+    "test_table1.py": ("test_mpc_is_smoother_than_linear_on_a_swing",),
+}
+"""The tests that check what :data:`BASELINE` cannot: that the recorded behaviour is right."""
 SARNN_OPEN_LOOP_STEPS = 60
 """Steps of the demonstrator's episode the SARNN watches in the open-loop check (6 s at 10 Hz)."""
 SARNN_OPEN_LOOP_TOLERANCE = 1e-4
@@ -184,6 +200,15 @@ def _close(a, b, path=""):
         assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12), (path, a, b)
     else:
         assert a == b, (path, a, b)
+
+
+def test_the_independent_checks_sit_beside_the_baseline():
+    import ast
+
+    for name, tests in INDEPENDENT_CHECKS.items():
+        tree = ast.parse((Path(__file__).parent / name).read_text())
+        defined = {node.name for node in tree.body if isinstance(node, ast.FunctionDef)}
+        assert set(tests) <= defined, f"{name} lost {sorted(set(tests) - defined)}"
 
 
 @pytest.mark.slow

@@ -155,6 +155,49 @@ def reference_plans(weights, bounds, pos0, v0, ref_pos, ref_vel, u_prev):
     return np.column_stack(plans)
 
 
+QPSOLVERS_NAME = {
+    "osqp": "osqp",
+    "daqp": "daqp",
+    "quadprog": "quadprog",
+    "proxsuite": "proxqp",
+    "clarabel": "clarabel",
+    "highspy": "highs",
+    "piqp": "piqp",
+}
+"""The qpsolvers name of each QP backend's Python package."""
+
+
+def _project_backends() -> set[str]:
+    """Return the qpsolvers names of the backends the dependencies and ``solvers`` extra install."""
+    import re
+    import tomllib
+    from pathlib import Path
+
+    project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["project"]
+    extras = project["optional-dependencies"]
+
+    def packages(requirements):
+        for requirement in requirements:
+            nested = re.fullmatch(r"dpl-aug-env\[(.+)\]", requirement)
+            if nested:
+                for extra in nested.group(1).split(","):
+                    yield from packages(extras[extra])
+            else:
+                yield re.match(r"[A-Za-z0-9_.-]+", requirement).group(0).lower()
+
+    names = set(packages(extras["solvers"])) | set(packages(project["dependencies"]))
+    return {QPSOLVERS_NAME[n] for n in names if n in QPSOLVERS_NAME}
+
+
+def test_every_backend_the_project_installs_is_available_and_compared():
+    expected = _project_backends()
+    assert expected == {"daqp", "osqp", "quadprog", "proxqp", "clarabel", "highs", "piqp"}
+    missing = expected - set(qpsolvers.available_solvers)
+    assert not missing, f"installed by the project but not available to qpsolvers: {missing}"
+    # Each is compared with the sparse QP below, none skipped for want of a tolerance.
+    assert expected <= set(BACKEND_TOL)
+
+
 @pytest.mark.parametrize("active", [False, True], ids=["inactive", "active"])
 @pytest.mark.parametrize("solver", qpsolvers.available_solvers)
 def test_condensed_qp_matches_sparse_qp(solver, active):
