@@ -551,7 +551,7 @@ def test_a_file_that_is_no_checkpoint_fails_before_a_dataset_is_created(tmp_path
     pytest.importorskip("torch")
     bogus = tmp_path / "notes.pt"
     bogus.write_text("not a checkpoint")
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"notes\.pt is not a readable SARNN checkpoint"):
         collect(str(bogus), "dpl_aug_env/bogus-v0", root=tmp_path / "data", episodes=1, **SHORT)
     assert not (tmp_path / "data").exists()
 

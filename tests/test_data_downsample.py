@@ -96,7 +96,8 @@ def test_an_interrupted_downsampling_resumes_to_the_same_dataset(source_root, tm
     for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x.observations["pixels"], y.observations["pixels"])
         np.testing.assert_array_equal(x.actions, y.actions)
-    with pytest.raises(DatasetError):  # another factor into the same dataset
+    # Another factor into the same dataset.
+    with pytest.raises(DatasetError, match=r"other settings \(factor: 2 there, 3 now"):
         downsample(SOURCE, 3, source_root, dataset_id="dpl_aug_env/part-v0", command="t")
 
 
@@ -120,7 +121,7 @@ def test_bad_arguments_are_refused(source_root):
         downsample(SOURCE, 2, source_root, max_episodes=9)
     with pytest.raises(ValueError, match="differ"):
         downsample(SOURCE, 2, source_root, dataset_id=SOURCE)
-    with pytest.raises(DatasetError):
+    with pytest.raises(DatasetError, match="no dataset 'dpl_aug_env/absent-v0' in"):
         downsample("dpl_aug_env/absent-v0", 2, source_root)
 
 

@@ -55,11 +55,16 @@ def test_grid_without_samples_is_refused():
 
 
 @pytest.mark.parametrize(
-    "times",
-    [np.array([]), np.array([0.0, 0.2, 0.1]), np.array([0.05, 0.1]), np.zeros((2, 2))],
+    ("times", "message"),
+    [
+        (np.array([]), r"times must be a non-empty 1-D array, got shape \(0,\)"),
+        (np.array([0.0, 0.2, 0.1]), "times must be non-decreasing"),
+        (np.array([0.05, 0.1]), r"the first sample must be at t = 0 \(the reset\)"),
+        (np.zeros((2, 2)), r"times must be a non-empty 1-D array, got shape \(2, 2\)"),
+    ],
 )
-def test_bad_times_are_refused(times):
-    with pytest.raises(ValueError):
+def test_bad_times_are_refused(times, message):
+    with pytest.raises(ValueError, match=message):
         grid_indices(times, 0.1, TICK / 2)
 
 

@@ -682,7 +682,7 @@ def test_bad_checkpoints_get_clear_errors(tmp_path, tiny_checkpoint):
     torch.save(payload, wrong)
     with pytest.raises(CheckpointError, match="version 99"):
         load_checkpoint(wrong)
-    with pytest.raises(CheckpointError):
+    with pytest.raises(CheckpointError, match="not a readable SARNN checkpoint"):
         SARNNPolicy(garbage)
 
 

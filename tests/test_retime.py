@@ -104,7 +104,7 @@ def test_a_dataset_is_retimed_episode_by_episode_from_its_actions(tmp_path, monk
     written = json.loads(out.read_text())
     assert written["episodes"] == 1
     assert written["per_episode"][0] == pytest.approx(result["per_episode"][0])
-    with pytest.raises(DatasetError):
+    with pytest.raises(DatasetError, match="no dataset 'dpl_aug_env/absent-v0' in"):
         dataset_time_optimal("dpl_aug_env/absent-v0", tmp_path)
     with pytest.raises(ValueError, match="max_episodes"):
         dataset_time_optimal("dpl_aug_env/retime-v0", tmp_path, max_episodes=0)

@@ -254,6 +254,10 @@ def test_study_run_specs():
     assert parse_run("sac:none:8") == ("sac", None, 8.0)
     assert parse_run("ppo") == ("ppo", None, None)
     assert run_name("sac", None) == "sac_none"
-    for bad in ("dqn:mpc", "ppo:mpc:lots", "ppo:mpc:45"):
-        with pytest.raises(ValueError):
+    for bad, message in (
+        ("dqn:mpc", r"run 'dqn:mpc': algorithm must be one of \('ppo', 'sac'\)"),
+        ("ppo:mpc:lots", "the budget must be a number of minutes"),
+        ("ppo:mpc:45", r"the budget must be in \(0, 30\] min"),
+    ):
+        with pytest.raises(ValueError, match=message):
             parse_run(bad)

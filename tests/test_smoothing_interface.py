@@ -25,7 +25,7 @@ BOUNDS3 = JointBounds([-1.0, -1.0, -1.0], [1.0, 1.0, 1.0], [4.0, 4.0, 4.0], [40.
 
 def test_registry_names_and_unknown_name():
     assert set(list_smoothers()) >= {"zoh", "linear", "minjerk", "ruckig", "mpc"}
-    with pytest.raises(ValueError) as info:
+    with pytest.raises(ValueError, match="spline") as info:
         make_smoother("spline", n_joints=2)
     for name in list_smoothers():
         assert name in str(info.value)
@@ -213,54 +213,56 @@ def test_joint_bounds_validation_and_helpers():
     )
     sub = JointBounds.from_limits(limits, joints=[3, 1])
     np.testing.assert_array_equal(sub.position_min, [-2.0, -4.0])
-    with pytest.raises(ValueError):
-        b.position_min[0] = 0.0  # read-only
-    for args in (
-        ([1.0], [0.0], [1.0], [1.0]),  # min > max
-        ([0.0], [1.0], [0.0], [1.0]),  # velocity_max = 0
-        ([0.0], [1.0], [1.0], [-1.0]),  # negative acceleration
-        ([np.nan], [1.0], [1.0], [1.0]),
-        ([0.0, 0.0], [1.0], [1.0], [1.0]),  # shape mismatch
-        ([np.inf], [np.inf], [1.0], [1.0]),
-        ([], [], [], []),
+    with pytest.raises(ValueError, match="read-only"):
+        b.position_min[0] = 0.0
+    for args, message in (
+        (([1.0], [0.0], [1.0], [1.0]), r"position_min > position_max for joints \[0\]"),
+        (([0.0], [1.0], [0.0], [1.0]), r"velocity_max must be > 0, got \[0.0\]"),
+        (([0.0], [1.0], [1.0], [-1.0]), r"acceleration_max must be > 0, got \[-1.0\]"),
+        (([np.nan], [1.0], [1.0], [1.0]), "position_min contains NaN"),
+        (([0.0, 0.0], [1.0], [1.0], [1.0]), r"position_max must have shape \(2,\)"),
+        (([np.inf], [np.inf], [1.0], [1.0]), r"position_min cannot be \+inf"),
+        (([], [], [], []), "position_min must be a non-empty vector"),
     ):
-        with pytest.raises(ValueError):
+        with pytest.raises(ValueError, match=message):
             JointBounds(*args)
 
 
 @pytest.mark.parametrize(
-    "kwargs",
+    ("kwargs", "message"),
     [
-        {"n_joints": 0},
-        {"n_joints": 2.0},
-        {"n_joints": 2, "control_period": 0.0},
-        {"n_joints": 2, "control_period": -0.005},
-        {"n_joints": 2, "control_period": float("inf")},
-        {"n_joints": 2, "bounds": JointBounds.unbounded(3)},
-        {"n_joints": 2, "bounds": "tight"},
+        ({"n_joints": 0}, "n_joints must be >= 1, got 0"),
+        ({"n_joints": 2.0}, "n_joints must be an int, got 2.0"),
+        ({"n_joints": 2, "control_period": 0.0}, "control_period must be finite and > 0"),
+        ({"n_joints": 2, "control_period": -0.005}, "control_period must be finite and > 0"),
+        ({"n_joints": 2, "control_period": float("inf")}, "control_period must be finite"),
+        ({"n_joints": 2, "bounds": JointBounds.unbounded(3)}, "bounds are for 3 joints"),
+        ({"n_joints": 2, "bounds": "tight"}, "bounds must be a JointBounds or None, got str"),
     ],
 )
 @pytest.mark.parametrize("name", ["zoh", "linear", "minjerk", "mpc"])
-def test_bad_construction_raises_value_error(name, kwargs):
-    with pytest.raises(ValueError):
+def test_bad_construction_raises_value_error(name, kwargs, message):
+    with pytest.raises(ValueError, match=message):
         make_smoother(name, **kwargs)
 
 
 @pytest.mark.parametrize("name", ["zoh", "linear", "minjerk", "mpc"])
 def test_bad_reference_raises_value_error(name):
     s = make_smoother(name, n_joints=2)
-    with pytest.raises(RuntimeError):
-        s.tick()  # before reset
+    with pytest.raises(RuntimeError, match=r"call reset\(position\) before tick\(\)"):
+        s.tick()
     s.reset([0.0, 0.0])
-    for waypoints, period in (
-        ([[np.nan, 0.0]], 0.05),
-        ([[0.0, -np.inf]], 0.05),
-        (np.zeros((1, 3)), 0.05),
-        (np.zeros((0, 2)), 0.05),
-        ([[0.0, 0.0]], 0.0),  # speed <= 0
-        ([[0.0, 0.0]], -1.0),
+    shape = r"waypoints must have shape \(P, 2\) with P >= 1"
+    period_message = r"waypoint_period must be finite and > 0 \[s\] \(speed must be > 0\)"
+    for waypoints, period, message in (
+        ([[np.nan, 0.0]], 0.05, "waypoints contain NaN or inf"),
+        ([[0.0, -np.inf]], 0.05, "waypoints contain NaN or inf"),
+        (np.zeros((1, 3)), 0.05, shape),
+        (np.zeros((0, 2)), 0.05, shape),
+        ([[0.0, 0.0]], 0.0, period_message),
+        ([[0.0, 0.0]], -1.0, period_message),
     ):
-        with pytest.raises(ValueError):
+        with pytest.raises(ValueError, match=message):
             s.set_reference(waypoints, period)
 
 

@@ -538,39 +538,39 @@ def test_weights_accept_scalars_pairs_and_matrices():
 
 
 @pytest.mark.parametrize(
-    "options",
+    ("options", "message"),
     [
-        {"horizon": 0},
-        {"horizon": -3},
-        {"horizon": 2.5},
-        {"R1": -1.0},
-        {"R2": -1e-3},
-        {"Q": -1.0},
-        {"S": [[1.0, 2.0], [0.0, 1.0]]},
-        {"Q": [[1.0, 3.0], [3.0, 1.0]]},
-        {"S": (1.0, -2.0)},
-        {"R1": float("nan")},
-        {"S": np.ones(3)},
-        {"weights": {"R3": 1.0}},
-        {"R1": 0.0, "R2": 0.0, "Q": 0.0, "S": 0.0},
-        {"reference_interpolation": "cubic"},
-        {"reference_velocity": "predicted"},
-        {"mpc_joints": [0, 0]},
-        {"mpc_joints": [5]},
-        {"mpc_joints": []},
-        {"solver": "not-a-solver"},
-        {"solver_options": 3},
-        {"soft_penalty": 0.0},
+        ({"horizon": 0}, "horizon must be >= 1"),
+        ({"horizon": -3}, "horizon must be >= 1"),
+        ({"horizon": 2.5}, "horizon must be an int"),
+        ({"R1": -1.0}, "R1 must be finite and >= 0"),
+        ({"R2": -1e-3}, "R2 must be finite and >= 0"),
+        ({"Q": -1.0}, "Q must be positive semi-definite"),
+        ({"S": [[1.0, 2.0], [0.0, 1.0]]}, "S must be symmetric"),
+        ({"Q": [[1.0, 3.0], [3.0, 1.0]]}, "Q must be positive semi-definite"),
+        ({"S": (1.0, -2.0)}, "S must be positive semi-definite"),
+        ({"R1": float("nan")}, "R1 must be finite"),
+        ({"S": np.ones(3)}, "S must be a scalar, a pair or a 2x2 matrix"),
+        ({"weights": {"R3": 1.0}}, r"unknown weight names \['R3'\]"),
+        ({"R1": 0.0, "R2": 0.0, "Q": 0.0, "S": 0.0}, "the MPC Hessian is zero"),
+        ({"reference_interpolation": "cubic"}, "reference_interpolation must be 'linear' or 'zoh'"),
+        ({"reference_velocity": "predicted"}, "reference_velocity must be 'finite_difference' or"),
+        ({"mpc_joints": [0, 0]}, "mpc_joints has duplicates"),
+        ({"mpc_joints": [5]}, r"mpc_joints \[5\] out of range for 2 joints"),
+        ({"mpc_joints": []}, "mpc_joints must not be empty"),
+        ({"solver": "not-a-solver"}, "unknown QP backend 'not-a-solver'; installed"),
+        ({"solver_options": 3}, "solver_options must be a mapping"),
+        ({"soft_penalty": 0.0}, "soft_penalty must be finite and > 0"),
     ],
 )
-def test_bad_options_raise_value_error(options):
-    with pytest.raises(ValueError):
+def test_bad_options_raise_value_error(options, message):
+    with pytest.raises(ValueError, match=message):
         make_smoother("mpc", n_joints=2, **options)
 
 
 def test_missing_backend_names_installed_ones_and_extra(monkeypatch):
     monkeypatch.setattr(qpsolvers, "available_solvers", ["piqp"])
-    with pytest.raises(MissingDependencyError) as info:
+    with pytest.raises(MissingDependencyError, match="daqp") as info:
         make_smoother("mpc", n_joints=2, solver="daqp")
     msg = str(info.value)
     assert "piqp" in msg and "pip install dpl-aug-env[daqp]" in msg
@@ -579,24 +579,29 @@ def test_missing_backend_names_installed_ones_and_extra(monkeypatch):
     assert resolve_solver(None) == "piqp"
 
 
+NAN = "waypoints contain NaN or inf"
+SHAPE = r"waypoints must have shape \(P, 2\) with P >= 1"
+PERIOD = r"waypoint_period must be finite and > 0 \[s\]"
+
+
 @pytest.mark.parametrize(
-    "call",
+    ("call", "message"),
     [
-        lambda s: s.set_reference([[np.nan, 0.0]], 0.05),
-        lambda s: s.set_reference([[np.inf, 0.0]], 0.05),
-        lambda s: s.set_reference(np.zeros((2, 3)), 0.05),
-        lambda s: s.set_reference(np.zeros((0, 2)), 0.05),
-        lambda s: s.set_reference(np.zeros((2, 2, 1)), 0.05),
-        lambda s: s.set_reference([[0.0, 0.0]], 0.0),
-        lambda s: s.set_reference([[0.0, 0.0]], -0.05),
-        lambda s: s.set_reference([[0.0, 0.0]], float("nan")),
-        lambda s: s.reset([0.0, np.nan]),
-        lambda s: s.reset([0.0, 0.0, 0.0]),
-        lambda s: s.reset([0.0, 0.0], velocity=[np.inf, 0.0]),
+        (lambda s: s.set_reference([[np.nan, 0.0]], 0.05), NAN),
+        (lambda s: s.set_reference([[np.inf, 0.0]], 0.05), NAN),
+        (lambda s: s.set_reference(np.zeros((2, 3)), 0.05), SHAPE),
+        (lambda s: s.set_reference(np.zeros((0, 2)), 0.05), SHAPE),
+        (lambda s: s.set_reference(np.zeros((2, 2, 1)), 0.05), SHAPE),
+        (lambda s: s.set_reference([[0.0, 0.0]], 0.0), PERIOD),
+        (lambda s: s.set_reference([[0.0, 0.0]], -0.05), PERIOD),
+        (lambda s: s.set_reference([[0.0, 0.0]], float("nan")), PERIOD),
+        (lambda s: s.reset([0.0, np.nan]), "position contains NaN"),
+        (lambda s: s.reset([0.0, 0.0, 0.0]), r"position must have shape \(2,\)"),
+        (lambda s: s.reset([0.0, 0.0], velocity=[np.inf, 0.0]), "velocity must be finite"),
     ],
 )
-def test_bad_stream_input_raises_value_error(call):
+def test_bad_stream_input_raises_value_error(call, message):
     s = make_smoother("mpc", n_joints=2)
     s.reset([0.0, 0.0])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=message):
         call(s)

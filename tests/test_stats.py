@@ -33,13 +33,18 @@ def test_wilson_matches_its_closed_form(k, n):
 def test_wilson_known_value_and_errors():
     low, high = wilson_interval(18, 20)
     assert (round(100 * low), round(100 * high)) == (70, 97)
-    for k, n in ((3, 2), (-1, 5), (1, 0), (1.5, 4)):
-        with pytest.raises(ValueError):
+    for k, n, message in (
+        (3, 2, r"successes must be an int in \[0, 2\], got 3"),
+        (-1, 5, r"successes must be an int in \[0, 5\], got -1"),
+        (1, 0, "trials must be an int >= 1, got 0"),
+        (1.5, 4, r"successes must be an int in \[0, 4\], got 1.5"),
+    ):
+        with pytest.raises(ValueError, match=message):
             wilson_interval(k, n)
     assert format_rate(0.9, [0.699, 0.972]) == "90 % [70, 97]"
     summary = success_summary([True] * 18 + [False] * 2)
     assert summary["success_rate"] == 0.9 and summary["episodes"] == 20
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="no episodes: a success rate needs at least one"):
         success_summary([])
 
 
@@ -53,7 +58,7 @@ def test_paired_bootstrap_covers_the_ratio_and_sees_pairing():
     assert -0.32 < low and high < -0.28  # pairing removes the spread between episodes
     assert bootstrap_ratio_interval([1.0], [2.0]) is None
     assert bootstrap_ratio_interval([1.0, 1.0], [2.0, 2.0]) is None
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="treatment and baseline must be 1-D of one length"):
         bootstrap_ratio_interval([1.0, 2.0], [1.0])
 
 
