@@ -21,11 +21,12 @@ def test_help(argv, capsys):
 
 
 def test_bad_arguments_exit_with_usage(capsys):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit, match=r"^2$"):
         main(["evaluate", "--episodes", "0"])
     assert "must be an integer >= 1" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit, match=r"^2$"):
         main(["evaluate", "--policy", "nope"])
+    assert "--policy: invalid choice: 'nope'" in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -214,7 +215,7 @@ def test_a_packaged_checkpoint_named_as_results_name_it_parses_from_any_director
     monkeypatch.chdir(tmp_path)
     argv = ["evaluate", "--checkpoint", f"dpl_aug_env/policies/checkpoints/{packaged.name}"]
     assert build_parser().parse_args(argv).checkpoint == str(packaged)
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit, match=r"^2$"):
         build_parser().parse_args(["evaluate", "--checkpoint", "dpl_aug_env/policies/x.pt"])
     assert "no such file: dpl_aug_env/policies/x.pt" in capsys.readouterr().err
 
@@ -226,7 +227,7 @@ def test_bad_values_name_the_valid_range(capsys):
         (["evaluate", "--pixels", "blind"], "invalid choice"),
         (["table1", "--smoothers", "nope"], "invalid choice"),
     ):
-        with pytest.raises(SystemExit):
+        with pytest.raises(SystemExit, match=r"^2$"):
             main(argv)
         err = capsys.readouterr().err
         assert text in err and len(err.strip().splitlines()) == 1, err

@@ -195,7 +195,7 @@ def test_the_packaged_v1_checkpoint_names_v1_and_its_80_demonstrations():
     assert SARNNPolicy(ckpt).act(obs).shape == (9,)
 
 
-def test_train_command_offers_every_conv_precision():
+def test_train_command_offers_every_conv_precision(capsys):
     from dpl_aug_env.cli import build_parser
     from dpl_aug_env.policies.sarnn import CONV_PRECISIONS
 
@@ -205,17 +205,24 @@ def test_train_command_offers_every_conv_precision():
             ["train", "--data", "x.npz", "--out", "m.pt", "--conv-precision", precision]
         )
         assert args.conv_precision == precision
-    with pytest.raises(SystemExit):
-        parser.parse_args(["train", "--data", "x.npz", "--out", "m.pt", "--conv-precision", "x"])
-    for bad in ("-1", "nan", "heavy"):
-        with pytest.raises(SystemExit):
-            parser.parse_args(
-                ["train", "--data", "x.npz", "--out", "m.pt", "--foreground-weight", bad]
-            )
-    for flag in ("--heatmap-size", "--softmax-temperature", "--attention-points"):
+    base = ["train", "--data", "x.npz", "--out", "m.pt"]
+
+    def refused(argv, message):
+        with pytest.raises(SystemExit, match=r"^2$"):  # argparse's usage error
+            parser.parse_args([*base, *argv])
+        assert message in capsys.readouterr().err
+
+    refused(["--conv-precision", "x"], "--conv-precision: invalid choice: 'x'")
+    refused(["--foreground-weight", "-1"], "must be a finite number >= 0, got -1")
+    refused(["--foreground-weight", "nan"], "must be a finite number >= 0, got nan")
+    refused(["--foreground-weight", "heavy"], "must be a number, got 'heavy'")
+    for flag, rule in (
+        ("--heatmap-size", "must be a finite number > 0"),
+        ("--softmax-temperature", "must be a finite number > 0"),
+        ("--attention-points", "must be an integer >= 1"),
+    ):
         for bad in ("0", "-1"):
-            with pytest.raises(SystemExit):
-                parser.parse_args(["train", "--data", "x.npz", "--out", "m.pt", flag, bad])
+            refused([flag, bad], f"{flag}: {rule}, got {bad}")
 
 
 def test_train_command_builds_the_architecture_asked_for(tmp_path, capsys):

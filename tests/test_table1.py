@@ -150,13 +150,14 @@ def test_reference_is_the_waypoints_linear_interpolation(rows):
 
 
 def test_table1_rejects_bad_arguments(capsys):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit, match=r"^2$"):
         main(["table1", "--smoothers", "spline", "--episodes", "1"])
     assert "invalid choice: 'spline'" in capsys.readouterr().err
     with pytest.raises(ValueError, match="unknown smoothers"):
         select_conditions([2.0], ["spline"])
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit, match=r"^2$"):
         main(["table1", "--speeds", "0"])
+    assert "--speeds: must be a speed in [0.25, 8], got 0" in capsys.readouterr().err
 
 
 def test_run_table1_reuses_finished_conditions_and_checks_settings(rows, tmp_path):
