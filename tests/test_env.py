@@ -378,3 +378,19 @@ def test_env_benchmark_runs_v1_and_v0_on_one_stream():
     assert other["stream_env_id"] == result["baseline_env_id"]
     with pytest.raises(ValueError, match="stream_env_id must be"):
         run_env_benchmark(steps=2, stream_env_id="dpl_aug_env/Nope-v0")
+
+
+@pytest.mark.slow
+def test_the_bare_mj_step_replay_of_v1_follows_the_env_through_the_grasp():
+    # v1 runs the noslip iterations only while a pad touches the garment: the replay must too,
+    # or it simulates another grasp (5 cm apart after 10 s) and times other physics.
+    from dpl_aug_env.envs.benchmark import V1, _make, _stream, _time_once
+
+    env = _make(V1, "state", 9)
+    try:
+        actions = _stream(env, 75, 0)  # the demonstrator pinches the cloth at step 69 on seed 0
+        _, _, drift = _time_once(env, actions, 0)
+        assert env.garment_contacts() != (False, False)
+    finally:
+        env.close()
+    assert drift == 0.0

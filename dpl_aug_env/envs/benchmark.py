@@ -4,7 +4,8 @@
 (by default the measured one, so the stream grasps and carries its cloth), then, in one
 process, plays that fixed stream through
 ``env.step`` of each env and replays each env's recorded servo controls with bare
-``mujoco.mj_step`` on a copy of its state after reset (no rendering, no servo bookkeeping). The
+``mujoco.mj_step`` on a copy of its state after reset, with each tick's noslip iterations (no
+rendering, no servo bookkeeping; the same physics, so ``baseline_state_drift`` is 0). The
 repeats alternate between the envs, so a change of machine load falls on both; the fastest
 repeat of each counts.
 """
@@ -54,15 +55,18 @@ def _time_once(env: Any, actions: list[np.ndarray], seed: int) -> tuple[float, f
     """One repeat: wall time of ``env.step`` and of bare ``mj_step`` [s], and their state drift."""
     config = env.config
     controls: list[np.ndarray] = []
+    noslip: list[int] = []
     apply_setpoint = env._apply_setpoint
 
     def recording_apply(apply=apply_setpoint, log=controls) -> None:
         apply()
         log.append(env.data.ctrl.copy())
+        noslip.append(env._noslip_for_tick())  # v1 runs them only while a pad holds cloth
 
     env._apply_setpoint = recording_apply  # untimed pass: the servo controls of every tick
     env.reset(seed=seed)
     controls.clear()  # reset's own setpoint is not a tick
+    noslip.clear()
     for action in actions:
         env.step(action)
     del env._apply_setpoint
@@ -76,9 +80,11 @@ def _time_once(env: Any, actions: list[np.ndarray], seed: int) -> tuple[float, f
         env.step(action)
     env_time = time.perf_counter() - start
     stream = np.array(controls)
+    options = env.model.opt
     start = time.perf_counter()
-    for ctrl in stream:
+    for ctrl, iterations in zip(stream, noslip, strict=True):
         start_data.ctrl[:] = ctrl
+        options.noslip_iterations = iterations  # the same physics as env.step's tick
         mujoco.mj_step(env.model, start_data, config.substeps)
     raw_time = time.perf_counter() - start
     return env_time, raw_time, float(np.max(np.abs(start_data.qpos - env.data.qpos)))

@@ -373,6 +373,8 @@ class GarmentPickPlaceEnv(gym.Env):
         self._arm_washer_pairs = pairs
         self._arm_washer_ticks = 0
         self._noslip_iterations = int(m.opt.noslip_iterations)
+        self._noslip_only_in_grasp = self.config.noslip_only_in_grasp
+        self._substeps = self.config.substeps
         self._basket_centre = np.asarray(scene.BASKET_CENTRE, dtype=np.float64)
         self._basket_inner_half = np.asarray(scene.BASKET_INNER_HALF_SIZE, dtype=np.float64)
 
@@ -437,10 +439,18 @@ class GarmentPickPlaceEnv(gym.Env):
         target = self.validate_action(action)
         arm_target = target[:N_ARM_JOINTS]
         start = self._setpoint_position.copy()
-        n = self.config.ticks_per_step
+        limits = self.arm_limits
+        # The setpoints tick() would be sent one by one (the action is checked and finite, so
+        # tick's checks are skipped), all ticks at once: tick k of n is at k / n of the way.
+        fractions = np.arange(1, self.config.ticks_per_step + 1) / self.config.ticks_per_step
+        positions = start + (arm_target - start) * fractions[:, None]
+        np.clip(positions, limits.position_min, limits.position_max, out=positions)
         velocity = (arm_target - start) / self.config.policy_period
-        for k in range(1, n + 1):
-            self.tick(start + (arm_target - start) * (k / n), velocity, target[N_ARM_JOINTS])
+        np.clip(velocity, -limits.velocity_max, limits.velocity_max, out=self._setpoint_velocity)
+        self._gripper_target = float(target[N_ARM_JOINTS])  # in range: validate_action clipped it
+        for position in positions:
+            self._setpoint_position[:] = position
+            self._advance()
         return self.finish_step()
 
     def render(self) -> np.ndarray | None:
@@ -548,14 +558,33 @@ class GarmentPickPlaceEnv(gym.Env):
             self._gripper_target = min(
                 max(opening, GRIPPER_OPENING_RANGE[0]), GRIPPER_OPENING_RANGE[1]
             )
+        self._advance()
+
+    def _advance(self) -> None:
+        """Send the setpoint held and simulate one control period (one tick).
+
+        Chooses the noslip iterations for the tick (v1: only with a finger pad on the garment),
+        runs ``substeps`` physics steps and counts a tick that ends with the arm on the washer.
+        """
         self._apply_setpoint()
-        if self.config.noslip_only_in_grasp:
-            left, right = self.garment_contacts()
-            self.model.opt.noslip_iterations = self._noslip_iterations if left or right else 0
-        mujoco.mj_step(self.model, self.data, self.config.substeps)
-        ncon = self.data.ncon
-        if ncon and self._arm_washer_pairs[tuple(self.data.contact.geom[:ncon].T)].any():
+        model, data = self.model, self.data
+        if self._noslip_only_in_grasp:
+            model.opt.noslip_iterations = self._noslip_for_tick()
+        mujoco.mj_step(model, data, self._substeps)
+        ncon = data.ncon
+        if ncon and self._arm_washer_pairs[tuple(data.contact.geom[:ncon].T)].any():
             self._arm_washer_ticks += 1
+
+    def _noslip_for_tick(self) -> int:
+        """Return the noslip iterations of the tick about to run, from the contacts now.
+
+        With ``config.noslip_only_in_grasp`` (v1): the model's iterations if a finger pad
+        touches the garment, else 0; otherwise the model's setting.
+        """
+        if not self._noslip_only_in_grasp:
+            return int(self.model.opt.noslip_iterations)
+        left, right = self.garment_contacts()
+        return self._noslip_iterations if left or right else 0
 
     @staticmethod
     def _check_setpoint(value: np.ndarray, name: str) -> None:
