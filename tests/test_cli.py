@@ -21,11 +21,12 @@ def test_help(argv, capsys):
 
 
 def test_bad_arguments_exit_with_usage(capsys):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit, match=r"^2$"):
         main(["evaluate", "--episodes", "0"])
     assert "must be an integer >= 1" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit, match=r"^2$"):
         main(["evaluate", "--policy", "nope"])
+    assert "--policy: invalid choice: 'nope'" in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -49,7 +50,11 @@ def test_evaluate_writes_the_documented_json(tmp_path):
     )
     payload = json.loads(path.read_text())
     assert payload["episodes"] == 1
-    assert 0.0 <= payload["success_rate"] <= 1.0
+    # The clean demonstrator succeeds on v1's seed 0, in 255 steps (25.5 s).
+    successes = sum(episode["success"] for episode in payload["per_episode"])
+    assert payload["success_rate"] == successes / payload["episodes"] == 1.0
+    assert payload["per_episode"][0]["steps"] == 255
+    assert payload["mean_task_time_s"] == pytest.approx(25.5)
     assert payload["per_episode"][0]["seed"] == 0
     assert "mean_task_time_s" in payload
     stage = payload["per_episode"][0]["stage"]
@@ -212,7 +217,7 @@ def test_a_packaged_checkpoint_named_as_results_name_it_parses_from_any_director
     monkeypatch.chdir(tmp_path)
     argv = ["evaluate", "--checkpoint", f"dpl_aug_env/policies/checkpoints/{packaged.name}"]
     assert build_parser().parse_args(argv).checkpoint == str(packaged)
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit, match=r"^2$"):
         build_parser().parse_args(["evaluate", "--checkpoint", "dpl_aug_env/policies/x.pt"])
     assert "no such file: dpl_aug_env/policies/x.pt" in capsys.readouterr().err
 
@@ -224,7 +229,7 @@ def test_bad_values_name_the_valid_range(capsys):
         (["evaluate", "--pixels", "blind"], "invalid choice"),
         (["table1", "--smoothers", "nope"], "invalid choice"),
     ):
-        with pytest.raises(SystemExit):
+        with pytest.raises(SystemExit, match=r"^2$"):
             main(argv)
         err = capsys.readouterr().err
         assert text in err and len(err.strip().splitlines()) == 1, err

@@ -155,6 +155,49 @@ def reference_plans(weights, bounds, pos0, v0, ref_pos, ref_vel, u_prev):
     return np.column_stack(plans)
 
 
+QPSOLVERS_NAME = {
+    "osqp": "osqp",
+    "daqp": "daqp",
+    "quadprog": "quadprog",
+    "proxsuite": "proxqp",
+    "clarabel": "clarabel",
+    "highspy": "highs",
+    "piqp": "piqp",
+}
+"""The qpsolvers name of each QP backend's Python package."""
+
+
+def _project_backends() -> set[str]:
+    """Return the qpsolvers names of the backends the dependencies and ``solvers`` extra install."""
+    import re
+    import tomllib
+    from pathlib import Path
+
+    project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["project"]
+    extras = project["optional-dependencies"]
+
+    def packages(requirements):
+        for requirement in requirements:
+            nested = re.fullmatch(r"dpl-aug-env\[(.+)\]", requirement)
+            if nested:
+                for extra in nested.group(1).split(","):
+                    yield from packages(extras[extra])
+            else:
+                yield re.match(r"[A-Za-z0-9_.-]+", requirement).group(0).lower()
+
+    names = set(packages(extras["solvers"])) | set(packages(project["dependencies"]))
+    return {QPSOLVERS_NAME[n] for n in names if n in QPSOLVERS_NAME}
+
+
+def test_every_backend_the_project_installs_is_available_and_compared():
+    expected = _project_backends()
+    assert expected == {"daqp", "osqp", "quadprog", "proxqp", "clarabel", "highs", "piqp"}
+    missing = expected - set(qpsolvers.available_solvers)
+    assert not missing, f"installed by the project but not available to qpsolvers: {missing}"
+    # Each is compared with the sparse QP below, none skipped for want of a tolerance.
+    assert expected <= set(BACKEND_TOL)
+
+
 @pytest.mark.parametrize("active", [False, True], ids=["inactive", "active"])
 @pytest.mark.parametrize("solver", qpsolvers.available_solvers)
 def test_condensed_qp_matches_sparse_qp(solver, active):
@@ -501,39 +544,40 @@ def test_weights_are_taken_one_way_as_keywords():
 
 
 @pytest.mark.parametrize(
-    "options",
+    ("options", "message"),
     [
-        {"horizon": 0},
-        {"horizon": -3},
-        {"horizon": 2.5},
-        {"R1": -1.0},
-        {"R2": -1e-3},
-        {"Q": -1.0},
-        {"S": [[1.0, 2.0], [0.0, 1.0]]},
-        {"Q": [[1.0, 3.0], [3.0, 1.0]]},
-        {"S": (1.0, -2.0)},
-        {"R1": float("nan")},
-        {"S": np.ones(3)},
-        {"R3": 1.0},
-        {"R1": 0.0, "R2": 0.0, "Q": 0.0, "S": 0.0},
-        {"reference_interpolation": "cubic"},
-        {"reference_velocity": "predicted"},
-        {"mpc_joints": [0, 0]},
-        {"mpc_joints": [5]},
-        {"mpc_joints": []},
-        {"solver": "not-a-solver"},
-        {"solver_options": 3},
-        {"soft_penalty": 0.0},
+        ({"horizon": 0}, "horizon must be >= 1"),
+        ({"horizon": -3}, "horizon must be >= 1"),
+        ({"horizon": 2.5}, "horizon must be an int"),
+        ({"R1": -1.0}, "R1 must be finite and >= 0"),
+        ({"R2": -1e-3}, "R2 must be finite and >= 0"),
+        ({"Q": -1.0}, "Q must be positive semi-definite"),
+        ({"S": [[1.0, 2.0], [0.0, 1.0]]}, "S must be symmetric"),
+        ({"Q": [[1.0, 3.0], [3.0, 1.0]]}, "Q must be positive semi-definite"),
+        ({"S": (1.0, -2.0)}, "S must be positive semi-definite"),
+        ({"R1": float("nan")}, "R1 must be finite"),
+        ({"S": np.ones(3)}, "S must be a scalar, a pair or a 2x2 matrix"),
+        ({"R3": 1.0}, "the mpc smoother takes no option .R3."),
+        ({"weights": {"R1": 1.0}}, "the mpc smoother takes no option .weights."),
+        ({"R1": 0.0, "R2": 0.0, "Q": 0.0, "S": 0.0}, "the MPC Hessian is zero"),
+        ({"reference_interpolation": "cubic"}, "reference_interpolation must be 'linear' or 'zoh'"),
+        ({"reference_velocity": "predicted"}, "reference_velocity must be 'finite_difference' or"),
+        ({"mpc_joints": [0, 0]}, "mpc_joints has duplicates"),
+        ({"mpc_joints": [5]}, r"mpc_joints \[5\] out of range for 2 joints"),
+        ({"mpc_joints": []}, "mpc_joints must not be empty"),
+        ({"solver": "not-a-solver"}, "unknown QP backend 'not-a-solver'; installed"),
+        ({"solver_options": 3}, "solver_options must be a mapping"),
+        ({"soft_penalty": 0.0}, "soft_penalty must be finite and > 0"),
     ],
 )
-def test_bad_options_raise_value_error(options):
-    with pytest.raises(ValueError):
+def test_bad_options_raise_value_error(options, message):
+    with pytest.raises(ValueError, match=message):
         make_smoother("mpc", n_joints=2, **options)
 
 
 def test_missing_backend_names_installed_ones_and_extra(monkeypatch):
     monkeypatch.setattr(qpsolvers, "available_solvers", ["piqp"])
-    with pytest.raises(MissingDependencyError) as info:
+    with pytest.raises(MissingDependencyError, match="daqp") as info:
         make_smoother("mpc", n_joints=2, solver="daqp")
     msg = str(info.value)
     assert "piqp" in msg and "pip install dpl-aug-env[daqp]" in msg
@@ -542,26 +586,31 @@ def test_missing_backend_names_installed_ones_and_extra(monkeypatch):
     assert resolve_solver(None) == "piqp"
 
 
+NAN = "waypoints contain NaN or inf"
+SHAPE = r"waypoints must have shape \(P, 2\) with P >= 1"
+PERIOD = r"waypoint_period must be finite and > 0 \[s\]"
+
+
 @pytest.mark.parametrize(
-    "call",
+    ("call", "message"),
     [
-        lambda s: s.set_reference([[np.nan, 0.0]], 0.05),
-        lambda s: s.set_reference([[np.inf, 0.0]], 0.05),
-        lambda s: s.set_reference(np.zeros((2, 3)), 0.05),
-        lambda s: s.set_reference(np.zeros((0, 2)), 0.05),
-        lambda s: s.set_reference(np.zeros((2, 2, 1)), 0.05),
-        lambda s: s.set_reference([[0.0, 0.0]], 0.0),
-        lambda s: s.set_reference([[0.0, 0.0]], -0.05),
-        lambda s: s.set_reference([[0.0, 0.0]], float("nan")),
-        lambda s: s.reset([0.0, np.nan]),
-        lambda s: s.reset([0.0, 0.0, 0.0]),
-        lambda s: s.reset([0.0, 0.0], velocity=[np.inf, 0.0]),
+        (lambda s: s.set_reference([[np.nan, 0.0]], 0.05), NAN),
+        (lambda s: s.set_reference([[np.inf, 0.0]], 0.05), NAN),
+        (lambda s: s.set_reference(np.zeros((2, 3)), 0.05), SHAPE),
+        (lambda s: s.set_reference(np.zeros((0, 2)), 0.05), SHAPE),
+        (lambda s: s.set_reference(np.zeros((2, 2, 1)), 0.05), SHAPE),
+        (lambda s: s.set_reference([[0.0, 0.0]], 0.0), PERIOD),
+        (lambda s: s.set_reference([[0.0, 0.0]], -0.05), PERIOD),
+        (lambda s: s.set_reference([[0.0, 0.0]], float("nan")), PERIOD),
+        (lambda s: s.reset([0.0, np.nan]), "position contains NaN"),
+        (lambda s: s.reset([0.0, 0.0, 0.0]), r"position must have shape \(2,\)"),
+        (lambda s: s.reset([0.0, 0.0], velocity=[np.inf, 0.0]), "velocity must be finite"),
     ],
 )
-def test_bad_stream_input_raises_value_error(call):
+def test_bad_stream_input_raises_value_error(call, message):
     s = make_smoother("mpc", n_joints=2)
     s.reset([0.0, 0.0])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=message):
         call(s)
 
 
