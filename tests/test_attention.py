@@ -119,7 +119,7 @@ def test_the_attention_command_measures_the_packaged_v1_sarnn(tmp_path, capsys):
     from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
 
     out = tmp_path / "attention.json"
-    v1_checkpoint = str(CHECKPOINT_DIR / "sarnn_garment_v1_fast.pt")
+    v1_checkpoint = str(CHECKPOINT_DIR / "sarnn_garment_v1_points240.pt")
     code = main(["attention", "--env", V1, "--checkpoint", v1_checkpoint, "--episodes", "2",
                  "--seed", "4", "--max-steps", "6", "--pixels", "frozen",
                  "--json", str(out)])  # fmt: skip
