@@ -395,3 +395,36 @@ def test_the_bare_mj_step_replay_of_v1_follows_the_env_through_the_grasp():
     finally:
         env.close()
     assert drift == 0.0
+
+
+_PIXELS_DIGEST = """
+import hashlib, gymnasium as gym, dpl_aug_env, os
+env = gym.make("dpl_aug_env/GarmentPickPlace-v1")
+obs, _ = env.reset(seed=0)
+digest = hashlib.sha256(obs["pixels"].tobytes())
+for _ in range(5):
+    obs, *_ = env.step(env.action_space.sample() * 0 + obs["agent_pos"])
+    digest.update(obs["pixels"].tobytes())
+print(os.environ["LP_NUM_THREADS"], digest.hexdigest())
+"""
+
+
+@pytest.mark.slow
+def test_the_package_keeps_llvmpipe_to_one_thread_and_the_pixels_do_not_depend_on_it():
+    import os
+    import subprocess
+    import sys
+
+    def run(threads):
+        env = {k: v for k, v in os.environ.items() if k != "LP_NUM_THREADS"}
+        if threads is not None:
+            env["LP_NUM_THREADS"] = threads
+        out = subprocess.run([sys.executable, "-c", _PIXELS_DIGEST], env=env, check=True,
+                             capture_output=True, text=True).stdout.split()  # fmt: skip
+        return out[0], out[1]
+
+    default, one = run(None)
+    assert default == "1"  # set by `import dpl_aug_env` when the user has not set it
+    chosen, two = run("2")
+    assert chosen == "2"  # a user's own setting is kept
+    assert one == two  # the rasteriser's thread count changes no pixel
