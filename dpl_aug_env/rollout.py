@@ -22,9 +22,10 @@ How the policy sees the world is a runner option too (``pixels``): ``"live"`` (t
 another seed, :func:`shuffled_seed`): the baselines that show whether a pixel policy uses its
 camera.
 
-:func:`run_episodes` runs an :class:`EpisodeTask` on many seeds, in this process or in
-``workers`` processes started with the ``spawn`` context; results come back in seed order and are
-the same for every worker count (each episode depends only on its seed).
+:func:`run_episodes` runs an :class:`EpisodeTask` on many seeds, in this process, in
+``workers`` processes started with the ``spawn`` context, or as Ray tasks (``backend="ray"``, on
+a local Ray instance or a running cluster); results come back in seed order and are the same for
+every backend and worker count (each episode depends only on its seed).
 """
 
 from __future__ import annotations
@@ -50,6 +51,10 @@ PIXEL_MODES = ("live", "frozen", "shuffled")
 of another seed throughout."""
 SHUFFLE_OFFSET = 1_000_003
 """``pixels="shuffled"`` shows seed ``s`` the reset frame of seed ``s + SHUFFLE_OFFSET``."""
+BACKENDS = ("process", "ray")
+"""Where :func:`run_episodes` runs episodes: this process or a process pool, or Ray tasks."""
+RAY_INSTALL_HINT = "pip install 'dpl-aug-env[ray]'"
+"""How to install the Ray backend."""
 
 
 def reset_policy(policy: Any, seed: int) -> None:
@@ -408,40 +413,79 @@ def check_workers(workers: Any) -> int:
     return check_positive_int(workers, "workers")
 
 
-def run_episodes(
-    task: EpisodeTask,
-    seeds: Sequence[int],
-    workers: int = 1,
-    on_result: Callable[[Any], None] | None = None,
-) -> list[Any]:
-    """Run ``task`` on every seed; return the results in the order of ``seeds``.
+def check_backend(backend: Any) -> str:
+    """Return ``backend`` if one of :data:`BACKENDS`, else raise ``ValueError`` naming them."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    return backend
+
+
+def import_ray() -> Any:
+    """Return the ``ray`` module, or raise ``ValueError`` with the install hint."""
+    try:
+        import ray
+    except ImportError as error:
+        raise ValueError(f"backend='ray' needs Ray: {RAY_INSTALL_HINT}") from error
+    return ray
+
+
+def start_ray(workers: int) -> tuple[Any, bool]:
+    """Connect to Ray: the running instance, the cluster of ``RAY_ADDRESS``, or a local one.
 
     Parameters
     ----------
-    task : EpisodeTask
-        Picklable when ``workers > 1``.
-    seeds : sequence of int
-        Episode seeds.
     workers : int
-        1: in this process, in one env. More: that many processes (``spawn`` context, one
-        env each, one torch thread each), the seeds handed out in order.
-    on_result : callable, optional
-        Called with each result as it arrives (progress bars); with workers, in the order
-        they finish.
+        CPUs of the local instance started when Ray is not initialised and ``RAY_ADDRESS`` is
+        unset (a running instance or cluster keeps its own CPUs).
+
+    Returns
+    -------
+    ray : module
+    started : bool
+        Whether this call initialised Ray (the caller may shut it down).
     """
-    check_workers(workers)
-    seeds = [int(seed) for seed in seeds]
-    if workers == 1 or len(seeds) <= 1:
-        env = task.make_env()
-        results = []
-        try:
-            for seed in seeds:
-                results.append(task.run(env, seed))
-                if on_result is not None:
-                    on_result(results[-1])
-        finally:
-            env.close()
-        return results
+    ray = import_ray()
+    if ray.is_initialized():
+        return ray, False
+    if os.environ.get("RAY_ADDRESS", "local") != "local":
+        ray.init(logging_level="warning")
+    else:
+        ray.init(num_cpus=workers, include_dashboard=False, logging_level="warning")
+    return ray, True
+
+
+def _seed_error(seed: int, cause: BaseException) -> BaseException:
+    """Return ``cause`` again, as its type if it allows, with the failed episode's seed named."""
+    message = f"the episode of seed {seed} failed: {cause}"
+    if not isinstance(cause, Exception):
+        return cause
+    try:
+        return type(cause)(message)
+    except Exception:  # a type that does not take one message
+        return RuntimeError(f"the episode of seed {seed} failed: {type(cause).__name__}: {cause}")
+
+
+def _run_serial(
+    task: EpisodeTask, seeds: list[int], on_result: Callable[[Any], None] | None
+) -> list[Any]:
+    env = task.make_env()
+    results = []
+    try:
+        for seed in seeds:
+            results.append(task.run(env, seed))
+            if on_result is not None:
+                on_result(results[-1])
+    finally:
+        env.close()
+    return results
+
+
+def _run_process_pool(
+    task: EpisodeTask,
+    seeds: list[int],
+    workers: int,
+    on_result: Callable[[Any], None] | None,
+) -> list[Any]:
     context = multiprocessing.get_context("spawn")
     with concurrent.futures.ProcessPoolExecutor(
         max_workers=min(workers, len(seeds)), mp_context=context, initializer=_worker_init
@@ -450,14 +494,101 @@ def run_episodes(
         ordered: list[Any] = [None] * len(seeds)
         try:
             for future in concurrent.futures.as_completed(futures):
-                ordered[futures[future]] = future.result()
+                i = futures[future]
+                try:
+                    ordered[i] = future.result()
+                except Exception as error:
+                    raise _seed_error(seeds[i], error) from error
                 if on_result is not None:
-                    on_result(ordered[futures[future]])
+                    on_result(ordered[i])
         except BaseException:
             for future in futures:
                 future.cancel()
             raise
     return ordered
+
+
+def _run_ray_task(task: EpisodeTask, seed: int) -> Any:
+    _worker_init()
+    with _OneTorchThread():
+        return _run_in_worker(task, seed)
+
+
+def _run_on_ray(
+    task: EpisodeTask,
+    seeds: list[int],
+    workers: int,
+    on_result: Callable[[Any], None] | None,
+) -> list[Any]:
+    ray, _ = start_ray(workers)  # a local instance stays up for the next call, ends at exit
+    remote = ray.remote(num_cpus=1, max_retries=0)(_run_ray_task)
+    shared = ray.put(task)
+    refs = {remote.remote(shared, seed): i for i, seed in enumerate(seeds)}
+    ordered: list[Any] = [None] * len(seeds)
+    pending = list(refs)
+    try:
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            i = refs[ready[0]]
+            try:
+                ordered[i] = ray.get(ready[0])
+            except ray.exceptions.RayTaskError as error:
+                cause = getattr(error, "cause", None) or error
+                raise _seed_error(seeds[i], cause) from error
+            if on_result is not None:
+                on_result(ordered[i])
+    except BaseException:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        raise
+    return ordered
+
+
+def run_episodes(
+    task: EpisodeTask,
+    seeds: Sequence[int],
+    workers: int = 1,
+    on_result: Callable[[Any], None] | None = None,
+    backend: str = "process",
+) -> list[Any]:
+    """Run ``task`` on every seed; return the results in the order of ``seeds``.
+
+    Parameters
+    ----------
+    task : EpisodeTask
+        Picklable when ``workers > 1`` or ``backend="ray"``.
+    seeds : sequence of int
+        Episode seeds.
+    workers : int
+        With ``backend="process"``: 1 runs in this process, in one env; more starts that many
+        processes (``spawn`` context, one env each, one torch thread each), the seeds handed
+        out in order. With ``backend="ray"``: the CPUs of the local Ray instance started when
+        none is running (:func:`start_ray`).
+    on_result : callable, optional
+        Called with each result as it arrives (progress bars); with workers or Ray, in the
+        order they finish.
+    backend : {"process", "ray"}
+        Where the episodes run: this process or a process pool, or one Ray task per seed (one
+        CPU and one torch thread each, one env per Ray worker process). The results are the
+        same for every backend and worker count.
+
+    Raises
+    ------
+    ValueError
+        Bad ``workers``, an unknown backend, or ``backend="ray"`` without Ray installed.
+    Exception
+        An episode's error, of its type when it can be rebuilt, naming the seed (from a pool
+        or Ray).
+    """
+    check_workers(workers)
+    check_backend(backend)
+    seeds = [int(seed) for seed in seeds]
+    if backend == "ray":
+        import_ray()
+        return _run_on_ray(task, seeds, workers, on_result) if seeds else []
+    if workers == 1 or len(seeds) <= 1:
+        return _run_serial(task, seeds, on_result)
+    return _run_process_pool(task, seeds, workers, on_result)
 
 
 def task_fingerprint(
@@ -499,21 +630,26 @@ def env_task_fingerprint(env: gym.Env, seed: int = 0) -> str:
 
 
 __all__ = [
+    "BACKENDS",
     "PIXEL_MODES",
+    "RAY_INSTALL_HINT",
     "SHUFFLE_OFFSET",
     "EnvSpec",
     "EpisodeObserver",
     "EpisodeOutcome",
     "EpisodeTask",
     "Transition",
+    "check_backend",
     "check_pixel_mode",
     "check_workers",
     "env_task_fingerprint",
     "episode_step_limit",
+    "import_ray",
     "policy_actor",
     "reset_policy",
     "run_episode",
     "run_episodes",
     "shuffled_seed",
+    "start_ray",
     "task_fingerprint",
 ]

@@ -20,9 +20,7 @@ import gymnasium as gym
 from dpl_aug_env.data.config import CollectionConfig, make_env
 from dpl_aug_env.data.episode import run_attempt
 from dpl_aug_env.data.store import EpisodeRecord
-
-BACKENDS = ("process", "ray")
-
+from dpl_aug_env.rollout import BACKENDS, check_backend, start_ray
 
 _ENVS: dict[str, gym.Env] = {}
 
@@ -118,20 +116,12 @@ class _ProcessBackend:
 
 
 class _RayBackend:
-    """One Ray task per attempt; starts a local Ray instance if none is connected."""
+    """One Ray task per attempt; connects as :func:`~dpl_aug_env.rollout.start_ray` does."""
 
     def __init__(self, config: CollectionConfig, workers: int) -> None:
-        try:
-            import ray
-        except ImportError as error:
-            raise ValueError("backend='ray' needs Ray: pip install 'dpl-aug-env[ray]'") from error
-        self.ray = ray
-        self.started = False
-        if not ray.is_initialized():
-            ray.init(num_cpus=workers, include_dashboard=False, logging_level="warning")
-            self.started = True
+        self.ray, self.started = start_ray(workers)
         self.config = config
-        self.remote = ray.remote(num_cpus=1)(_task)
+        self.remote = self.ray.remote(num_cpus=1)(_task)
         self.refs: dict[Any, int] = {}
 
     def __len__(self) -> int:
@@ -184,8 +174,7 @@ def make_backend(
     ValueError
         Unknown backend, or Ray missing.
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    check_backend(backend)
     if workers == 1 and backend == "process":
         return _SerialBackend(config, env if env is not None else cached_env(config))
     if backend == "process":
