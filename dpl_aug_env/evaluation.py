@@ -1,7 +1,8 @@
 """Roll out a policy in ``GarmentPickPlace`` and report success (with its interval) and task time.
 
 Episodes run through :func:`dpl_aug_env.rollout.run_episode`, in this process or in
-``workers`` processes (:func:`dpl_aug_env.rollout.run_episodes`: the same results either way),
+``workers`` processes, or as Ray tasks (:func:`dpl_aug_env.rollout.run_episodes`: the same
+results either way),
 on the bare env or through :class:`~dpl_aug_env.wrappers.SpeedSmoothingWrapper`
 (:class:`~dpl_aug_env.playback.Playback`: a speed, a smoother and its preview).
 """
@@ -30,6 +31,7 @@ from dpl_aug_env.rollout import (
     EnvSpec,
     EpisodeObserver,
     Transition,
+    check_backend,
     check_pixel_mode,
     check_workers,
     run_episode,
@@ -264,6 +266,7 @@ def evaluate(
     checkpoint: str | None = None,
     *,
     workers: int = 1,
+    backend: str = "process",
     env_id: str = DEFAULT_ENV_ID,
     pixels: str = "live",
     replay_seed: int = REPLAY_SEED,
@@ -287,7 +290,11 @@ def evaluate(
     checkpoint : str, optional
         SARNN checkpoint for ``policy="sarnn"`` (default: the packaged one).
     workers : int
-        Processes running episodes (the results do not depend on it).
+        Processes running episodes, or the CPUs of a local Ray instance (the results do not
+        depend on it).
+    backend : {"process", "ray"}
+        Where the episodes run (:func:`dpl_aug_env.rollout.run_episodes`; the results do not
+        depend on it).
     env_id : str
         Registered env id.
     pixels : str
@@ -304,13 +311,14 @@ def evaluate(
     Raises
     ------
     ValueError
-        Bad counts, an unknown policy or pixel mode, a missing checkpoint, or a checkpoint
-        for a policy that has none.
+        Bad counts, an unknown policy, pixel mode or backend, a missing checkpoint, a
+        checkpoint for a policy that has none, or ``backend="ray"`` without Ray.
     """
     check_positive_int(episodes, "episodes")
     if max_steps is not None:
         check_positive_int(max_steps, "max_steps")
     check_workers(workers)
+    check_backend(backend)
     check_pixel_mode(pixels)
     spec = NamedPolicy(policy, resolve_checkpoint(checkpoint), replay_seed).validate(env_id)
     from tqdm import tqdm
@@ -329,7 +337,7 @@ def evaluate(
         bar.set_postfix(success=f"{np.mean(successes):.0%}")
 
     try:
-        results = run_episodes(task, seeds, workers=workers, on_result=tick)
+        results = run_episodes(task, seeds, workers=workers, on_result=tick, backend=backend)
     finally:
         bar.close()
     times = [r.task_time_s for r in results if r.success]

@@ -50,6 +50,7 @@ from dpl_aug_env.rollout import (
     EnvSpec,
     EpisodeObserver,
     Transition,
+    check_backend,
     check_pixel_mode,
     check_workers,
     run_episode,
@@ -483,6 +484,7 @@ def run_condition(
     max_steps: int | None = None,
     *,
     workers: int = 1,
+    backend: str = "process",
     env_id: str = DEFAULT_ENV_ID,
     pixels: str = "live",
 ) -> dict[str, Any]:
@@ -509,6 +511,8 @@ def run_condition(
         Step limit per episode (default: the env's time limit).
     workers : int
         Processes running the episodes (the row does not depend on it).
+    backend : {"process", "ray"}
+        Where they run (:func:`~dpl_aug_env.rollout.run_episodes`; nor does it depend on this).
     env_id : str
         Registered env id.
     pixels : str
@@ -528,6 +532,7 @@ def run_condition(
         seeds,
         workers=workers,
         on_result=(lambda _: on_episode()) if on_episode is not None else None,
+        backend=backend,
     )
     trace = None
     for episode in episodes:
@@ -700,6 +705,7 @@ def run_table1(
     max_steps: int | None = None,
     *,
     workers: int = 1,
+    backend: str = "process",
     env_id: str = DEFAULT_ENV_ID,
     pixels: str = "live",
 ) -> tuple[dict[str, Any], dict[str, dict[str, np.ndarray]]]:
@@ -734,7 +740,11 @@ def run_table1(
     max_steps : int, optional
         Policy steps per episode at most (default: the env's time limit).
     workers : int
-        Processes running the episodes of a condition (the result does not depend on it).
+        Processes running the episodes of a condition, or the CPUs of a local Ray instance
+        (the result does not depend on it).
+    backend : {"process", "ray"}
+        Where the episodes run (:func:`~dpl_aug_env.rollout.run_episodes`; the result does
+        not depend on it, and does not record it).
     env_id : str
         Registered env id.
     pixels : str
@@ -757,6 +767,7 @@ def run_table1(
 
     check_positive_int(episodes, "episodes")
     check_workers(workers)
+    check_backend(backend)
     check_pixel_mode(pixels)
     if pixels != "live" and policy not in PIXEL_POLICIES:
         raise ValueError(f"pixels={pixels!r} needs a pixel policy ({', '.join(PIXEL_POLICIES)})")
@@ -789,6 +800,7 @@ def run_table1(
                 env_kwargs=env_kwargs,
                 max_steps=max_steps,
                 workers=workers,
+                backend=backend,
                 env_id=env_id,
                 pixels=pixels,
             )

@@ -309,6 +309,19 @@ def add_workers(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_backend(p: argparse.ArgumentParser) -> None:
+    """Add ``--backend {process,ray}`` (where the episodes run; results do not depend on it)."""
+    from dpl_aug_env.rollout import BACKENDS, RAY_INSTALL_HINT
+
+    p.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="process",
+        help="process pool (default) or Ray tasks: a local Ray instance of --workers CPUs, or "
+        f"the running cluster (RAY_ADDRESS); the results are the same ({RAY_INSTALL_HINT})",
+    )
+
+
 def env_id(text: str) -> str:
     """Parse a registered Gymnasium env id (the message lists the package's own)."""
     import gymnasium as gym

@@ -14,6 +14,7 @@ from typing import Any
 
 from dpl_aug_env.cli.args import (
     HelpFormatter,
+    add_backend,
     add_env,
     add_json,
     add_playback_options,
@@ -53,12 +54,7 @@ def _add_common(p: argparse.ArgumentParser, default_seed: int = 0) -> None:
     )
     p.add_argument("--max-steps", type=positive_int, help="cap on policy steps per episode")
     p.add_argument("--workers", type=positive_int, default=1, help="parallel rollouts")
-    p.add_argument(
-        "--backend",
-        choices=("process", "ray"),
-        default="process",
-        help="process pool (default) or Ray tasks (pip install 'dpl-aug-env[ray]')",
-    )
+    add_backend(p)
     p.add_argument("--image-size", type=positive_int, default=64, help="camera image [px]")
     p.add_argument(
         "--garment-resolution", type=positive_int, default=9, help="cloth vertices per side"

@@ -9,6 +9,7 @@ from typing import Any
 
 from dpl_aug_env.cli.args import (
     HelpFormatter,
+    add_backend,
     add_checkpoint,
     add_env,
     add_episodes,
@@ -40,6 +41,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         env_kwargs={"obs_mode": "state", "garment_resolution": args.garment_resolution},
         checkpoint=args.checkpoint,
         workers=args.workers,
+        backend=args.backend,
         env_id=args.env,
         pixels=args.pixels,
         replay_seed=args.replay_seed,
@@ -107,6 +109,7 @@ def _cmd_table1(args: argparse.Namespace) -> int:
         previous_traces=previous_traces,
         on_condition=save,
         workers=args.workers,
+        backend=args.backend,
         env_id=args.env,
         pixels=args.pixels,
     )
@@ -264,6 +267,7 @@ def _add_evaluate(sub: Any) -> None:
     )
     add_playback_options(p)
     add_workers(p)
+    add_backend(p)
     add_env(p)
     add_json(p)
     p.set_defaults(func=_cmd_evaluate)
@@ -329,6 +333,7 @@ def _add_table1(sub: Any) -> None:
     )
     p.add_argument("--overwrite", action="store_true", help="start again, ignoring --json")
     add_workers(p)
+    add_backend(p)
     add_env(p)
     p.set_defaults(func=_cmd_table1)
 
