@@ -441,3 +441,36 @@ def test_a_bad_smoother_option_is_one_line_before_any_episode(argv, message, tmp
                    if argv[0] == "video" else ["--episodes", "1"]))  # fmt: skip
     assert unknown == 2
     assert "takes no option 'bogus'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "module", "function"),
+    [
+        (["evaluate", "--backend", "ray", "--workers", "2"], "evaluation", "evaluate"),
+        (["table1", "--backend", "ray", "--workers", "2"], "table1", "run_table1"),
+    ],
+    ids=["evaluate", "table1"],
+)
+def test_backend_reaches_the_episode_runner(argv, module, function, monkeypatch):
+    import importlib
+
+    seen = {}
+
+    def runner(*args, **kwargs):
+        seen.update(kwargs)
+        raise KeyboardInterrupt  # stop before anything is printed or written
+
+    monkeypatch.setattr(importlib.import_module(f"dpl_aug_env.{module}"), function, runner)
+    with pytest.raises(KeyboardInterrupt):
+        main(argv)
+    assert seen["backend"] == "ray" and seen["workers"] == 2
+    assert build_parser().parse_args(argv[:1]).backend == "process"
+
+
+@pytest.mark.parametrize("command", ["evaluate", "table1", "demos"])
+def test_an_unknown_backend_is_one_line_naming_the_known_ones(command, capsys):
+    with pytest.raises(SystemExit, match=r"^2$"):
+        main([command, "--backend", "dask"])
+    err = capsys.readouterr().err
+    assert "invalid choice: 'dask' (choose from 'process', 'ray')" in err, err
+    assert len(err.strip().splitlines()) == 1, err
