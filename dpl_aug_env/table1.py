@@ -740,11 +740,9 @@ def run_table1(
     max_steps : int, optional
         Policy steps per episode at most (default: the env's time limit).
     workers : int
-        Processes running the episodes of a condition, or the CPUs of a local Ray instance
-        (the result does not depend on it).
+        Processes running the episodes of a condition (the result does not depend on it).
     backend : {"process", "ray"}
-        Where the episodes run (:func:`~dpl_aug_env.rollout.run_episodes`; the result does
-        not depend on it, and does not record it).
+        Where they run (:func:`~dpl_aug_env.rollout.run_episodes`; nor does it depend on this).
     env_id : str
         Registered env id.
     pixels : str
