@@ -426,6 +426,8 @@ class GarmentPickPlaceEnv(gym.Env):
         self._noslip_iterations = int(m.opt.noslip_iterations)
         self._noslip_only_in_grasp = self.config.noslip_only_in_grasp
         self._substeps = self.config.substeps
+        n = self.config.ticks_per_step
+        self._tick_fractions = np.arange(1, n + 1) / n  # tick k of a step is k / n of the way
         self._basket_centre = np.asarray(scene.BASKET_CENTRE, dtype=np.float64)
         self._basket_inner_half = np.asarray(scene.BASKET_INNER_HALF_SIZE, dtype=np.float64)
 
@@ -492,9 +494,8 @@ class GarmentPickPlaceEnv(gym.Env):
         start = self._setpoint_position.copy()
         limits = self.arm_limits
         # The setpoints tick() would be sent one by one (the action is checked and finite, so
-        # tick's checks are skipped), all ticks at once: tick k of n is at k / n of the way.
-        fractions = np.arange(1, self.config.ticks_per_step + 1) / self.config.ticks_per_step
-        positions = start + (arm_target - start) * fractions[:, None]
+        # tick's checks are skipped), all ticks at once.
+        positions = start + (arm_target - start) * self._tick_fractions[:, None]
         np.clip(positions, limits.position_min, limits.position_max, out=positions)
         velocity = (arm_target - start) / self.config.policy_period
         np.clip(velocity, -limits.velocity_max, limits.velocity_max, out=self._setpoint_velocity)
