@@ -616,9 +616,8 @@ class CondensedMPC:
         """Solve joint 0's QP once with the options: a backend that rejects them raises here."""
         qp = self._qps[0]
         qp.update(np.zeros(self.horizon), np.zeros(2))
-        quiet = contextlib.redirect_stdout(_DISCARD) if self._quiet else contextlib.nullcontext()
         try:
-            with quiet:
+            with self._backend_output():
                 qpsolvers.solve_problem(qp.problem, self.solver, **self.solver_options)
         except Exception as exc:
             raise ValueError(
@@ -750,6 +749,10 @@ class CondensedMPC:
             return None, _backend_status(sol)
         return x, "solved"
 
+    def _backend_output(self) -> contextlib.AbstractContextManager[Any]:
+        """Where the backend's prints go: nowhere, unless ``solver_options`` ask for ``verbose``."""
+        return contextlib.redirect_stdout(_DISCARD) if self._quiet else contextlib.nullcontext()
+
     def _quiet_solve(self, problem: Any, init: FloatArray | None) -> tuple[Any, Exception | None]:
         """Solve with the backend's prints discarded and its warnings counted.
 
@@ -757,9 +760,8 @@ class CondensedMPC:
         The first warning of the backend is reported once per smoother (the others are counted
         in ``solver_warnings``, :meth:`MPCSmoother.stats_summary`).
         """
-        quiet = contextlib.redirect_stdout(_DISCARD) if self._quiet else contextlib.nullcontext()
         sol, error = None, None
-        with warnings.catch_warnings(record=True) as caught, quiet:
+        with warnings.catch_warnings(record=True) as caught, self._backend_output():
             warnings.simplefilter("always")
             try:
                 sol = qpsolvers.solve_problem(
