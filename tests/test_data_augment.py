@@ -300,7 +300,7 @@ def test_augment_records_with_the_mpc_preview_of_every_command(tmp_path):
     (meta,) = episode_metadata(open_dataset("dpl_aug_env/augmented-2x-mpc-v0", out))
     assert meta["preview"] == 5  # Table I's, as evaluate, video and continual
 
-    from dpl_aug_env.cli.args import MPC_PREVIEW
+    from dpl_aug_env.playback import MPC_PREVIEW
 
     assert MPC_PREVIEW == 5
 
