@@ -358,8 +358,16 @@ def evaluate(
             **({"replay_seed": replay_seed} if policy == "replay" else {}),
             **({"max_steps": max_steps} if max_steps is not None else {}),
             **(smoothing.settings() if smoothing is not None else {}),
+            **_appearance_setting(kwargs),
         },
     )
+
+
+def _appearance_setting(env_kwargs: dict[str, Any]) -> dict[str, str]:
+    """``{"appearance": NAME}`` when the episodes ran in a drawn room, else nothing."""
+    if env_kwargs.get("appearance") in (None, "default"):
+        return {}
+    return {"appearance": getattr(env_kwargs["appearance"], "name", env_kwargs["appearance"])}
 
 
 def _label(result: dict[str, Any]) -> str:
@@ -368,6 +376,8 @@ def _label(result: dict[str, Any]) -> str:
         parts.append(str(result["checkpoint"]))
     if result.get("pixels") not in (None, "live"):
         parts.append(f"pixels {result['pixels']}")
+    if result.get("appearance"):
+        parts.append(f"{result['appearance']} room")
     if result.get("smoother"):
         parts.append(f"{result['speed']:g}x {result['smoother']}")
     return ", ".join(parts)

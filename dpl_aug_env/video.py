@@ -9,6 +9,8 @@ One video frame per policy step, played at ``speed / 0.1 s`` frames per second: 
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -126,6 +128,17 @@ class _Recorder(EpisodeObserver):
         self.heads.append(_head_panel(self.last_pixels, None, self.factor))
 
 
+def _env_config(env_id: str, kwargs: dict[str, Any]) -> Any:
+    """Return the physics settings ``gym.make(env_id, **kwargs)`` runs with (v1 has its own)."""
+    if kwargs.get("config") is not None:
+        return kwargs.pop("config")
+    env = gym.make(env_id, **{**kwargs, "render_mode": None})
+    try:
+        return env.unwrapped.config
+    finally:
+        env.close()
+
+
 def record_rollout(
     path: str | Path,
     policy: str = "expert",
@@ -136,6 +149,7 @@ def record_rollout(
     fast: bool = False,
     max_steps: int | None = None,
     env_id: str = DEFAULT_ENV_ID,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Run one episode and write it as an mp4 in real time.
 
@@ -159,6 +173,8 @@ def record_rollout(
         Policy steps at most (default: the env's time limit).
     env_id : str
         Registered env id.
+    env_kwargs : dict, optional
+        Passed to ``gym.make`` (for example ``{"appearance": "heldout"}``).
 
     Returns
     -------
@@ -169,8 +185,6 @@ def record_rollout(
     """
     import imageio.v2 as imageio
 
-    from dpl_aug_env.envs.garment_pick_place import GarmentPickPlaceConfig
-
     path = Path(path)
     if path.suffix.lower() != ".mp4":
         raise ValueError(f"the video must be an .mp4 file, got {path.name!r}")
@@ -180,8 +194,10 @@ def record_rollout(
     smoother = None if smoothing is None else smoothing.smoother
     preview = 1 if smoothing is None else smoothing.preview
     size = (240, 320) if fast else (480, 640)
-    config = GarmentPickPlaceConfig(render_size=size)
-    env = gym.make(env_id, render_mode="rgb_array", obs_mode="pixels", config=config)
+    kwargs = {**(env_kwargs or {}), "render_mode": "rgb_array", "obs_mode": "pixels"}
+    config = _env_config(env_id, kwargs)
+    config = dataclasses.replace(config, render_size=size)
+    env = gym.make(env_id, **kwargs, config=config)
     try:
         runner = env if smoothing is None else smoothing.wrap(env)
         agent = make_policy(policy, env, seed=seed, checkpoint=checkpoint)
@@ -293,3 +309,38 @@ def record_attention(
         "out": str(out),
         "checkpoint": str(policy.checkpoint.path),
     }
+
+
+def room_sheet(
+    seeds: Sequence[int],
+    appearances: Sequence[str] = ("default", "train", "heldout"),
+    size: int = 128,
+    env_id: str = DEFAULT_ENV_ID,
+) -> np.ndarray:
+    """Return the head camera's first frame per seed (columns) and appearance (rows).
+
+    Parameters
+    ----------
+    seeds : sequence of int
+        Reset seeds, one column each.
+    appearances : sequence of str
+        Rooms (:data:`dpl_aug_env.envs.appearance.APPEARANCES`), one row each.
+    size : int
+        Side of each frame [px] (the policy sees 64).
+    env_id : str
+        An env with an appearance option.
+
+    Returns
+    -------
+    numpy.ndarray
+        uint8 of shape ``(len(appearances) * size, len(seeds) * size, 3)``.
+    """
+    rows = []
+    for name in appearances:
+        kwargs = {} if name == "default" else {"appearance": name}
+        env = gym.make(env_id, obs_mode="pixels", image_size=(size, size), **kwargs)
+        try:
+            rows.append(np.concatenate([env.reset(seed=s)[0]["pixels"] for s in seeds], axis=1))
+        finally:
+            env.close()
+    return np.concatenate(rows, axis=0)

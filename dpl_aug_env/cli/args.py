@@ -343,6 +343,46 @@ def add_env(p: argparse.ArgumentParser, default: str = DEFAULT_ENV_ID, what: str
     )
 
 
+def add_appearance(p: argparse.ArgumentParser) -> None:
+    """Add ``--appearance {default,train,heldout}`` (the room of v1's episodes)."""
+    from dpl_aug_env.envs.appearance import APPEARANCES
+
+    p.add_argument(
+        "--appearance",
+        choices=sorted(APPEARANCES),
+        default="default",
+        help="the room around the task (v1): default is v1's one room; train and heldout draw "
+        "the floor, the washer's colour, the light and the camera's pose per reset from two "
+        "disjoint sets (docs/environment.md#appearance)",
+    )
+
+
+def appearance_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """``{"appearance": NAME}`` for ``gym.make``, or nothing for the default room.
+
+    Raises
+    ------
+    ValueError
+        A room other than the default asked of an env that has no appearance option.
+    """
+    name = getattr(args, "appearance", "default")
+    if name == "default":
+        return {}
+    import gymnasium as gym
+    from gymnasium.envs.registration import load_env_creator
+
+    from dpl_aug_env.envs.garment_pick_place_v1 import GarmentPickPlaceV1Env
+
+    entry = gym.spec(args.env).entry_point
+    target = load_env_creator(entry) if isinstance(entry, str) else entry
+    if not (isinstance(target, type) and issubclass(target, GarmentPickPlaceV1Env)):
+        raise ValueError(
+            f"--appearance {name} needs an env with rooms to draw "
+            f"(dpl_aug_env/GarmentPickPlace-v1); {args.env} has only its own"
+        )
+    return {"appearance": name}
+
+
 def add_policy(p: argparse.ArgumentParser, default: str = "expert") -> None:
     """Add ``--policy NAME`` (one of :data:`dpl_aug_env.policies.factory.POLICIES`)."""
     from dpl_aug_env.policies.factory import POLICIES

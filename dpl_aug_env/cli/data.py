@@ -14,10 +14,12 @@ from typing import Any
 
 from dpl_aug_env.cli.args import (
     HelpFormatter,
+    add_appearance,
     add_backend,
     add_env,
     add_json,
     add_playback_options,
+    appearance_kwargs,
     key_value,
     playback_from_args,
     positive_float,
@@ -81,6 +83,7 @@ def _collect(args: argparse.Namespace, **settings: Any) -> int:
             "obs_mode": "pixels",
             "image_size": args.image_size,
             "garment_resolution": args.garment_resolution,
+            **appearance_kwargs(args),
         },
         dataset_period=args.dataset_period,
         keep=args.keep,
@@ -234,6 +237,7 @@ def _add_demos(subparsers: Any) -> None:
         "dpl_aug_env/demos-v0 for v0)",
     )
     _add_common(p)
+    add_appearance(p)
     p.set_defaults(func=_cmd_demos)
 
 

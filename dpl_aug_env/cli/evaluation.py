@@ -9,6 +9,7 @@ from typing import Any
 
 from dpl_aug_env.cli.args import (
     HelpFormatter,
+    add_appearance,
     add_backend,
     add_checkpoint,
     add_env,
@@ -19,6 +20,7 @@ from dpl_aug_env.cli.args import (
     add_policy,
     add_seed,
     add_workers,
+    appearance_kwargs,
     check_policy_checkpoint,
     playback_from_args,
     positive_int,
@@ -38,7 +40,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         args.policy,
         episodes=args.episodes,
         first_seed=args.seed,
-        env_kwargs={"obs_mode": "state", "garment_resolution": args.garment_resolution},
+        env_kwargs={
+            "obs_mode": "state",
+            "garment_resolution": args.garment_resolution,
+            **appearance_kwargs(args),
+        },
         checkpoint=args.checkpoint,
         workers=args.workers,
         backend=args.backend,
@@ -112,6 +118,7 @@ def _cmd_table1(args: argparse.Namespace) -> int:
         backend=args.backend,
         env_id=args.env,
         pixels=args.pixels,
+        env_kwargs=appearance_kwargs(args) or None,
     )
     print(format_table1(result))
     plots_dir = args.plots
@@ -143,6 +150,7 @@ def _cmd_video(args: argparse.Namespace) -> int:
         fast=args.fast,
         max_steps=args.max_steps,
         env_id=args.env,
+        env_kwargs=appearance_kwargs(args),
     )
     status = "success" if result["success"] else "failure"
     print(
@@ -269,6 +277,7 @@ def _add_evaluate(sub: Any) -> None:
     add_workers(p)
     add_backend(p)
     add_env(p)
+    add_appearance(p)
     add_json(p)
     p.set_defaults(func=_cmd_evaluate)
 
@@ -335,6 +344,7 @@ def _add_table1(sub: Any) -> None:
     add_workers(p)
     add_backend(p)
     add_env(p)
+    add_appearance(p)
     p.set_defaults(func=_cmd_table1)
 
 
@@ -355,6 +365,7 @@ def _add_video(sub: Any) -> None:
     _add_max_steps(p, "policy steps at most")
     p.add_argument("--fast", action="store_true", help="small frames")
     add_env(p)
+    add_appearance(p)
     add_json(p, "the rollout's summary")
     p.set_defaults(func=_cmd_video)
 
@@ -411,7 +422,48 @@ def _add_demo(sub: Any) -> None:
     p.set_defaults(func=_cmd_demo)
 
 
+def _cmd_rooms(args: argparse.Namespace) -> int:
+    from PIL import Image
+
+    from dpl_aug_env.video import room_sheet
+
+    seeds = list(range(args.seed, args.seed + args.episodes))
+    sheet = room_sheet(seeds, args.appearances, size=args.size, env_id=args.env)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(sheet).save(out)
+    print(f"wrote {out}: rows {', '.join(args.appearances)}; seeds {seeds[0]}-{seeds[-1]}")
+    return 0
+
+
+def _add_rooms(sub: Any) -> None:
+    from dpl_aug_env.envs.appearance import APPEARANCES
+
+    p = sub.add_parser(
+        "rooms",
+        formatter_class=HelpFormatter,
+        help="a picture of the head camera's first frame in each room (--appearance)",
+        description="Reset the env on SEED, SEED + 1, ... in each appearance and write the "
+        "head camera's first frames as one PNG: a row per appearance, a column per seed.",
+    )
+    p.add_argument("out", metavar="OUT.png", help="the picture to write")
+    add_episodes(p, 6, "seeds (columns)")
+    add_seed(p, what="first seed")
+    p.add_argument(
+        "--appearances",
+        nargs="+",
+        choices=sorted(APPEARANCES),
+        default=["default", "train", "heldout"],
+        help="rooms (rows)",
+    )
+    p.add_argument("--size", type=positive_int, default=128, help="side of each frame [px]")
+    add_env(p)
+    p.set_defaults(func=_cmd_rooms)
+
+
 def register(sub: Any) -> None:
-    """Add ``evaluate``, ``compare``, ``table1``, ``video``, ``attention`` and ``demo``."""
-    for add in (_add_evaluate, _add_compare, _add_table1, _add_video, _add_attention, _add_demo):
+    """Add ``evaluate``, ``compare``, ``table1``, ``video``, ``attention``, ``demo``, ``rooms``."""
+    adders = (_add_evaluate, _add_compare, _add_table1, _add_video, _add_attention, _add_demo,
+              _add_rooms)  # fmt: skip
+    for add in adders:
         add(sub)

@@ -22,6 +22,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from dpl_aug_env.envs import appearance as room
 from dpl_aug_env.envs import scene
 from dpl_aug_env.envs.garment_pick_place import (
     HOME_POSTURE,
@@ -284,6 +285,7 @@ class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
         self,
         variation: TaskVariation | None = None,
         camera: HeadCamera | None = None,
+        appearance: str | room.Appearance | None = None,
         **kwargs: Any,
     ) -> None:
         variation = variation or TaskVariation()
@@ -294,22 +296,18 @@ class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
             raise ValueError(f"camera must be a HeadCamera, got {type(camera).__name__}")
         self.variation = variation
         self.camera = camera
+        self.appearance = room.resolve(appearance)
         if kwargs.get("config") is None:
             kwargs["config"] = V1_CONFIG
         super().__init__(**kwargs)
         m = self.model
-        cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "head_camera")
-        body = m.cam_bodyid[cam]
+        self._head_cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "head_camera")
         mujoco.mj_kinematics(m, self.data)  # the head's pose (it has no joint)
-        head_pos, head_quat = self.data.xpos[body].copy(), self.data.xquat[body].copy()
-        head_mat = self.data.xmat[body].reshape(3, 3)
-        world = look_at_quaternion(head_pos + head_mat @ np.asarray(camera.position),
-                                   camera.look_at)  # fmt: skip
-        inverse = np.zeros(4)
-        mujoco.mju_negQuat(inverse, head_quat)
-        mujoco.mju_mulQuat(m.cam_quat[cam], inverse, world)
-        m.cam_pos[cam] = camera.position
-        m.cam_fovy[cam] = camera.fovy
+        body = m.cam_bodyid[self._head_cam]
+        self._head_pose = (self.data.xpos[body].copy(), self.data.xquat[body].copy(),
+                           self.data.xmat[body].reshape(3, 3).copy())  # fmt: skip
+        self._aim_camera(np.asarray(camera.position), np.asarray(camera.look_at))
+        m.cam_fovy[self._head_cam] = camera.fovy
         self._compiled_rest = m.body_pos[self._garment_bodies].copy()
         self._compiled_size = self.config.garment.size
         self._flex_edge_eq = np.flatnonzero(m.eq_type == mujoco.mjtEq.mjEQ_FLEX)
@@ -333,6 +331,31 @@ class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
         self._headlight0 = (m.vis.headlight.diffuse.copy(), m.vis.headlight.ambient.copy())
         self._task: dict[str, Any] = {}
         self._crumple = 0.0
+        self._room: dict[str, Any] = {}
+        self._room_rng: np.random.Generator | None = None
+        if self.appearance is not None:
+            self._keep_room_defaults()
+
+    def _aim_camera(self, position: np.ndarray, look_at: np.ndarray) -> None:
+        """Place the head camera at ``position`` (head frame) [m] looking at ``look_at`` [m]."""
+        m, cam = self.model, self._head_cam
+        head_pos, head_quat, head_mat = self._head_pose
+        world = look_at_quaternion(head_pos + head_mat @ position, look_at)
+        inverse = np.zeros(4)
+        mujoco.mju_negQuat(inverse, head_quat)
+        mujoco.mju_mulQuat(m.cam_quat[cam], inverse, world)
+        m.cam_pos[cam] = position
+
+    def _keep_room_defaults(self) -> None:
+        """Remember what an appearance changes: the floor texture, materials, light, head pose."""
+        m = self.model
+        self._floor_tex = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, "grid")
+        self._room_materials = [
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_MATERIAL, name)
+            for name in ("housing_white", "door_grey")
+        ]
+        self._ceiling = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_LIGHT, "ceiling")
+        self._ceiling_dir0 = m.light_dir[self._ceiling].copy()
 
     def _resize_basket(self, length: float, width: float) -> None:
         """Give the basket an inner ``length`` x ``width`` [m], keeping v0's walls and height."""
@@ -425,6 +448,8 @@ class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
         m.light_ambient[:] = np.clip(self._light_ambient0 * light, 0, 1)
         m.vis.headlight.diffuse[:] = np.clip(self._headlight0[0] * light, 0, 1)
         m.vis.headlight.ambient[:] = np.clip(self._headlight0[1] * light, 0, 1)
+        if self.appearance is not None:
+            self._draw_room()
         mujoco.mj_setConst(m, self.data)
         self._garment_rest = scaled.copy()
         self._task = {
@@ -437,6 +462,36 @@ class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
             "drum_angle_rad": angle,
             "light_scale": light,
         }
+
+    def _draw_room(self) -> None:
+        """Draw the room from :attr:`appearance` with its own generator and apply it."""
+        if self._room_rng is None:
+            self._room_rng = np.random.default_rng()
+        drawn = self.appearance.draw(self._room_rng)
+        m = self.model
+        adr, h, w = (int(m.tex_adr[self._floor_tex]), int(m.tex_height[self._floor_tex]),
+                     int(m.tex_width[self._floor_tex]))  # fmt: skip
+        m.tex_data[adr : adr + h * w * 3] = room.floor_texture(drawn, h, w).reshape(-1)
+        housing, door = self._room_materials
+        m.mat_rgba[housing, :3] = drawn["housing_colour"]
+        m.mat_rgba[door, :3] = 0.6 * np.asarray(drawn["housing_colour"])
+        light = drawn["light_factor"] * np.asarray(drawn["light_tint"])
+        m.light_diffuse[:] = np.clip(m.light_diffuse * light, 0, 1)
+        m.light_ambient[:] = np.clip(m.light_ambient * light, 0, 1)
+        m.vis.headlight.diffuse[:] = np.clip(m.vis.headlight.diffuse * light, 0, 1)
+        m.vis.headlight.ambient[:] = np.clip(m.vis.headlight.ambient * light, 0, 1)
+        m.light_dir[self._ceiling] = room.tilted(
+            self._ceiling_dir0, drawn["light_tilt_rad"], drawn["light_azimuth_rad"]
+        )
+        self._aim_camera(
+            np.asarray(self.camera.position) + drawn["camera_shift_m"],
+            np.asarray(self.camera.look_at) + drawn["camera_aim_shift_m"],
+        )
+        for renderer in (self._camera_renderer, self._scene_renderer):
+            if renderer is not None:  # a renderer made later uploads the texture itself
+                renderer._gl_context.make_current()
+                mujoco.mjr_uploadTexture(m, renderer._mjr_context, self._floor_tex)
+        self._room = drawn
 
     def _rotate_drum(self, angle: float) -> None:
         """Turn the drum's panels by ``angle`` [rad] about the drum's axis (x)."""
@@ -493,9 +548,18 @@ class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Draw the task, reset as v0 does; ``info["task"]`` holds what was drawn."""
+        """Draw the task, reset as v0 does; ``info["task"]`` holds what was drawn.
+
+        With an :attr:`appearance`, the room is drawn too, from a generator of its own seeded
+        by ``seed`` (the task's draws stay those of the default room), and
+        ``info["appearance"]`` holds what was drawn.
+        """
+        if self.appearance is not None and seed is not None:
+            self._room_rng = np.random.default_rng([seed, room.APPEARANCE_STREAM])
         obs, info = super().reset(seed=seed, options=options)
         info["task"] = dict(self._task)
+        if self.appearance is not None:
+            info["appearance"] = dict(self._room)
         return obs, info
 
     @property
