@@ -155,7 +155,8 @@ def test_the_command_line_package_registers_every_documented_command():
     top = {name for p in [parser] for a in p._actions if hasattr(a, "choices") and a.choices
            for name in a.choices}  # fmt: skip
     expected = {"evaluate", "table1", "video", "attention", "demo", "continual", "bench",
-                "demos", "augment", "time-optimal", "train", "rl", "takeover"}  # fmt: skip
+                "demos", "augment", "time-optimal", "train", "rl", "takeover", "backends",
+                "rooms"}  # fmt: skip
     assert expected <= top
 
 

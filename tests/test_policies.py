@@ -256,6 +256,27 @@ def test_augmentation_is_reproducible_and_keeps_the_range():
     assert not torch.equal(images, a)
 
 
+def test_the_random_shift_moves_the_whole_sequence_by_one_offset_within_its_bound():
+    from dataclasses import replace as with_
+
+    images = torch.rand(4, 3, 16, 16)
+    shift_only = with_(IDENTITY_AUGMENTATION, shift=3)
+    seen = set()
+    for seed in range(40):
+        out = augment_images(images, torch.Generator().manual_seed(seed), shift_only)
+        padded = F.pad(images, (3, 3, 3, 3), mode="replicate")
+        crops = {(dy, dx): padded[..., dy : dy + 16, dx : dx + 16]
+                 for dy in range(7) for dx in range(7)}  # fmt: skip
+        offsets = [key for key, crop in crops.items() if torch.allclose(crop, out, atol=1e-6)]
+        assert offsets, "the output is not one shifted crop of the padded sequence"
+        seen.add(offsets[0])
+    assert len(seen) > 10  # the offsets vary with the seed
+    unshifted = augment_images(images, torch.Generator(), IDENTITY_AUGMENTATION)
+    torch.testing.assert_close(unshifted, images, rtol=0, atol=1e-6)
+    with pytest.raises(ValueError, match=r"shift must be an integer in \[0, 16\] px"):
+        ImageAugmentation(shift=-1)
+
+
 def test_point_loss_ramp_is_an_s_curve():
     weights = [point_loss_weight(e, 10, 0.1) for e in range(12)]
     assert weights[0] == 0.0

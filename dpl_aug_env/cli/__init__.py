@@ -1,6 +1,6 @@
 """The ``dpl-aug`` command: it parses arguments and calls the library; it holds no logic of its own.
 
-One module per command group (:mod:`.evaluation`, :mod:`.continual`, :mod:`.data`,
+One module per command group (:mod:`.evaluation`, :mod:`.backends`, :mod:`.continual`, :mod:`.data`,
 :mod:`.policies`, :mod:`.bench`, :mod:`.rl`), the shared argument types and options in
 :mod:`.args`. No library module imports this package. Every subcommand has ``--help`` (each
 option with its default); those that report figures accept ``--json PATH``. A user error (a bad
@@ -14,7 +14,7 @@ import argparse
 import sys
 from typing import NoReturn
 
-from dpl_aug_env.cli import bench, continual, data, evaluation, policies, rl
+from dpl_aug_env.cli import backends, bench, continual, data, evaluation, policies, rl
 from dpl_aug_env.cli import recipe as recipe_cli
 from dpl_aug_env.cli.args import HelpFormatter
 
@@ -34,7 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=HelpFormatter,
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    evaluation.register(sub)  # evaluate, table1, video, attention, demo
+    evaluation.register(sub)  # evaluate, table1, video, attention, demo, rooms
+    backends.register(sub)  # backends
     continual.register(sub)
     bench_parser = sub.add_parser(
         "bench", help="benchmarks (ratios measured in one run)", formatter_class=HelpFormatter

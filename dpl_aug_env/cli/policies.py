@@ -39,9 +39,13 @@ def _command_line(name: str, args: argparse.Namespace) -> str:
 
 def _train_config(args: argparse.Namespace) -> Any:
     """Return the :class:`TrainConfig` of the recipe options (:func:`_add_recipe_options`)."""
+    from dpl_aug_env.policies.augment import ImageAugmentation
     from dpl_aug_env.policies.train import TrainConfig
 
-    extra = {} if not args.no_image_augmentation else {"image_augmentation": None}
+    if args.no_image_augmentation and args.image_shift:
+        raise ValueError("--image-shift is an image augmentation; drop --no-image-augmentation")
+    augmentation = None if args.no_image_augmentation else ImageAugmentation(shift=args.image_shift)
+    extra = {"image_augmentation": augmentation}
     return TrainConfig(
         epochs=args.epochs,
         batch_size=args.batch_size,
@@ -258,6 +262,14 @@ def _add_recipe_options(p: argparse.ArgumentParser) -> None:
         "--no-image-augmentation",
         action="store_true",
         help="no colour jitter, erasing or noise on the input frames",
+    )
+    p.add_argument(
+        "--image-shift",
+        type=int,
+        default=0,
+        metavar="PX",
+        help="random shift of each training sequence by up to PX pixels (DrQ's; 0: none, the "
+        "reference's), with the colour jitter, erasing and noise",
     )
     p.add_argument(
         "--point-noise",

@@ -255,12 +255,18 @@ class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
 
     Arguments
     ---------
-    ``gym.make("dpl_aug_env/GarmentPickPlace-v1", variation=None, camera=None, **kwargs)``:
+    ``gym.make("dpl_aug_env/GarmentPickPlace-v1", variation=None, camera=None,
+    appearance=None, **kwargs)``:
 
     variation : TaskVariation, optional
         What is drawn per reset (default: :class:`TaskVariation`).
     camera : HeadCamera, optional
         The head camera's place and aim (default: :class:`HeadCamera`).
+    appearance : {None, "default", "train", "heldout"} or Appearance, optional
+        The room around the task (:mod:`dpl_aug_env.envs.appearance`): the default draws
+        nothing; ``"train"`` and ``"heldout"`` draw the floor, the housing's colour, the light
+        and a head-camera jitter per reset from two disjoint sets, with a generator of their
+        own, so that a seed's task and states are the same in every room.
     **kwargs
         As :class:`~dpl_aug_env.envs.GarmentPickPlaceEnv` (``render_mode``, ``obs_mode``,
         ``image_size``, ``garment_resolution``; ``config`` defaults to ``V1_CONFIG``).
@@ -279,6 +285,8 @@ class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
     * v1 is frozen as of now: a test pins its reset states, and any further change to what a
       seed gives is registered under a new id. (A v2 with a 20 N grip was registered in commit
       368711d and withdrawn in 8216ff7.)
+    * v1 gained the ``appearance`` option, off by default (the default room's episodes are
+      the pinned ones).
     """
 
     def __init__(

@@ -1,4 +1,4 @@
-"""Input augmentation for SARNN training: colour jitter, random erasing and noise (torch only).
+"""Input augmentation for SARNN training: colour jitter, erasing, noise, shift (torch only).
 
 The reference implementation's image augmentation (``ogata-lab/eipl``,
 ``eipl/data/dataset.py``, ``MultimodalDataset``), without
@@ -37,6 +37,10 @@ class ImageAugmentation:
         Range of the hue shift [turns].
     noise_std : float
         Standard deviation of the additive Gaussian pixel noise (images in [0, 1]).
+    shift : int
+        Largest random shift of the frames [px]: the sequence is padded by ``shift`` pixels
+        (edges repeated) and cropped back at one random offset per sequence, the random shift
+        of DrQ (Kostrikov et al., 2020; Yarats et al., 2021). 0 (the reference's): none.
     """
 
     erase_p: float = 0.5
@@ -47,6 +51,15 @@ class ImageAugmentation:
     hue: tuple[float, float] = (0.0, 0.04)
     saturation: tuple[float, float] = (0.6, 1.4)
     noise_std: float = 0.02
+    shift: int = 0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.shift, int) and 0 <= self.shift <= 16):
+            raise ValueError(f"shift must be an integer in [0, 16] px, got {self.shift!r}")
+        if not (isinstance(self.noise_std, int | float) and self.noise_std >= 0):
+            raise ValueError(f"noise_std must be >= 0, got {self.noise_std!r}")
+        if not 0 <= self.erase_p <= 1:
+            raise ValueError(f"erase_p must be in [0, 1], got {self.erase_p!r}")
 
 
 def _uniform(low: float, high: float, generator: torch.Generator) -> float:
@@ -72,6 +85,14 @@ def _rotate_hue(images: torch.Tensor, turns: float) -> torch.Tensor:
     return torch.einsum("ij,...jhw->...ihw", matrix, images)
 
 
+def _shift(images: torch.Tensor, shift: int, generator: torch.Generator) -> torch.Tensor:
+    """Shift a (T, 3, H, W) sequence by one random offset of up to ``shift`` px per axis."""
+    height, width = images.shape[-2:]
+    padded = torch.nn.functional.pad(images, (shift, shift, shift, shift), mode="replicate")
+    top, left = (int(v) for v in torch.randint(0, 2 * shift + 1, (2,), generator=generator))
+    return padded[..., top : top + height, left : left + width].clone()
+
+
 def augment_images(
     images: torch.Tensor, generator: torch.Generator, params: ImageAugmentation | None = None
 ) -> torch.Tensor:
@@ -92,7 +113,7 @@ def augment_images(
         (T, 3, H, W); values are clamped to [0, 1] after each jitter, then noise is added.
     """
     p = params or ImageAugmentation()
-    out = images.clone()
+    out = _shift(images, p.shift, generator) if p.shift else images.clone()
     height, width = out.shape[-2:]
     if float(torch.rand((), generator=generator)) < p.erase_p:
         area = height * width * _uniform(*p.erase_scale, generator)

@@ -1,0 +1,59 @@
+"""The MPC on several QP backends in closed loop (:mod:`dpl_aug_env.qp_backends`)."""
+
+from __future__ import annotations
+
+import pytest
+
+from dpl_aug_env.qp_backends import backend_rows, default_solvers, run_backend_comparison
+
+SHORT = {"policy": "expert", "speeds": [2.0], "episodes": 1, "max_steps": 45, "progress": False}
+"""One seed, 45 steps at 2x (2.25 s simulated: past the 2 s departure window)."""
+
+
+@pytest.fixture(scope="module")
+def two_backends():
+    return run_backend_comparison(solvers=["daqp", "quadprog"], **SHORT)
+
+
+def test_the_reference_is_daqp_and_every_installed_backend_is_listed():
+    from dpl_aug_env.smoothing.mpc import installed_backends
+
+    solvers = default_solvers()
+    assert solvers[0] == "daqp"
+    assert sorted(solvers) == sorted(installed_backends())
+
+
+def test_two_exact_dense_solvers_give_the_same_episode(two_backends):
+    rows = {row["solver"]: row for row in two_backends["backends"]}
+    assert set(rows) == {"daqp", "quadprog"}
+    assert rows["daqp"]["departure_max_rad"] == 0.0  # the reference against itself
+    assert 0.0 <= rows["quadprog"]["departure_max_rad"] < 1e-4  # the same QP, solved exactly
+    assert rows["quadprog"]["outcome_differs"] == 0
+    for row in rows.values():
+        assert row["episodes"] == 1 and row["solver_errors"] == 0
+        assert 0.0 <= row["ticks_over_period"] <= 1.0
+        assert row["tick_time_median_s"] <= row["tick_time_p99_s"]
+
+
+def test_a_finished_result_is_resumed_without_running_again(two_backends):
+    calls = []
+    again = run_backend_comparison(
+        solvers=["daqp", "quadprog"], previous=two_backends, on_seed=calls.append, **SHORT
+    )
+    assert calls == []
+    assert again["backends"] == two_backends["backends"]
+    assert (
+        backend_rows(two_backends["seeds_done"], [2.0], ["daqp", "quadprog"]) == again["backends"]
+    )
+
+
+def test_other_settings_are_not_resumed(two_backends):
+    with pytest.raises(ValueError, match=r"made with other settings.*--overwrite"):
+        run_backend_comparison(solvers=["daqp", "osqp"], previous=two_backends, **SHORT)
+
+
+def test_unknown_and_repeated_backends_are_refused():
+    with pytest.raises(ValueError, match=r"not installed: \['gurobi'\].*pip install"):
+        run_backend_comparison(solvers=["daqp", "gurobi"], **SHORT)
+    with pytest.raises(ValueError, match="each backend once"):
+        run_backend_comparison(solvers=["daqp", "daqp"], **SHORT)
