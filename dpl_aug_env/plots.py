@@ -189,3 +189,45 @@ def plot_acc_jerk(
     fig.suptitle(head + (f"\n{title}" if title else ""), fontsize=10)
     fig.tight_layout()
     return _save(fig, plt, path)
+
+
+def plot_speed_sweep(
+    rows: list[dict[str, Any]], path: str | Path, title: str | None = None
+) -> Path:
+    """Write success and mean |j| against speed, one line per smoother.
+
+    Left: success rate with its Wilson 95 % interval (error bars); right: mean |j| [rad/s³] of
+    the measured motion on a log axis. Rows with an MPC joint subset or options are left out
+    (they are not the smoother's default).
+
+    Parameters
+    ----------
+    rows : list of dict
+        Table I condition rows (``smoother``, ``speed``, ``success_rate``, ``success_ci95``,
+        ``mean_abs_jerk``, ``mpc_joints``, ``options``).
+    path : str or Path
+        PNG file to write.
+    title : str, optional
+        Put above both panels.
+    """
+    plt = _pyplot()
+    fig, (ax_success, ax_jerk) = plt.subplots(1, 2, figsize=(11, 4.2))
+    plain = [r for r in rows if r.get("mpc_joints") is None and not r.get("options")]
+    names = list(dict.fromkeys(r["smoother"] for r in plain))
+    for k, smoother in enumerate(names):
+        mine = sorted((r for r in plain if r["smoother"] == smoother), key=lambda r: r["speed"])
+        nudge = 0.04 * (k - (len(names) - 1) / 2)  # apart, so that the intervals do not overlap
+        speeds = [r["speed"] + nudge for r in mine]
+        rate = np.array([r["success_rate"] for r in mine])
+        low, high = np.array([r["success_ci95"] for r in mine]).T
+        ax_success.errorbar(speeds, 100 * rate, yerr=100 * np.vstack([rate - low, high - rate]),
+                            marker="o", capsize=3, label=smoother)  # fmt: skip
+        ax_jerk.plot(speeds, [r["mean_abs_jerk"] for r in mine], marker="o", label=smoother)
+    ax_success.set(xlabel="speed multiplier", ylabel="success [%] (Wilson 95 %)", ylim=(0, 102))
+    ax_jerk.set(xlabel="speed multiplier", ylabel="mean |j| [rad/s³]", yscale="log")
+    for ax in (ax_success, ax_jerk):
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, plt, path)

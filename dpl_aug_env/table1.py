@@ -935,6 +935,19 @@ def write_figures(
     return written
 
 
+def write_speed_figure(result: dict[str, Any], out_dir: str | Path) -> Path | None:
+    """Write ``speeds.png`` (success and mean |j| against speed per smoother), if ≥ 3 speeds.
+
+    Returns the path, or None when the result has fewer than three speeds.
+    """
+    from dpl_aug_env.plots import plot_speed_sweep
+
+    if len({row["speed"] for row in result["conditions"]}) < 3:
+        return None
+    title = f"{result['policy']}, seeds {result['seeds'][0]}-{result['seeds'][-1]}"
+    return plot_speed_sweep(result["conditions"], Path(out_dir) / "speeds.png", title=title)
+
+
 def _result(
     settings: dict[str, Any], rows: list[dict[str, Any]], checkpoint: str | None
 ) -> dict[str, Any]:

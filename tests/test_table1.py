@@ -385,3 +385,19 @@ def test_a_table_names_the_packaged_checkpoint_it_ran():
     packaged = default_checkpoint_path("dpl_aug_env/GarmentPickPlace-v1")
     assert result["checkpoint"] == f"dpl_aug_env/policies/checkpoints/{packaged.name}"
     assert result["checkpoint_sha256"] == hashlib.sha256(packaged.read_bytes()).hexdigest()
+
+
+def test_the_speed_figure_needs_three_speeds_and_draws_each_smoother(tmp_path):
+    from dpl_aug_env.table1 import write_speed_figure
+
+    def row(smoother, speed, rate):
+        return {"smoother": smoother, "speed": speed, "success_rate": rate, "mpc_joints": None,
+                "options": {}, "success_ci95": [rate / 2, (1 + rate) / 2],
+                "mean_abs_jerk": 10.0 * speed}  # fmt: skip
+
+    rows = [row(s, v, 0.5) for s in ("linear", "mpc") for v in (1.0, 2.0)]
+    result = {"policy": "sarnn", "seeds": [0, 1], "conditions": rows}
+    assert write_speed_figure(result, tmp_path) is None
+    result["conditions"] += [row("linear", 3.0, 0.2), row("mpc", 3.0, 0.4)]
+    path = write_speed_figure(result, tmp_path)
+    assert path == tmp_path / "speeds.png" and path.stat().st_size > 10_000

@@ -125,11 +125,14 @@ def _cmd_table1(args: argparse.Namespace) -> int:
     if plots_dir is None and args.json is not None:
         plots_dir = str(Path(args.json).parent)
     if plots_dir is not None:
-        from dpl_aug_env.table1 import write_figures
+        from dpl_aug_env.table1 import write_figures, write_speed_figure
 
-        written = write_figures(
-            traces, args.speeds, plots_dir, policy=args.policy, seed=args.seed
-        ).values()
+        written = list(
+            write_figures(
+                traces, args.speeds, plots_dir, policy=args.policy, seed=args.seed
+            ).values()
+        )
+        written += [p for p in [write_speed_figure(result, plots_dir)] if p is not None]
         for path in written:
             print(f"wrote {path}")
         result["figures"] = [str(path) for path in written]
