@@ -685,9 +685,12 @@ TABLE_COLUMNS = (
     ("SPARC", "sparc", "{:.2f}"),
     ("success", "success_rate", "{:.0%}"),
     ("task time [s]", "mean_task_time_s", "{:.2f}"),
+    ("commanded \\|v\\| \\|a\\| \\|j\\|", "setpoints", "{}"),
     ("tracking RMSE [rad]", "tracking_rmse", "{:.4f}"),
-    ("tick median [µs]", "tick_time_median_s", "{:.0f}"),
+    ("setpoints over v / a limit", "limits", "{}"),
+    ("tick median / p99 [µs]", "tick_time_median_s", "{}"),
 )
+"""Columns of :func:`format_table1`: (title, row key, format)."""
 
 
 def run_table1(
@@ -1010,19 +1013,7 @@ def format_table1(result: dict[str, Any]) -> str:
         "|" + "---|" * len(TABLE_COLUMNS),
     ]
     for row in result["conditions"]:
-        cells = []
-        for _, key, fmt in TABLE_COLUMNS:
-            value = row[key]
-            if key == "tick_time_median_s" and value is not None:
-                value = value * 1e6
-            if key == "metric_joints":
-                value = "all" if len(value) == N_ARM_JOINTS else f"{value[0]}-{value[-1]}"
-            if key == "success_rate":
-                cells.append(format_rate(value, row.get("success_ci95")))
-            elif value is None or (isinstance(value, float) and not math.isfinite(value)):
-                cells.append("n/a")
-            else:
-                cells.append(fmt.format(value))
+        cells = [_cell(row, key, fmt) for _, key, fmt in TABLE_COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     for speed, table in result["reductions"].items():
@@ -1039,6 +1030,32 @@ def format_table1(result: dict[str, Any]) -> str:
                 + _format_setpoints(change.get("setpoints"))
             )
     return "\n".join(lines)
+
+
+def _cell(row: dict[str, Any], key: str, fmt: str) -> str:
+    """One cell of :func:`format_table1` ("n/a" for a figure the row lacks)."""
+
+    def known(value: Any) -> bool:
+        return value is not None and not (isinstance(value, float) and not math.isfinite(value))
+
+    if key == "success_rate":
+        return format_rate(row[key], row.get("success_ci95"))
+    if key == "metric_joints":
+        joints = row[key]
+        return "all" if len(joints) == N_ARM_JOINTS else f"{joints[0]}-{joints[-1]}"
+    if key == "setpoints":
+        values = [(row.get("setpoints") or {}).get(f"mean_abs_{k}") for k in ("vel", "acc", "jerk")]
+        if not all(known(v) for v in values):
+            return "n/a"
+        return f"{values[0]:.3f} / {values[1]:.3f} / {values[2]:.2f}"
+    if key == "limits":
+        shares = [row.get(f"setpoints_over_{k}_limit") for k in ("velocity", "acceleration")]
+        return " / ".join(f"{100 * v:.1f} %" if known(v) else "n/a" for v in shares)
+    if key == "tick_time_median_s":
+        ticks = [row.get("tick_time_median_s"), row.get("tick_time_p99_s")]
+        return " / ".join(f"{1e6 * v:.0f}" if known(v) else "n/a" for v in ticks)
+    value = row.get(key)
+    return fmt.format(value) if known(value) else "n/a"
 
 
 def _format_setpoints(change: dict[str, Any] | None) -> str:
