@@ -41,3 +41,13 @@ def pixel_env():
     env = GarmentPickPlaceEnv(obs_mode="pixels")
     yield env
     env.close()
+
+
+@pytest.fixture
+def restore_torch_threads():
+    """Put torch's thread count back after a test that trains (training sets it)."""
+    import torch
+
+    previous = torch.get_num_threads()
+    yield
+    torch.set_num_threads(previous)

@@ -26,12 +26,7 @@ from dpl_aug_env.policies.sarnn import native_bfloat16
 from dpl_aug_env.policies.train import TrainConfig
 from dpl_aug_env.stats import paired_success_test
 
-
-@pytest.fixture(autouse=True)
-def _restore_threads():
-    previous = torch.get_num_threads()
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("restore_torch_threads")
 
 
 @pytest.fixture(scope="module")

@@ -12,12 +12,7 @@ import torch
 from dpl_aug_env.cli import main
 from dpl_aug_env.policies import SARNNPolicy, load_checkpoint
 
-
-@pytest.fixture(autouse=True)
-def _restore_threads():
-    previous = torch.get_num_threads()
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("restore_torch_threads")
 
 
 def write_npz(path, n=3, length=8, size=16):

@@ -30,11 +30,7 @@ REPO = Path(__file__).resolve().parents[1]
 DATA = "test/demos-v0"
 
 
-@pytest.fixture(autouse=True)
-def _restore_threads():
-    previous = torch.get_num_threads()
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("restore_torch_threads")
 
 
 @pytest.fixture(scope="module")
