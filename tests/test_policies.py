@@ -458,7 +458,7 @@ def test_training_is_bit_identical_under_a_seed():
 
 
 def test_a_stopped_run_resumes_bit_identical_to_an_uninterrupted_one(tmp_path, monkeypatch):
-    import dpl_aug_env.policies.train as train_module
+    import dpl_aug_env.policies.train.trainer as train_module  # where the run looks it up
     from dpl_aug_env.policies.train import resume_state_path
 
     eps = synthetic_episodes(4)
@@ -863,7 +863,7 @@ def test_joint_targets_outside_an_episodes_mask_teach_nothing():
 def test_bfloat16_training_warns_on_a_cpu_without_native_bf16(monkeypatch):
     import warnings
 
-    from dpl_aug_env.policies import train as train_module
+    from dpl_aug_env.policies.train import trainer as train_module  # where the run looks it up
 
     eps = synthetic_episodes(2, length=6)
     config = replace(FAST, epochs=1, val_fraction=0.0, conv_precision="bfloat16")
