@@ -48,8 +48,11 @@ def readme_problems(folder: Path) -> list[str]:
 
 
 def sibling_imports(folder: Path) -> list[str]:
-    """List the imports in ``folder``'s scripts of another study's modules (its own are allowed)."""
-    studies = {p.name for p in folder.parent.iterdir() if p.is_dir()}
+    """List the imports in ``folder``'s scripts of another study's modules (its own are allowed).
+
+    ``studies/_shared/`` is not a study: its modules are what several studies share.
+    """
+    studies = {p.name for p in folder.parent.iterdir() if p.is_dir() and not p.name.startswith("_")}
     own = {p.stem for p in folder.glob("*.py")}
     others = {
         p.stem for name in studies - {folder.name} for p in (folder.parent / name).glob("*.py")

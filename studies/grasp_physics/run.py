@@ -9,7 +9,7 @@ On ``GarmentPickPlace-v1``, from the simulator's state. Usage::
 
 ``studies/grasp_variants`` changes the demonstrator's motion and leaves the physics; this
 script leaves the motion (the plain demonstrator, which records the hold after each lift inside
-the drum: :class:`~dpl_aug_env.paired_arms.HoldRecorder`) and changes one property of the
+the drum: ``HoldRecorder`` in ``studies/_shared/paired_arms.py``) and changes one property of the
 compiled model in place after ``gym.make`` (:data:`ARMS`): the gripper's force limit, the
 finger pads' friction or width, or the cloth's contact radius (its half thickness; set through
 the env's ``config``). None of these is a registered env: the figures say what a task version
@@ -22,16 +22,21 @@ an earlier JSON of this script on the same seeds and runs only the ones it lacks
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import gymnasium as gym
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env._registration import V1_ENV_ID
 from dpl_aug_env.envs.garment_pick_place_v1 import V1_CONFIG
-from dpl_aug_env.envs.grasp_physics import set_pad_half_width
-from dpl_aug_env.paired_arms import (
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "_shared"))
+
+from pads import set_pad_half_width
+from paired_arms import (
     DemonstratorTask,
     add_seed_arguments,
     play_arms,

@@ -27,8 +27,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -40,7 +42,11 @@ from dpl_aug_env._registration import V1_ENV_ID
 from dpl_aug_env.envs import scene
 from dpl_aug_env.envs.expert_v1 import ScriptedDemonstratorV1
 from dpl_aug_env.evaluation import StageObserver
-from dpl_aug_env.paired_arms import add_seed_arguments, seeds_of
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "_shared"))
+
+from paired_arms import add_seed_arguments, seeds_of
+
 from dpl_aug_env.policies.factory import make_policy
 from dpl_aug_env.rollout import EpisodeObserver, Transition, run_episode, run_episodes
 from dpl_aug_env.stats import format_count as rate

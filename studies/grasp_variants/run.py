@@ -15,7 +15,8 @@ stage, task time [s], grasps, failed checks, the largest inverse-kinematics erro
 time the garment has been lifted inside the drum, the hold height [mm]: the lower of the two
 pads' mean contact heights above their tips
 (:meth:`~dpl_aug_env.envs.garment_pick_place.GarmentPickPlaceEnv.garment_hold_heights`), None
-when a pad does not touch the garment (:class:`~dpl_aug_env.paired_arms.HoldRecorder`). Nothing
+when a pad does not touch the garment (``HoldRecorder``, ``studies/_shared/paired_arms.py``).
+Nothing
 is re-planned on it. The summary gives per variant the success (Wilson 95 %), the first lift's
 holds lower than 0.5 mm (the holds at the tips that fail: every failure of the plain
 demonstrator on seeds 4000-4049 that got as far lifted the garment at 3 mm or less) with their
@@ -29,15 +30,20 @@ only the ones it lacks.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env.envs.expert_v1 import DemonstratorPace, ExpertV1Params
-from dpl_aug_env.paired_arms import (
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "_shared"))
+
+from paired_arms import (
     DemonstratorTask,
     HoldRecorder,
     add_seed_arguments,

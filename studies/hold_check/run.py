@@ -26,8 +26,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -36,7 +38,11 @@ import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env._jsonio import write_json
 from dpl_aug_env._registration import V1_ENV_ID
 from dpl_aug_env.envs.expert_v1 import ExpertV1Params, ScriptedDemonstratorV1
-from dpl_aug_env.paired_arms import DemonstratorTask, add_seed_arguments, seeds_of
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "_shared"))
+
+from paired_arms import DemonstratorTask, add_seed_arguments, seeds_of
+
 from dpl_aug_env.rollout import run_episodes
 from dpl_aug_env.stats import format_count as rate
 from dpl_aug_env.stats import paired_success_test

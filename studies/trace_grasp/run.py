@@ -18,13 +18,19 @@ evaluate`` runs it (``make_policy``, ``run_episode``).
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
 import dpl_aug_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dpl_aug_env._registration import DEFAULT_ENV_ID
-from dpl_aug_env.envs.grasp_physics import set_pad_half_width
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "_shared"))
+
+from pads import set_pad_half_width
+
 from dpl_aug_env.policies.factory import make_policy
 from dpl_aug_env.rollout import EpisodeObserver, Transition, run_episode
 

@@ -1,7 +1,8 @@
 """Change the grasp's physics of a built garment env in place: the finger pads' width.
 
 A registered env's pads are what ``robot.xml`` says; a study of the grasp widens them after
-``gym.make`` (:func:`set_pad_half_width`). No registered env id changes.
+``gym.make`` (:func:`set_pad_half_width`). No registered env id changes. Shared by
+``studies/grasp_physics`` and ``studies/trace_grasp``; not part of the package.
 """
 
 from __future__ import annotations

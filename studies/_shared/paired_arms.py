@@ -1,5 +1,8 @@
 """Paired arms of the v1 demonstrator: each arm one change, every arm on the same seeds.
 
+Shared by the grasp studies (``studies/grasp_*``, ``studies/hold_check``), which put this folder
+on ``sys.path``; it is not part of the package.
+
 A study of the grasp compares arms (the demonstrator with other :class:`ExpertV1Params`, or in
 an env whose physics is changed) episode by episode on one range of seeds, so that the exact
 McNemar test (:func:`~dpl_aug_env.stats.paired_success_test`) pairs them. This module holds the
