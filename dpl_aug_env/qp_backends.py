@@ -14,8 +14,8 @@ so that the departures are computed where the setpoints are (the episodes keep o
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
@@ -44,6 +44,14 @@ def default_solvers() -> list[str]:
     return sorted(installed, key=lambda name: (name != REFERENCE_SOLVER, name))
 
 
+def backend_condition(
+    speed: float, solver: str, options: Mapping[str, Any] | None = None
+) -> Condition:
+    """Return the MPC condition of one backend, with that backend's own ``solver_options``."""
+    extra = {"solver_options": dict(options)} if options else {}
+    return Condition("mpc", speed, options={"solver": solver, **extra})
+
+
 @dataclass(frozen=True)
 class BackendTask:
     """Every backend's episode on one seed (picklable: what a worker runs per seed).
@@ -62,6 +70,8 @@ class BackendTask:
         Waypoints per wrapper step (the MPC's reference).
     max_steps : int, optional
         Policy steps per episode at most.
+    solver_options : dict
+        Options of single backends, ``{solver: {option: value}}`` (e.g. a time limit).
     """
 
     speed: float
@@ -70,6 +80,7 @@ class BackendTask:
     env: EnvSpec
     preview: int = MPC_PREVIEW
     max_steps: int | None = None
+    solver_options: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def make_env(self) -> gym.Env:
         """Build the bare env; each backend's episode wraps it anew."""
@@ -83,7 +94,7 @@ class BackendTask:
         """Run the seed on every backend; return ``{"seed", "episodes": {solver: row}}``."""
         rows, heads = {}, {}
         for solver in self.solvers:
-            condition = Condition("mpc", self.speed, options={"solver": solver})
+            condition = backend_condition(self.speed, solver, self.solver_options.get(solver))
             wrapper = condition.playback(self.preview).wrap(env, record_ticks=True)
             outcome = run_episode_motion(
                 wrapper, self.policy(env, seed), seed, max_steps=self.max_steps
@@ -120,6 +131,7 @@ def _settings(
     solvers: list[str],
     preview: int,
     env_kwargs: dict[str, Any],
+    solver_options: dict[str, dict[str, Any]],
 ) -> dict[str, Any]:
     """Return the settings a result is resumed on."""
     return {
@@ -129,6 +141,7 @@ def _settings(
         "seeds": seeds,
         "speeds": speeds,
         "solvers": solvers,
+        **({"solver_options": solver_options} if solver_options else {}),
         "preview": preview,
         "env_kwargs": dict(env_kwargs),
         "departure_window_s": DEPARTURE_WINDOW_S,
@@ -171,6 +184,7 @@ def run_backend_comparison(
     previous: dict[str, Any] | None = None,
     on_seed: Callable[[dict[str, Any]], None] | None = None,
     progress: bool = True,
+    solver_options: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """Run the MPC on every backend at every speed on the same seeds.
 
@@ -204,6 +218,9 @@ def run_backend_comparison(
         Called with the result so far after each seed (to save it).
     progress : bool
         Show a progress bar.
+    solver_options : mapping, optional
+        Options of single backends, ``{solver: {option: value}}``, passed to that backend only
+        (as the MPC's ``solver_options``).
 
     Returns
     -------
@@ -222,11 +239,17 @@ def run_backend_comparison(
     check_positive_int(episodes, "episodes")
     solvers = list(solvers) if solvers else default_solvers()
     _check_solvers(solvers)
+    options = {name: dict(value) for name, value in (solver_options or {}).items()}
+    unknown = set(options) - set(solvers)
+    if unknown:
+        raise ValueError(f"solver options for backends not run: {sorted(unknown)}; run {solvers}")
     factory = NamedPolicy(policy, resolve_checkpoint(checkpoint)).validate(env_id)
     kwargs = {"obs_mode": "pixels" if policy in PIXEL_POLICIES else "state", **(env_kwargs or {})}
     seeds = list(range(first_seed, first_seed + episodes))
     speeds = [float(s) for s in speeds]
-    settings = _settings(env_id, policy, checkpoint, seeds, speeds, solvers, preview, kwargs)
+    settings = _settings(
+        env_id, policy, checkpoint, seeds, speeds, solvers, preview, kwargs, options
+    )
     done = _reused(previous, settings)
     bar = tqdm(total=len(speeds) * episodes, desc="backends", unit="seed", disable=not progress)
 
@@ -236,7 +259,7 @@ def run_backend_comparison(
             **checkpoint_identity(factory.checkpoint),
             "settings": settings,
             "control_period_s": CONTROL_PERIOD_S,
-            "backends": backend_rows(done, speeds, solvers),
+            "backends": backend_rows(done, speeds, solvers, options),
             "seeds_done": done,
         }
 
@@ -247,7 +270,7 @@ def run_backend_comparison(
             todo = [s for s in seeds if str(s) not in finished]
             bar.update(episodes - len(todo))
             task = BackendTask(speed, tuple(solvers), factory, EnvSpec(env_id, kwargs),
-                               preview, max_steps)  # fmt: skip
+                               preview, max_steps, options)  # fmt: skip
 
             def store(out: dict[str, Any], finished: dict[str, Any] = finished) -> None:
                 finished[str(out["seed"])] = out["episodes"]
@@ -275,7 +298,10 @@ def _check_solvers(solvers: list[str]) -> None:
 
 
 def backend_rows(
-    done: dict[str, dict[str, dict[str, Any]]], speeds: Sequence[float], solvers: Sequence[str]
+    done: dict[str, dict[str, dict[str, Any]]],
+    speeds: Sequence[float],
+    solvers: Sequence[str],
+    solver_options: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> list[dict[str, Any]]:
     """Aggregate the finished seeds into one row per speed and backend.
 
@@ -302,7 +328,8 @@ def backend_rows(
                 "solver_warnings": int(sum(e["solver_warnings"] for e in episodes)),
                 "ticks_over_period": float(np.mean([e["ticks_over_period"] for e in episodes])),
             }
-            row = _condition_row(Condition("mpc", speed, options={"solver": solver}), episodes)
+            condition = backend_condition(speed, solver, (solver_options or {}).get(solver))
+            row = _condition_row(condition, episodes)
             row.pop("per_episode")
             rows.append({**row, **extra})
     return rows
@@ -334,6 +361,7 @@ __all__ = [
     "DEPARTURE_WINDOW_S",
     "REFERENCE_SOLVER",
     "BackendTask",
+    "backend_condition",
     "backend_rows",
     "default_solvers",
     "format_backends",

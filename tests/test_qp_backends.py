@@ -57,3 +57,22 @@ def test_unknown_and_repeated_backends_are_refused():
         run_backend_comparison(solvers=["daqp", "gurobi"], **SHORT)
     with pytest.raises(ValueError, match="each backend once"):
         run_backend_comparison(solvers=["daqp", "daqp"], **SHORT)
+
+
+def test_an_option_goes_to_its_backend_only():
+    from dpl_aug_env.cli.backends import _solver_options, solver_option
+    from dpl_aug_env.qp_backends import backend_condition
+
+    parsed = _solver_options([solver_option("highs:time_limit=0.05")])
+    assert parsed == {"highs": {"time_limit": 0.05}}
+    assert backend_condition(2.0, "highs", parsed["highs"]).smoother_options() == {
+        "solver": "highs",
+        "solver_options": {"time_limit": 0.05},
+    }
+    assert backend_condition(2.0, "daqp").smoother_options() == {"solver": "daqp"}
+    with pytest.raises(ValueError, match=r"solver options for backends not run: \['highs'\]"):
+        run_backend_comparison(solvers=["daqp"], solver_options=parsed, **SHORT)
+    import argparse
+
+    with pytest.raises(argparse.ArgumentTypeError, match="expected SOLVER:KEY=VALUE"):
+        solver_option("time_limit=0.05")

@@ -19,6 +19,7 @@ from dpl_aug_env.cli.args import (
     add_workers,
     check_policy_checkpoint,
     positive_int,
+    smoother_option,
     speed,
     write_json,
 )
@@ -31,6 +32,24 @@ def _load_previous(path: str | None, overwrite: bool) -> dict[str, Any] | None:
         return json.loads(Path(path).read_text())
     except json.JSONDecodeError as error:
         raise ValueError(f"{path} is not readable JSON ({error}); pass --overwrite") from None
+
+
+def solver_option(text: str) -> tuple[str, str, Any]:
+    """Parse ``SOLVER:KEY=VALUE`` (VALUE as ``--smoother-option`` reads it)."""
+    solver, colon, rest = text.partition(":")
+    if not colon or not solver or "=" not in rest:
+        raise argparse.ArgumentTypeError(
+            f"expected SOLVER:KEY=VALUE (e.g. highs:time_limit=0.05), got {text!r}"
+        )
+    key, value = smoother_option(rest)
+    return solver, key, value
+
+
+def _solver_options(items: list[tuple[str, str, Any]] | None) -> dict[str, dict[str, Any]]:
+    options: dict[str, dict[str, Any]] = {}
+    for solver, key, value in items or []:
+        options.setdefault(solver, {})[key] = value
+    return options
 
 
 def _cmd_backends(args: argparse.Namespace) -> int:
@@ -50,6 +69,7 @@ def _cmd_backends(args: argparse.Namespace) -> int:
         backend=args.backend,
         previous=_load_previous(args.json, args.overwrite),
         on_seed=lambda partial: write_json(args.json, partial, quiet=True, args=args),
+        solver_options=_solver_options(args.solver_option),
     )
     print(format_backends(result))
     write_json(args.json, result, args=args)
@@ -84,6 +104,14 @@ def register(sub: Any) -> None:
         metavar="NAME",
         help=f"qpsolvers backends, the first the reference (default: every installed one, "
         f"{REFERENCE_SOLVER} first)",
+    )
+    p.add_argument(
+        "--solver-option",
+        type=solver_option,
+        action="append",
+        metavar="SOLVER:KEY=VALUE",
+        help="an option of one backend only, repeatable (e.g. highs:time_limit=0.05, a time "
+        "limit per solve in seconds)",
     )
     p.add_argument(
         "--preview", type=positive_int, default=MPC_PREVIEW, help="waypoints per step (MPC)"
