@@ -80,6 +80,8 @@ nav:
       - Checkpoints: checkpoints.md
   - Experiments:
       - Table I and baselines: experiments.md
+      - Past 2x, every smoother and backend: past_2x.md
+      - SARNN in an unseen room: unseen_room.md
       - Continual learning: continual.md
       - Benchmarks: benchmarks.md
       - RL baselines: rl.md
