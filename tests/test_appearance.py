@@ -168,3 +168,16 @@ def test_the_room_sheet_has_a_row_per_room_and_a_column_per_seed():
     sheet = room_sheet([0, 1], ("default", "heldout"), size=32)
     assert sheet.shape == (64, 64, 3)
     assert not np.array_equal(sheet[:32, 32:], sheet[32:, 32:])  # seed 1 in two rooms
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("appearance", ["train", "heldout"])
+def test_gymnasiums_checker_passes_in_every_room(appearance):
+    from checkers import JOINT_TARGET_ACTIONS, check_env_strictly
+    from gymnasium.utils.env_checker import check_env
+
+    env = make(appearance)
+    try:
+        check_env_strictly(check_env, env.unwrapped, JOINT_TARGET_ACTIONS, skip_render_check=True)
+    finally:
+        env.close()
