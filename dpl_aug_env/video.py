@@ -9,7 +9,6 @@ One video frame per policy step, played at ``speed / 0.1 s`` frames per second: 
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -128,17 +127,6 @@ class _Recorder(EpisodeObserver):
         self.heads.append(_head_panel(self.last_pixels, None, self.factor))
 
 
-def _env_config(env_id: str, kwargs: dict[str, Any]) -> Any:
-    """Return the physics settings ``gym.make(env_id, **kwargs)`` runs with (v1 has its own)."""
-    if kwargs.get("config") is not None:
-        return kwargs.pop("config")
-    env = gym.make(env_id, **{**kwargs, "render_mode": None})
-    try:
-        return env.unwrapped.config
-    finally:
-        env.close()
-
-
 def record_rollout(
     path: str | Path,
     policy: str = "expert",
@@ -195,9 +183,8 @@ def record_rollout(
     preview = 1 if smoothing is None else smoothing.preview
     size = (240, 320) if fast else (480, 640)
     kwargs = {**(env_kwargs or {}), "render_mode": "rgb_array", "obs_mode": "pixels"}
-    config = _env_config(env_id, kwargs)
-    config = dataclasses.replace(config, render_size=size)
-    env = gym.make(env_id, **kwargs, config=config)
+    env = gym.make(env_id, **kwargs, render_size=size)  # the env's own physics settings
+    policy_period = env.unwrapped.config.policy_period
     try:
         runner = env if smoothing is None else smoothing.wrap(env)
         agent = make_policy(policy, env, seed=seed, checkpoint=checkpoint)
@@ -212,7 +199,7 @@ def record_rollout(
     success, task_time, steps = outcome.success, outcome.task_time_s, outcome.steps
     frames = [side_by_side(scene, head) for scene, head in zip(scenes, heads, strict=True)]
     what = f"{policy} | {speed:g}x | {smoother or 'env (linear)'}"
-    period = config.policy_period / speed
+    period = policy_period / speed
     has_points = getattr(agent, "last_enc_points", None) is not None
     for i, frame in enumerate(frames):
         label_frame(frame, f"{what} | t = {i * period:.1f} s", scene_width=scenes[0].shape[1],
@@ -221,7 +208,7 @@ def record_rollout(
     label_frame(last, "success" if success else "failure", scene_width=scenes[0].shape[1],
                 head_height=heads[0].shape[0], legend=False, line=1)  # fmt: skip
     frames += [last] * HOLD_FRAMES
-    fps = speed / config.policy_period
+    fps = speed / policy_period
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp" + path.suffix)
     imageio.mimsave(tmp, frames, fps=fps, macro_block_size=1)

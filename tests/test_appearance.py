@@ -154,12 +154,17 @@ def test_appearance_is_refused_on_an_env_without_rooms(capsys):
     assert "--appearance train needs an env with rooms" in capsys.readouterr().err
 
 
-def test_a_video_of_v1_runs_v1s_physics_at_its_own_frame_size():
-    from dpl_aug_env.envs.garment_pick_place_v1 import V1_CONFIG
-    from dpl_aug_env.video import _env_config
+def test_a_frame_size_for_videos_keeps_v1s_physics():
+    """``record_rollout`` asks for its frame size this way; v1's physics settings must stay."""
+    from dataclasses import replace
 
-    config = _env_config(V1, {"obs_mode": "pixels", "appearance": "train"})
-    assert config == V1_CONFIG
+    from dpl_aug_env.envs.garment_pick_place_v1 import V1_CONFIG
+
+    env = gym.make(V1, obs_mode="state", appearance="train", render_size=(240, 320))
+    try:
+        assert env.unwrapped.config == replace(V1_CONFIG, render_size=(240, 320))
+    finally:
+        env.close()
 
 
 def test_the_room_sheet_has_a_row_per_room_and_a_column_per_seed():

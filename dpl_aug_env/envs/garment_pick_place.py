@@ -286,6 +286,9 @@ class GarmentPickPlaceEnv(gym.Env):
         Head-camera image size [px]; overrides ``config.image_size``.
     garment_resolution : int, optional
         Cloth vertices per side; overrides ``config.garment.resolution``.
+    render_size : tuple of int, optional
+        Height and width of ``render()`` frames [px]; overrides ``config.render_size`` (the
+        physics settings of ``config``, or the env's own, stay).
     config : GarmentPickPlaceConfig, optional
         Everything else (time bases, garment, spawn, success, rewards, physics settings).
 
@@ -305,6 +308,7 @@ class GarmentPickPlaceEnv(gym.Env):
         image_size: int | tuple[int, int] | None = None,
         garment_resolution: int | None = None,
         config: GarmentPickPlaceConfig | None = None,
+        render_size: tuple[int, int] | None = None,
     ) -> None:
         config = config or GarmentPickPlaceConfig()
         if not isinstance(config, GarmentPickPlaceConfig):
@@ -319,6 +323,8 @@ class GarmentPickPlaceEnv(gym.Env):
             config = replace(config, image_size=size)
         if garment_resolution is not None:
             config = replace(config, garment=replace(config.garment, resolution=garment_resolution))
+        if render_size is not None:
+            config = replace(config, render_size=tuple(render_size))
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "

@@ -269,7 +269,8 @@ class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
         own, so that a seed's task and states are the same in every room.
     **kwargs
         As :class:`~dpl_aug_env.envs.GarmentPickPlaceEnv` (``render_mode``, ``obs_mode``,
-        ``image_size``, ``garment_resolution``; ``config`` defaults to ``V1_CONFIG``).
+        ``image_size``, ``garment_resolution``, ``render_size``; ``config`` defaults to
+        ``V1_CONFIG``).
 
     Version History
     ---------------
