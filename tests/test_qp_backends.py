@@ -76,3 +76,18 @@ def test_an_option_goes_to_its_backend_only():
 
     with pytest.raises(argparse.ArgumentTypeError, match="expected SOLVER:KEY=VALUE"):
         solver_option("time_limit=0.05")
+
+
+def test_a_corrupt_result_is_reported_and_left_as_it_was(tmp_path, capsys):
+    from dpl_aug_env.cli import main
+    from dpl_aug_env.cli.args import load_previous
+
+    bad = tmp_path / "backends.json"
+    bad.write_text("{not json")
+    argv = ["backends", "--policy", "expert", "--episodes", "1", "--speeds", "2",
+            "--solvers", "daqp", "--json", str(bad)]  # fmt: skip
+    assert main(argv) == 2
+    assert "is not readable JSON" in capsys.readouterr().err
+    assert bad.read_text() == "{not json"  # nothing written over it
+    assert load_previous(str(bad), overwrite=True) is None
+    assert load_previous(str(tmp_path / "missing.json"), overwrite=False) is None

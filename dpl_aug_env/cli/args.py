@@ -427,6 +427,24 @@ def write_json(
         print(f"wrote {target}")
 
 
+def load_previous(path: str | None, overwrite: bool) -> dict[str, Any] | None:
+    """Return the earlier result at ``path`` that a rerun resumes, or None.
+
+    None without ``path``, with ``overwrite``, or when nothing is there yet.
+
+    Raises
+    ------
+    ValueError
+        The file is not readable JSON (the message suggests ``--overwrite``).
+    """
+    if path is None or overwrite or not Path(path).exists():
+        return None
+    try:
+        return json.loads(Path(path).read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise ValueError(f"{path} is not readable JSON ({error}); pass --overwrite") from None
+
+
 def check_policy_checkpoint(args: argparse.Namespace) -> None:
     """Refuse ``--checkpoint`` with a policy that has no weights."""
     if (

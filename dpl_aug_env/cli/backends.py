@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 from typing import Any
 
 from dpl_aug_env.cli.args import (
@@ -18,20 +16,12 @@ from dpl_aug_env.cli.args import (
     add_seed,
     add_workers,
     check_policy_checkpoint,
+    load_previous,
     positive_int,
     smoother_option,
     speed,
     write_json,
 )
-
-
-def _load_previous(path: str | None, overwrite: bool) -> dict[str, Any] | None:
-    if path is None or overwrite or not Path(path).exists():
-        return None
-    try:
-        return json.loads(Path(path).read_text())
-    except json.JSONDecodeError as error:
-        raise ValueError(f"{path} is not readable JSON ({error}); pass --overwrite") from None
 
 
 def solver_option(text: str) -> tuple[str, str, Any]:
@@ -67,7 +57,7 @@ def _cmd_backends(args: argparse.Namespace) -> int:
         env_id=args.env,
         workers=args.workers,
         backend=args.backend,
-        previous=_load_previous(args.json, args.overwrite),
+        previous=load_previous(args.json, args.overwrite),
         on_seed=lambda partial: write_json(args.json, partial, quiet=True, args=args),
         solver_options=_solver_options(args.solver_option),
     )

@@ -22,6 +22,7 @@ from dpl_aug_env.cli.args import (
     add_workers,
     appearance_kwargs,
     check_policy_checkpoint,
+    load_previous,
     playback_from_args,
     positive_int,
     preview_of,
@@ -85,19 +86,13 @@ def _cmd_table1(args: argparse.Namespace) -> int:
         from dpl_aug_env.table1 import with_mpc_options
 
         conditions = with_mpc_options(conditions, smoother_options_of(args))
-    previous, previous_traces, save = None, None, None
+    previous, previous_traces, save = load_previous(args.json, args.overwrite), None, None
     if args.json is not None:
         from dpl_aug_env.table1 import load_traces, save_traces
 
         json_path = Path(args.json)
         traces_path = json_path.with_name(json_path.stem + ".traces.npz")
-        if json_path.exists() and not args.overwrite:
-            try:
-                previous = json.loads(json_path.read_text())
-            except json.JSONDecodeError as error:
-                raise ValueError(
-                    f"{json_path} is not readable JSON ({error}); pass --overwrite"
-                ) from None
+        if previous is not None:
             previous_traces = load_traces(traces_path)
 
         def save(partial: dict[str, Any], traces: dict[str, Any]) -> None:

@@ -356,7 +356,7 @@ class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
         m.cam_pos[cam] = position
 
     def _keep_room_defaults(self) -> None:
-        """Remember what an appearance changes: the floor texture, materials, light, head pose."""
+        """Find what an appearance changes: the floor texture, two materials, the ceiling light."""
         m = self.model
         self._floor_tex = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, "grid")
         self._room_materials = [
@@ -478,9 +478,9 @@ class GarmentPickPlaceV1Env(GarmentPickPlaceEnv):
             self._room_rng = np.random.default_rng()
         drawn = self.appearance.draw(self._room_rng)
         m = self.model
-        adr, h, w = (int(m.tex_adr[self._floor_tex]), int(m.tex_height[self._floor_tex]),
-                     int(m.tex_width[self._floor_tex]))  # fmt: skip
-        m.tex_data[adr : adr + h * w * 3] = room.floor_texture(drawn, h, w).reshape(-1)
+        tex = self._floor_tex
+        adr, h, w = int(m.tex_adr[tex]), int(m.tex_height[tex]), int(m.tex_width[tex])
+        m.tex_data[adr : adr + h * w * 3] = room.floor_texture(drawn, h, w).reshape(-1)  # RGB
         housing, door = self._room_materials
         m.mat_rgba[housing, :3] = drawn["housing_colour"]
         m.mat_rgba[door, :3] = 0.6 * np.asarray(drawn["housing_colour"])
