@@ -26,9 +26,15 @@ from dpl_aug_env.evaluation import CONTROL_PERIOD_S
 from dpl_aug_env.playback import MPC_PREVIEW
 from dpl_aug_env.policies.factory import PIXEL_POLICIES, NamedPolicy
 from dpl_aug_env.policies.identity import checkpoint_identity, resolve_checkpoint
-from dpl_aug_env.rollout import EnvSpec, run_episodes, task_fingerprint
+from dpl_aug_env.rollout import (
+    EnvSpec,
+    check_backend,
+    check_workers,
+    run_episodes,
+    task_fingerprint,
+)
 from dpl_aug_env.table1 import Condition, _condition_row, _episode_row, run_episode_motion
-from dpl_aug_env.validation import check_positive_int
+from dpl_aug_env.validation import check_positive_int, check_speed
 
 REFERENCE_SOLVER = "daqp"
 """The backend every other one is compared with (dense, active-set, the MPC's default)."""
@@ -237,6 +243,8 @@ def run_backend_comparison(
     from tqdm import tqdm
 
     check_positive_int(episodes, "episodes")
+    check_workers(workers)
+    check_backend(backend)
     solvers = list(solvers) if solvers else default_solvers()
     _check_solvers(solvers)
     options = {name: dict(value) for name, value in (solver_options or {}).items()}
@@ -246,7 +254,7 @@ def run_backend_comparison(
     factory = NamedPolicy(policy, resolve_checkpoint(checkpoint)).validate(env_id)
     kwargs = {"obs_mode": "pixels" if policy in PIXEL_POLICIES else "state", **(env_kwargs or {})}
     seeds = list(range(first_seed, first_seed + episodes))
-    speeds = [float(s) for s in speeds]
+    speeds = [check_speed(s) for s in speeds]
     settings = _settings(
         env_id, policy, checkpoint, seeds, speeds, solvers, preview, kwargs, options
     )

@@ -57,6 +57,11 @@ def test_unknown_and_repeated_backends_are_refused():
         run_backend_comparison(solvers=["daqp", "gurobi"], **SHORT)
     with pytest.raises(ValueError, match="each backend once"):
         run_backend_comparison(solvers=["daqp", "daqp"], **SHORT)
+    for bad in (0.0, float("nan")):
+        with pytest.raises(ValueError, match="speed must be a real number in"):
+            run_backend_comparison(solvers=["daqp"], **{**SHORT, "speeds": [bad]})
+    with pytest.raises(ValueError, match="backend must be one of process, ray"):
+        run_backend_comparison(solvers=["daqp"], backend="dask", **SHORT)
 
 
 def test_an_option_goes_to_its_backend_only():
