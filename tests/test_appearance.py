@@ -186,3 +186,15 @@ def test_gymnasiums_checker_passes_in_every_room(appearance):
         check_env_strictly(check_env, env.unwrapped, JOINT_TARGET_ACTIONS, skip_render_check=True)
     finally:
         env.close()
+
+
+def test_the_rooms_command_writes_a_row_per_room(tmp_path):
+    from PIL import Image
+
+    from dpl_aug_env.cli import main
+
+    out = tmp_path / "rooms.png"
+    argv = ["rooms", str(out), "--episodes", "2", "--size", "32",
+            "--appearances", "default", "heldout"]  # fmt: skip
+    assert main(argv) == 0
+    assert np.asarray(Image.open(out)).shape == (64, 64, 3)
