@@ -92,7 +92,7 @@ def test_bad_encoder_settings_are_named(changes, message):
 
 
 def test_an_unknown_recipe_lists_the_known_ones():
-    with pytest.raises(ValueError, match="no recipe 'v2'; recipes: v1-default"):
+    with pytest.raises(ValueError, match="no recipe 'v2'; recipes: v1-default, v1-rooms"):
         recipe_config("v2")
     assert recipe_config("v1-default", epochs=3).epochs == 3
 
@@ -122,6 +122,33 @@ def test_a_rerun_that_does_not_match_its_recording_is_refused(demos, tmp_path):
         collect_states([seq], V1_ENV_ID, tmp_path, workers=1, log=lambda s: None)
     with pytest.raises(FileNotFoundError, match=r"no rerun states at .*collect the states first"):
         load_frames([data.train[0]], V1_ENV_ID, tmp_path / "empty")
+
+
+def test_the_targets_are_projected_through_the_camera_of_the_recording_s_room(tmp_path):
+    import gymnasium as gym
+
+    from dpl_aug_env.policies.attention import project_to_image
+
+    root = tmp_path / "data"
+    collect("expert", "test/rooms-v0", root=root, episodes=1, env_id=V1_ENV_ID, keep="all",
+            max_steps=4, env_kwargs={"appearance": "train"}, progress=False)  # fmt: skip
+    data = load_sequences(["test/rooms-v0"], str(root), validation_fraction=0.0, seed=0)
+    seqs = list(data.train)
+    collect_states(seqs, V1_ENV_ID, tmp_path / "states", workers=1, log=lambda s: None)
+    rooms = {"test/rooms-v0": data.env_kwargs[0]["appearance"]}
+    _, in_room = load_frames(seqs, V1_ENV_ID, tmp_path / "states", rooms)
+    _, default_room = load_frames(seqs, V1_ENV_ID, tmp_path / "states")
+    env = gym.make(V1_ENV_ID, appearance="train")
+    try:
+        obs, _ = env.reset(seed=int(seqs[0].seed))
+        assert np.array_equal(obs["pixels"], seqs[0].images[0])  # the recording's camera
+        base = env.unwrapped
+        basket = project_to_image(base.model, base.data, "head_camera",
+                                  base.basket_centre[None], (64, 64))  # fmt: skip
+    finally:
+        env.close()
+    np.testing.assert_allclose(in_room[0, 2], basket[0], atol=1e-6)
+    assert np.abs(default_room[0, 2] - in_room[0, 2]).max() > 0.3  # the jitter moved it
 
 
 @pytest.mark.slow

@@ -225,8 +225,10 @@ def train_encoder(
         if len(env_ids) != 1:
             raise ValueError(f"the encoder's data must come from one env, got {sorted(env_ids)}")
         (env_id,) = env_ids
-        train_images, train_px = load_frames(list(sequences.train), env_id, states_dir)
-        val_images, val_px = load_frames(list(sequences.validation), env_id, states_dir)
+        pairs = zip(sequences.dataset_ids, sequences.env_kwargs, strict=True)
+        rooms = {dataset: kwargs.get("appearance") for dataset, kwargs in pairs}
+        train_images, train_px = load_frames(list(sequences.train), env_id, states_dir, rooms)
+        val_images, val_px = load_frames(list(sequences.validation), env_id, states_dir, rooms)
         model_config = SARNNConfig(joint_dim=sequences.train[0].joints.shape[1],
                                    k_dim=len(TARGET_NAMES),
                                    temperature=config.softmax_temperature)  # fmt: skip

@@ -21,8 +21,9 @@ point       target
 
 from __future__ import annotations
 
+import json
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -231,9 +232,24 @@ def to_feature_coordinates(pixels: np.ndarray, feature_size: tuple[int, int]) ->
 
 
 def load_frames(
-    sequences: Sequence[Any], env_id: str, cache: str | Path
+    sequences: Sequence[Any],
+    env_id: str,
+    cache: str | Path,
+    appearances: Mapping[str, Any] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Return all frames (N, 64, 64, 3) uint8 of the sequences and their targets (N, 5, 2) [px].
+
+    Parameters
+    ----------
+    sequences : sequence of EpisodeSequence
+    env_id : str
+        The env they were recorded on.
+    cache : str or pathlib.Path
+        Their rerun states (:func:`collect_states`).
+    appearances : mapping, optional
+        Dataset id to the ``appearance`` its demonstrations were recorded with (absent or
+        None: the default room). The room matters here because it jitters the head camera,
+        which moves every target in the image.
 
     Raises
     ------
@@ -244,10 +260,17 @@ def load_frames(
     """
     import gymnasium as gym
 
-    env = gym.make(env_id, obs_mode="state")
+    appearances = dict(appearances or {})
+    envs: dict[str, Any] = {}
     images, targets = [], []
     try:
         for seq in sequences:
+            appearance = appearances.get(seq.dataset_id)
+            key = json.dumps(appearance, sort_keys=True, default=str)
+            if key not in envs:
+                room = {} if appearance is None else {"appearance": appearance}
+                envs[key] = gym.make(env_id, obs_mode="state", **room)
+            env = envs[key]
             env.reset(seed=int(seq.seed))
             path = state_path(cache, seq)
             if not path.is_file():
@@ -258,7 +281,8 @@ def load_frames(
             images.append(seq.images)
             targets.append(episode_targets(env.unwrapped, states))
     finally:
-        env.close()
+        for env in envs.values():
+            env.close()
     if not images:
         return np.zeros((0, *IMAGE_SIZE, 3), np.uint8), np.zeros((0, len(TARGET_NAMES), 2))
     return np.concatenate(images), np.concatenate(targets)

@@ -31,6 +31,8 @@ from dpl_aug_env.policies.attention_encoder import VALIDATION_FRACTION, EncoderC
 
 V1_ENCODER_DATA = ("dpl_aug_env/demos-v1", "dpl_aug_env/demos-v1-more-v0")
 V1_DATA = (*V1_ENCODER_DATA, "dpl_aug_env/demos-v1-more2-v0")
+ROOMS_ENCODER_DATA = ("dpl_aug_env/demos-v1-rooms-v0", "dpl_aug_env/demos-v1-rooms-more-v0")
+ROOMS_DATA = (*ROOMS_ENCODER_DATA, "dpl_aug_env/demos-v1-rooms-more2-v0")
 
 
 @dataclass(frozen=True)
@@ -128,8 +130,14 @@ class RecipeConfig:
         return values
 
 
-RECIPES: dict[str, RecipeConfig] = {"v1-default": RecipeConfig()}
-"""The named recipes: ``v1-default`` made ``sarnn_garment_v1_points240.pt``."""
+RECIPES: dict[str, RecipeConfig] = {
+    "v1-default": RecipeConfig(),
+    "v1-rooms": RecipeConfig(encoder_data=ROOMS_ENCODER_DATA, data=ROOMS_DATA),
+}
+"""The named recipes: ``v1-default`` made ``sarnn_garment_v1_points240.pt`` from demonstrations
+in v1's room; ``v1-rooms`` is the same recipe on demonstrations recorded in training rooms
+(``dpl-aug demos --appearance train``, the same seeds), for a policy that holds in a room it has
+not seen (``docs/unseen_room.md``)."""
 
 
 def recipe_config(name: str, **changes: Any) -> RecipeConfig:
