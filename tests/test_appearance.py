@@ -154,6 +154,24 @@ def test_appearance_is_refused_on_an_env_without_rooms(capsys):
     assert "--appearance train needs an env with rooms" in capsys.readouterr().err
 
 
+def test_the_attention_measurement_runs_in_the_room_asked_for(tmp_path):
+    import json
+
+    from dpl_aug_env.cli import main
+
+    found = {}
+    for room in ("default", "heldout"):
+        out = tmp_path / f"{room}.json"
+        argv = ["attention", "--episodes", "1", "--max-steps", "4", "--appearance", room,
+                "--json", str(out)]  # fmt: skip
+        assert main(argv) == 0
+        found[room] = json.loads(out.read_text())
+        assert found[room]["appearance"] == room
+    # Same seed and physics, other pixels and camera: the distances to the targets differ.
+    default, heldout = (found[r]["gripper"]["per_point_median_px"] for r in found)
+    assert default != heldout
+
+
 def test_a_frame_size_for_videos_keeps_v1s_physics():
     """``record_rollout`` asks for its frame size this way; v1's physics settings must stay."""
     from dataclasses import replace

@@ -164,7 +164,8 @@ def _cmd_attention(args: argparse.Namespace) -> int:
         return _measure_attention(args)
     from dpl_aug_env.video import record_attention
 
-    result = record_attention(args.out, checkpoint=args.checkpoint, seed=args.seed, env_id=args.env)
+    result = record_attention(args.out, checkpoint=args.checkpoint, seed=args.seed,
+                              env_kwargs=appearance_kwargs(args), env_id=args.env)  # fmt: skip
     status = "success" if result["success"] else "failure"
     print(f"SARNN rollout, seed {args.seed}: {status}, {result['steps']} steps; wrote {args.out}")
     write_json(args.json, result, args=args)
@@ -175,11 +176,13 @@ def _measure_attention(args: argparse.Namespace) -> int:
     from dpl_aug_env.policies.attention import measure_attention
 
     seeds = range(args.seed, args.seed + args.episodes)
-    result = measure_attention(
-        args.checkpoint, seeds, env_id=args.env, pixels=args.pixels, max_steps=args.max_steps
-    )
+    room = appearance_kwargs(args)
+    result = measure_attention(args.checkpoint, seeds, env_id=args.env, pixels=args.pixels,
+                               max_steps=args.max_steps, env_kwargs=room)  # fmt: skip
+    result["appearance"] = args.appearance
     radius = result["radius_px"]
-    print(f"SARNN attention on {args.env}, seeds {seeds.start}-{seeds.stop - 1} ({args.pixels}):")
+    print(f"SARNN attention on {args.env}, {args.appearance} room, seeds {seeds.start}-"
+          f"{seeds.stop - 1} ({args.pixels}):")  # fmt: skip
     for name, when in (
         ("garment", "before the first grasp"),
         ("gripper", "on every frame"),
@@ -392,6 +395,7 @@ def _add_attention(sub: Any) -> None:
     _add_pixels(p, "what the policy sees (measuring)")
     _add_max_steps(p)
     add_env(p)
+    add_appearance(p)
     add_json(p, "the summary")
     p.set_defaults(func=_cmd_attention)
 

@@ -79,7 +79,9 @@ def register(subparsers: Any) -> None:
         "position encoder onto them (WORK_DIR/attention_encoder.pt and .json), then train a "
         "fresh SARNN around it, held fixed (--out). Steps already done with the same settings "
         "in WORK_DIR are reused. v1-default made sarnn_garment_v1_points240.pt (about 40 min "
-        "on 2 cores after the demonstrations; docs/checkpoints.md). --json writes {checkpoint, "
+        "on 2 cores after the demonstrations; docs/checkpoints.md); v1-rooms is the same recipe "
+        "on demonstrations recorded in training rooms (dpl-aug demos --appearance train; "
+        "docs/unseen_room.md). --json writes {checkpoint, "
         "encoder, encoder_report, best_epoch, best_loss, wall_time_s, recipe}.",
     )
     p.add_argument("name", choices=sorted(RECIPES), help="the recipe")
