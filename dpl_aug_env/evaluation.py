@@ -397,7 +397,9 @@ def compare_results(first: dict[str, Any], second: dict[str, Any]) -> dict[str, 
     dict
         ``seeds`` (the common seeds), ``first`` and ``second`` (``label``, ``success_rate``,
         ``success_ci95`` on those seeds) and ``paired``
-        (:func:`dpl_aug_env.stats.paired_success_test`).
+        (:func:`dpl_aug_env.stats.paired_success_test`, with ``difference``, the second's
+        success rate minus the first's, and ``difference_ci95``, its paired bootstrap interval,
+        :func:`dpl_aug_env.stats.bootstrap_difference_interval`).
 
     Raises
     ------
@@ -405,7 +407,7 @@ def compare_results(first: dict[str, Any], second: dict[str, Any]) -> dict[str, 
         A payload without per-episode outcomes, results from different env ids, or no seed in
         common.
     """
-    from dpl_aug_env.stats import paired_success_test
+    from dpl_aug_env.stats import bootstrap_difference_interval, paired_success_test
 
     outcomes = []
     for name, result in (("first", first), ("second", second)):
@@ -427,7 +429,10 @@ def compare_results(first: dict[str, Any], second: dict[str, Any]) -> dict[str, 
     sides = {}
     for name, result, outcome in (("first", first, outcomes[0]), ("second", second, outcomes[1])):
         sides[name] = {"label": _label(result), **success_summary([outcome[s] for s in seeds])}
-    paired = paired_success_test([outcomes[0][s] for s in seeds], [outcomes[1][s] for s in seeds])
+    a, b = [outcomes[0][s] for s in seeds], [outcomes[1][s] for s in seeds]
+    paired = {**paired_success_test(a, b),
+              "difference": sides["second"]["success_rate"] - sides["first"]["success_rate"],
+              "difference_ci95": bootstrap_difference_interval(a, b)}  # fmt: skip
     return {"seeds": seeds, **sides, "paired": paired}
 
 
@@ -443,6 +448,9 @@ def format_comparison(comparison: dict[str, Any]) -> str:
         f"A only {paired['first_only']}, B only {paired['second_only']}, neither "
         f"{paired['neither']}; exact McNemar p = {paired['p_value']:.2g}"
     )
+    interval = paired.get("difference_ci95")
+    span = "" if interval is None else f" [{100 * interval[0]:+.0f}, {100 * interval[1]:+.0f}]"
+    lines.append(f"B - A: {100 * paired['difference']:+.0f} points{span} (paired bootstrap 95 %)")
     return "\n".join(lines)
 
 

@@ -107,6 +107,57 @@ def paired_success_test(first: Sequence[bool], second: Sequence[bool]) -> dict[s
     }
 
 
+def bootstrap_difference_interval(
+    first: Sequence[bool],
+    second: Sequence[bool],
+    confidence: float = CONFIDENCE,
+    resamples: int = 9999,
+    seed: int = 0,
+) -> list[float] | None:
+    """Bootstrap interval of ``mean(second) - mean(first)``, the seeds resampled in pairs.
+
+    For two policies' outcomes on the same seeds: the interval on their difference in success
+    rate (a fraction; ``0.05`` is 5 points), from the seeds' paired resamples
+    (``scipy.stats.bootstrap``, ``paired=True``, percentile method, which stays defined when
+    the outcomes are binary).
+
+    Parameters
+    ----------
+    first, second : sequence of bool
+        Per-seed success, the same seeds in the same order.
+    confidence, resamples, seed
+        As :func:`bootstrap_ratio_interval`.
+
+    Returns
+    -------
+    list of float or None
+        ``[low, high]``; None with fewer than 2 seeds or no seed on which the two differ (the
+        difference is then exactly 0 on these seeds, with nothing to resample).
+
+    Raises
+    ------
+    ValueError
+        For sequences of different lengths.
+    """
+    from scipy.stats import bootstrap
+
+    a = np.asarray([bool(x) for x in first], dtype=np.float64)
+    b = np.asarray([bool(x) for x in second], dtype=np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"paired outcomes need equal lengths, got {a.size} and {b.size}")
+    if a.size < 2 or np.array_equal(a, b):
+        return None
+
+    def statistic(x: np.ndarray, y: np.ndarray, axis: int = -1) -> np.ndarray:
+        return np.mean(y, axis=axis) - np.mean(x, axis=axis)
+
+    result = bootstrap((a, b), statistic, paired=True, vectorized=True,
+                       confidence_level=confidence, n_resamples=resamples,
+                       method="percentile", random_state=np.random.default_rng(seed))  # fmt: skip
+    low, high = result.confidence_interval
+    return [float(low), float(high)]
+
+
 def format_rate(rate: float, interval: Sequence[float] | None) -> str:
     """``90 % [74, 97]``: a rate and its interval in percent."""
     if interval is None:
@@ -187,6 +238,7 @@ def bootstrap_ratio_interval(
 
 __all__ = [
     "CONFIDENCE",
+    "bootstrap_difference_interval",
     "bootstrap_ratio_interval",
     "format_count",
     "format_rate",

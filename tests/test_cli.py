@@ -277,6 +277,10 @@ def test_compare_pairs_two_evaluations_on_their_common_seeds(tmp_path, capsys):
     assert comparison["first"]["success_rate"] == 0.5
     assert comparison["second"]["success_rate"] == 0.1
     assert comparison["paired"]["both"] == 1 and comparison["paired"]["neither"] == 5
+    assert comparison["paired"]["difference"] == pytest.approx(-0.4)
+    low, high = comparison["paired"]["difference_ci95"]
+    assert low < -0.4 < high <= 0.0  # B never wins a seed: the difference cannot be positive
+    assert "B - A: -40 points" in printed
     other_env = result(tmp_path / "d.json", {0: True}, env_id="dpl_aug_env/GarmentPickPlace-v0")
     disjoint = result(tmp_path / "e.json", {99: True})
     (tmp_path / "f.json").write_text(json.dumps({"conditions": []}))

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from dpl_aug_env.stats import (
+    bootstrap_difference_interval,
     bootstrap_ratio_interval,
     format_rate,
     paired_success_test,
@@ -90,3 +91,30 @@ def test_paired_test_without_discordant_seeds_and_its_errors():
         paired_success_test([True], [True, False])
     with pytest.raises(ValueError, match="at least one seed"):
         paired_success_test([], [])
+
+
+def _paired_wald(first_only, second_only, n):
+    """Return the large-sample interval of a paired difference in proportions, by hand."""
+    b, c = first_only / n, second_only / n
+    se = math.sqrt((b + c - (c - b) ** 2) / n)
+    return (c - b) - 1.96 * se, (c - b) + 1.96 * se
+
+
+def test_the_paired_difference_interval_agrees_with_the_large_sample_one():
+    both, first_only, second_only, neither = 250, 30, 70, 50  # 400 seeds
+    first = [True] * both + [True] * first_only + [False] * second_only + [False] * neither
+    second = [True] * both + [False] * first_only + [True] * second_only + [False] * neither
+    low, high = bootstrap_difference_interval(first, second)
+    assert low < 0.10 < high  # the observed difference, 40 of 400 seeds
+    wald = _paired_wald(first_only, second_only, len(first))
+    assert low == pytest.approx(wald[0], abs=0.012) and high == pytest.approx(wald[1], abs=0.012)
+    # Swapping the sides flips the interval; the concordant seeds do not move it.
+    flipped = bootstrap_difference_interval(second, first)
+    assert flipped == pytest.approx([-high, -low], abs=0.01)
+
+
+def test_the_paired_difference_interval_without_discordant_seeds_and_its_errors():
+    assert bootstrap_difference_interval([True, False], [True, False]) is None
+    assert bootstrap_difference_interval([True], [False]) is None
+    with pytest.raises(ValueError, match="equal lengths"):
+        bootstrap_difference_interval([True], [True, False])
