@@ -23,6 +23,7 @@ from dpl_aug_env.policies.attention_targets import (
     state_path,
     to_feature_coordinates,
 )
+from dpl_aug_env.policies.augment import ImageAugmentation
 from dpl_aug_env.policies.checkpoint import CHECKPOINT_DIR
 from dpl_aug_env.policies.recipe import RECIPES, RecipeConfig, recipe_config
 
@@ -55,6 +56,9 @@ def test_the_v1_recipe_is_the_one_that_made_the_shipped_default():
     settings = json.loads(report.read_text())["settings"]
     assert list(recipe.encoder_data) == settings["data"]
     for key, value in recipe.encoder.to_dict().items():
+        if key == "augmentation":  # fixed in the code, not a setting, when that encoder was made
+            assert recipe.encoder.augmentation == ImageAugmentation(erase_p=0.0)
+            continue
         assert settings[key] == value, key
     assert shipped.model_config.temperature == recipe.encoder.softmax_temperature
 
@@ -84,6 +88,7 @@ def test_bad_recipe_settings_are_named(changes, message):
         ({"batch": True}, "batch must be an int >= 1"),
         ({"softmax_temperature": 0.0}, "softmax_temperature must be a finite number > 0"),
         ({"seed": 0.5}, "seed must be an int"),
+        ({"augmentation": {"hue": (0, 1)}}, "augmentation must be an ImageAugmentation"),
     ],
 )
 def test_bad_encoder_settings_are_named(changes, message):

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +27,7 @@ from dpl_aug_env.policies.attention_targets import (
     load_frames,
     to_feature_coordinates,
 )
+from dpl_aug_env.policies.augment import ImageAugmentation
 
 VALIDATION_FRACTION = 0.2
 """Share of each dataset's demonstrations held out (split seed 0), to report the encoder."""
@@ -50,6 +51,10 @@ class EncoderConfig:
         Torch intra-op threads during the call (>= 1).
     seed : int
         Seed of the initialisation, the frames' order and the augmentation.
+    augmentation : ImageAugmentation
+        What each batch of input frames is jittered by (one draw per batch; the targets do not
+        move). The default, the reference's colour jitter and noise without erasing, made v1's
+        shipped encoder.
     """
 
     epochs: int = 10
@@ -58,6 +63,7 @@ class EncoderConfig:
     softmax_temperature: float = 1e-2
     threads: int = 2
     seed: int = 0
+    augmentation: ImageAugmentation = field(default_factory=lambda: ImageAugmentation(erase_p=0.0))
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch", "threads"):
@@ -70,10 +76,18 @@ class EncoderConfig:
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
             raise ValueError(f"seed must be an int, got {self.seed!r}")
+        if not isinstance(self.augmentation, ImageAugmentation):
+            raise ValueError(
+                f"augmentation must be an ImageAugmentation, got {self.augmentation!r}"
+            )
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain values (for metadata and reports)."""
-        return asdict(self)
+        """Plain values, as JSON gives them back (lists for tuples), for metadata and reports."""
+        values = asdict(self)
+        values["augmentation"] = {
+            k: list(v) if isinstance(v, tuple) else v for k, v in values["augmentation"].items()
+        }
+        return values
 
 
 def within_radius(model: Any, images: np.ndarray, targets_px: np.ndarray) -> dict[str, Any]:
@@ -127,7 +141,7 @@ def _fit(
     """Train ``model.pos_encoder`` on (train images, train px, held-out images, held-out px)."""
     import torch
 
-    from dpl_aug_env.policies.augment import ImageAugmentation, augment_images
+    from dpl_aug_env.policies.augment import augment_images
     from dpl_aug_env.policies.train import cosine_lr
 
     train_images, train_px, val_images, val_px = frames
@@ -138,7 +152,7 @@ def _fit(
     targets = torch.nan_to_num(targets)
     optimiser = torch.optim.Adam(list(model.pos_encoder.parameters()), lr=config.lr, eps=1e-7)
     generator = torch.Generator().manual_seed(config.seed + 1)
-    augmentation = ImageAugmentation(erase_p=0.0)
+    augmentation = config.augmentation
     history, start = [], time.perf_counter()
     steps = math.ceil(len(train_images) / config.batch)
     for epoch in range(config.epochs):

@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import torch
+if TYPE_CHECKING:  # torch is imported where it is used, so the settings load without it
+    import torch
 
 _GRAY = (0.299, 0.587, 0.114)
 
@@ -63,6 +65,8 @@ class ImageAugmentation:
 
 
 def _uniform(low: float, high: float, generator: torch.Generator) -> float:
+    import torch
+
     return low + (high - low) * float(torch.rand((), generator=generator))
 
 
@@ -73,6 +77,8 @@ def _gray(images: torch.Tensor) -> torch.Tensor:
 
 def _rotate_hue(images: torch.Tensor, turns: float) -> torch.Tensor:
     """Rotate the hue by ``turns`` of a full circle in YIQ space (keeps luma)."""
+    import torch
+
     if turns == 0.0:
         return images
     c, s = math.cos(2 * math.pi * turns), math.sin(2 * math.pi * turns)
@@ -87,6 +93,8 @@ def _rotate_hue(images: torch.Tensor, turns: float) -> torch.Tensor:
 
 def _shift(images: torch.Tensor, shift: int, generator: torch.Generator) -> torch.Tensor:
     """Shift a (T, 3, H, W) sequence by one random offset of up to ``shift`` px per axis."""
+    import torch
+
     height, width = images.shape[-2:]
     padded = torch.nn.functional.pad(images, (shift, shift, shift, shift), mode="replicate")
     top, left = (int(v) for v in torch.randint(0, 2 * shift + 1, (2,), generator=generator))
@@ -112,6 +120,8 @@ def augment_images(
     torch.Tensor
         (T, 3, H, W); values are clamped to [0, 1] after each jitter, then noise is added.
     """
+    import torch
+
     p = params or ImageAugmentation()
     out = _shift(images, p.shift, generator) if p.shift else images.clone()
     height, width = out.shape[-2:]
