@@ -96,6 +96,13 @@ def test_bad_encoder_settings_are_named(changes, message):
         EncoderConfig(**changes)
 
 
+def test_the_rooms_recipe_is_the_default_recipe_on_the_training_rooms_demonstrations():
+    default, rooms = RECIPES["v1-default"], RECIPES["v1-rooms"]
+    assert replace(rooms, encoder_data=default.encoder_data, data=default.data) == default
+    assert all("-rooms" in dataset for dataset in rooms.data + rooms.encoder_data)
+    assert set(rooms.encoder_data) < set(rooms.data)
+
+
 def test_an_unknown_recipe_lists_the_known_ones():
     with pytest.raises(ValueError, match="no recipe 'v2'; recipes: v1-default, v1-rooms"):
         recipe_config("v2")

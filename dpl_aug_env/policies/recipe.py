@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 from dpl_aug_env.policies.attention_encoder import VALIDATION_FRACTION, EncoderConfig
-from dpl_aug_env.policies.augment import ImageAugmentation
 
 V1_ENCODER_DATA = ("dpl_aug_env/demos-v1", "dpl_aug_env/demos-v1-more-v0")
 V1_DATA = (*V1_ENCODER_DATA, "dpl_aug_env/demos-v1-more2-v0")
@@ -131,23 +130,15 @@ class RecipeConfig:
         return values
 
 
-ROOMS_AUGMENTATION = ImageAugmentation(erase_p=0.0, hue=(0.0, 1.0), brightness=(0.4, 1.8))
-"""The v1-rooms encoder's input jitter: any hue rotation and a wider brightness range than the
-reference's (0-0.04 turns, 0.6-1.4), the rest the reference's, no erasing."""
-
 RECIPES: dict[str, RecipeConfig] = {
     "v1-default": RecipeConfig(),
-    "v1-rooms": RecipeConfig(
-        encoder_data=ROOMS_ENCODER_DATA,
-        data=ROOMS_DATA,
-        encoder=EncoderConfig(epochs=8, augmentation=ROOMS_AUGMENTATION),
-    ),
+    "v1-rooms": RecipeConfig(encoder_data=ROOMS_ENCODER_DATA, data=ROOMS_DATA),
 }
 """The named recipes: ``v1-default`` made ``sarnn_garment_v1_points240.pt`` from demonstrations
 in v1's room; ``v1-rooms`` is the same recipe on demonstrations recorded in training rooms
-(``dpl-aug demos --appearance train``, the same seeds) with the encoder's inputs jittered over
-every hue and a wider brightness range (:data:`ROOMS_AUGMENTATION`), for a policy that holds in
-a room it has not seen (``docs/unseen_room.md``)."""
+(``dpl-aug demos --appearance train``, the same seeds), for a policy that holds in a room it has
+not seen (``docs/unseen_room.md``; a wider jitter of the encoder's inputs was measured and not
+kept: ``studies/room_jitter``)."""
 
 
 def recipe_config(name: str, **changes: Any) -> RecipeConfig:
