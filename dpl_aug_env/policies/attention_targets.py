@@ -21,7 +21,6 @@ point       target
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -261,16 +260,15 @@ def load_frames(
     import gymnasium as gym
 
     appearances = dict(appearances or {})
-    envs: dict[str, Any] = {}
+    envs: dict[Any, Any] = {}  # one env per room (a name, an Appearance or None)
     images, targets = [], []
     try:
         for seq in sequences:
             appearance = appearances.get(seq.dataset_id)
-            key = json.dumps(appearance, sort_keys=True, default=str)
-            if key not in envs:
+            if appearance not in envs:
                 room = {} if appearance is None else {"appearance": appearance}
-                envs[key] = gym.make(env_id, obs_mode="state", **room)
-            env = envs[key]
+                envs[appearance] = gym.make(env_id, obs_mode="state", **room)
+            env = envs[appearance]
             env.reset(seed=int(seq.seed))
             path = state_path(cache, seq)
             if not path.is_file():
