@@ -495,3 +495,68 @@ def test_continual_takes_the_smoother_options_of_every_smoothing_command(tmp_pat
                  "--quiet"])  # fmt: skip
     assert code == 2 and not (tmp_path / "w").exists()
     assert "nope" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def finished_demos(tmp_path_factory):
+    """Two datasets of one finished demonstration each (the expert, seeds 0 and 1)."""
+    root = tmp_path_factory.mktemp("finished")
+    for seed, dataset_id in enumerate(("test/done-v0", "test/done-more-v0")):
+        collect("expert", dataset_id, root=root, episodes=1, first_seed=seed, progress=False)
+    return root
+
+
+@pytest.mark.slow
+def test_the_task_time_of_several_datasets_pools_their_successful_episodes(finished_demos):
+    from dpl_aug_env.continual import demos_task_time
+
+    ids = ("test/done-v0", "test/done-more-v0")
+    times = [episode_metadata(open_dataset(i, finished_demos))[0] for i in ids]
+    assert all(m["success"] for m in times)
+    pooled = demos_task_time(ids, finished_demos)
+    assert pooled == pytest.approx(np.mean([m["task_time_s"] for m in times]), rel=1e-12)
+    only_first = demos_task_time(ids, finished_demos, {"test/done-v0": [0], ids[1]: []})
+    assert only_first == pytest.approx(times[0]["task_time_s"], rel=1e-12)
+    assert demos_task_time(ids[1], finished_demos) == pytest.approx(times[1]["task_time_s"])
+
+
+def test_the_demonstrations_default_to_the_datasets_the_checkpoint_names():
+    from dpl_aug_env.continual import trained_demos, trained_episodes
+
+    three = {"data": {"dataset_ids": ["a/x-v0", "a/y-v0", "a/z-v0"]},
+             "train_episodes": ["a/x-v0#0", "a/y-v0#2"], "val_episodes": ["a/x-v0#1"]}  # fmt: skip
+    assert trained_demos(three) == ("a/x-v0", "a/y-v0", "a/z-v0")
+    assert trained_episodes(three, trained_demos(three)) == {
+        "a/x-v0": [0, 1], "a/y-v0": [2], "a/z-v0": None}  # fmt: skip
+    assert trained_demos({"data": {"dataset_ids": ["a/x-v0"]}}) == "a/x-v0"
+    assert trained_demos({"data": {"dataset_ids": ["runs/d.npz"]}}) == "dpl_aug_env/demos-v1"
+    assert trained_demos({}) == "dpl_aug_env/demos-v1"
+    packaged = load_checkpoint(default_checkpoint_path())
+    assert trained_demos(packaged.metadata) == tuple(packaged.metadata["data"]["dataset_ids"])
+
+
+def test_several_demonstration_datasets_are_all_trained_on_and_each_downsampled(demos, tmp_path):
+    collect("expert", "test/demos-more-v0", root=demos, episodes=1, keep="all", max_steps=10,
+            first_seed=5, progress=False)  # fmt: skip
+    both = ["test/demos-v0", "test/demos-more-v0"]
+    config = tiny(data="all", compare_sped_up=False, baseline=True, max_success_drop=None)
+    run = dict(demos=both, demos_root=demos, progress=False, log=lambda s: None)
+    result = run_continual(config, tmp_path / "work", **run)
+    assert result["settings"]["demos"] == both
+    training = result["rounds"][1]["training"]
+    assert training["data"] == [*both, "dpl_aug_env/continual-round1-v0"]
+    assert training["train_episodes"] == 3  # two demonstrations and one rollout
+    (baseline,) = result["baseline"]
+    parts = ["dpl_aug_env/continual-baseline1-part0-v0", "dpl_aug_env/continual-baseline1-part1-v0"]
+    assert baseline["dataset"] == parts == baseline["training"]["data"]
+    datasets = tmp_path / "work" / "datasets"
+    for part, source in zip(parts, both, strict=True):
+        (meta,) = episode_metadata(open_dataset(part, datasets))
+        (origin,) = episode_metadata(open_dataset(source, demos))
+        assert meta["seed"] == origin["seed"] and meta["downsample_factor"] == 2
+    again = run_continual(config, tmp_path / "work", **run)  # resumes: nothing to do
+    assert again["rounds"][1]["checkpoint"] == result["rounds"][1]["checkpoint"]
+    with pytest.raises(ValueError, match="other settings"):
+        run_continual(config, tmp_path / "work", **{**run, "demos": both[:1]})
+    with pytest.raises(ValueError, match="non-empty list"):
+        run_continual(config, tmp_path / "w2", **{**run, "demos": []})

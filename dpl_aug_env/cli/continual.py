@@ -20,7 +20,6 @@ from dpl_aug_env.cli.args import (
     positive_int,
     write_json,
 )
-from dpl_aug_env.data.store import demos_dataset_id
 
 
 def _cmd_continual(args: argparse.Namespace) -> int:
@@ -61,7 +60,7 @@ def _cmd_continual(args: argparse.Namespace) -> int:
         config,
         args.out,
         initial=args.checkpoint,
-        demos=args.demos or demos_dataset_id(args.env),
+        demos=None if args.demos is None else [d for d in args.demos.split(",") if d],
         demos_root=args.demos_root,
         overwrite=args.overwrite,
         progress=not args.quiet,
@@ -95,7 +94,10 @@ def register(sub: Any) -> None:
     _add_evaluation_options(p)
     add_checkpoint(p, "--init")
     p.add_argument(
-        "--demos", help="demonstrations dataset (default: the env's, dpl_aug_env/demos-v1 for v1)"
+        "--demos",
+        metavar="DATASET[,DATASET...]",
+        help="demonstrations datasets (default: the Minari datasets the starting checkpoint was "
+        "trained on, else the env's: dpl_aug_env/demos-v1 for v1)",
     )
     p.add_argument("--demos-root", default="out/data", help="its datasets directory")
     p.add_argument("--out", default="out/continual", help="work directory")

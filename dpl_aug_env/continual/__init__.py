@@ -71,7 +71,9 @@ from dpl_aug_env.continual.rounds import (
     plan_next_round,
     round_dataset_id,
     round_kept,
+    trained_demos,
     trained_episode_ids,
+    trained_episodes,
 )
 from dpl_aug_env.continual.rounds import _round_row as _round_row
 from dpl_aug_env.continual.state import _WRITTEN_BEFORE as _WRITTEN_BEFORE
@@ -92,8 +94,10 @@ __all__ = [  # noqa: RUF022
     "ContinualConfig",
     "round_dataset_id",
     "baseline_dataset_id",
+    "trained_demos",
     "demos_task_time",
     "trained_episode_ids",
+    "trained_episodes",
     "evaluate_at_speed",
     "round_kept",
     "RoundPlan",

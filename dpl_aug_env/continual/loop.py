@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -22,6 +22,7 @@ from dpl_aug_env._registration import DEFAULT_ENV_ID
 from dpl_aug_env.continual.config import ContinualConfig
 from dpl_aug_env.continual.report import _round_line
 from dpl_aug_env.continual.rounds import (
+    Demos,
     RoundPlan,
     _round_row,
     baseline_dataset_id,
@@ -31,10 +32,10 @@ from dpl_aug_env.continual.rounds import (
     plan_next_round,
     round_dataset_id,
     round_kept,
-    trained_episode_ids,
+    trained_demos,
+    trained_episodes,
 )
 from dpl_aug_env.continual.state import ContinualState, _check_same_demos, _plan
-from dpl_aug_env.data.store import DEMOS_DATASET_ID
 from dpl_aug_env.rollout import check_workers
 
 Source = tuple[list[str], Path | str | None]
@@ -57,7 +58,7 @@ class ContinualLearning:
         work_dir: str | Path,
         *,
         initial: str | Path | None = None,
-        demos: str = DEMOS_DATASET_ID,
+        demos: str | Sequence[str] | None = None,
         demos_root: str | Path | None = "out/data",
         overwrite: bool = False,
         progress: bool = True,
@@ -71,7 +72,7 @@ class ContinualLearning:
 
         check_workers(workers)
         self.config, self.progress, self.on_update, self.log = config, progress, on_update, log
-        self.demos, self.demos_root, self.overwrite = demos, demos_root, overwrite
+        self.demos_root, self.overwrite = demos_root, overwrite
         self.evaluation = {"workers": workers, "env_id": env_id}
         self.workers, self.env_id = workers, env_id
         self.start = time.perf_counter()
@@ -81,11 +82,15 @@ class ContinualLearning:
         self.state_path = self.work / "state.json"
         self.initial = Path(initial) if initial is not None else default_checkpoint_path(env_id)
         self.initial_ckpt = load_checkpoint(self.initial)  # a clear error now, not later
-        self.demo_ids = trained_episode_ids(self.initial_ckpt.metadata, demos)
+        self.demos = _demos(demos, self.initial_ckpt.metadata, env_id)
+        self.demo_list = [self.demos] if isinstance(self.demos, str) else list(self.demos)
+        self.demo_ids = trained_episodes(self.initial_ckpt.metadata, self.demos)
         self.state = self._open_state()
         self.elapsed_before = self.state.wall_time_s
-        self.demos_time = demos_task_time(demos, demos_root, self.demo_ids)
-        _check_same_demos(self.state.to_json(), self.work, demos, self.demo_ids, self.demos_time)
+        self.demos_time = demos_task_time(self.demos, demos_root, self.demo_ids)
+        _check_same_demos(
+            self.state.to_json(), self.work, self.demos, self.demo_ids, self.demos_time
+        )
         self.state.demos_task_time_s = self.demos_time
         self.state.demos_episodes = self.demo_ids
         self.seeds = list(range(config.eval_seed, config.eval_seed + config.eval_episodes))
@@ -97,7 +102,7 @@ class ContinualLearning:
             "env_id": self.env_id,
             "config": self.config.to_dict(),
             "initial": str(self.initial),
-            "demos": self.demos,
+            "demos": self.demos if isinstance(self.demos, str) else list(self.demos),
             "demos_root": None if self.demos_root is None else str(self.demos_root),
         }
         state = None if self.overwrite else ContinualState.load(self.state_path)
@@ -233,7 +238,7 @@ class ContinualLearning:
         sources: list[Source] = [(specs, self.datasets)]
         if self.config.data == "all":
             specs = [round_dataset_id(r) for r in kept] + [dataset_id]
-            sources = [([self.demos], self.demos_root), (specs, self.datasets)]
+            sources = [(self.demo_list, self.demos_root), (specs, self.datasets)]
         result, training = self.fine_tune(
             sources, plan.checkpoint, self.round_checkpoint(index), self.config.seed + index,
             {"continual_round": index, "speed": plan.speed},
@@ -242,7 +247,7 @@ class ContinualLearning:
             f"round {index}: fine-tuned {training['epochs_run']} epochs in "
             f"{result.wall_time_s / 60:.1f} min (best epoch {training['best_epoch']})"
         )
-        data = specs if self.config.data == "new" else [self.demos, *specs]
+        data = specs if self.config.data == "new" else [*self.demo_list, *specs]
         return {**training, "data": data}
 
     def evaluate_round(
@@ -354,24 +359,29 @@ class ContinualLearning:
             elif index not in self.state.baselines:
                 self.run_baseline(index)
 
-    def downsampled_demos(self, index: int, factor: float) -> Any:
-        """Return the demonstrations downsampled by ``factor`` for round ``index``'s baseline."""
+    def downsampled_demos(self, index: int, factor: float) -> list[Any]:
+        """Return the demonstrations downsampled by ``factor`` for round ``index``'s baseline.
+
+        One downsampled dataset per dataset of the demonstrations, each cut to the episodes
+        the starting checkpoint was trained on (all, if its metadata does not name them).
+        """
         from dpl_aug_env.data.downsample import downsample
 
-        count = None if not self.demo_ids else max(self.demo_ids) + 1
-        sampled = downsample(
-            self.demos,
-            factor,
-            self.demos_root,
-            out_root=self.datasets,
-            dataset_id=baseline_dataset_id(index),
-            max_episodes=count,
-        )
-        if count is not None and sampled.episodes != count:
-            raise ValueError(
-                f"{sampled.dataset_id} in {self.datasets} holds {sampled.episodes} episodes, not "
-                f"the {count} demonstrations of the starting checkpoint: remove it to start again"
-            )
+        parts = [None] if len(self.demo_list) == 1 else range(len(self.demo_list))
+        sampled = []
+        for part, source in zip(parts, self.demo_list, strict=True):
+            ids = self.demo_ids if isinstance(self.demo_ids, list | None) else self.demo_ids[source]
+            count = None if not ids else max(ids) + 1
+            one = downsample(
+                source, factor, self.demos_root, out_root=self.datasets,
+                dataset_id=baseline_dataset_id(index, part), max_episodes=count,
+            )  # fmt: skip
+            if count is not None and one.episodes != count:
+                raise ValueError(
+                    f"{one.dataset_id} in {self.datasets} holds {one.episodes} episodes, not the "
+                    f"{count} of {source} the starting checkpoint names: remove it to start again"
+                )
+            sampled.append(one)
         return sampled
 
     def run_baseline(self, index: int) -> None:
@@ -388,13 +398,14 @@ class ContinualLearning:
         updates = paired.get("updates") or paired["epochs_run"] * self.updates_per_epoch(
             paired["train_episodes"]
         )
+        datasets = [one.dataset_id for one in sampled]
         result, training = self.fine_tune(
-            [([sampled.dataset_id], sampled.root)], self.initial, ckpt_path,
+            [(datasets, sampled[0].root)], self.initial, ckpt_path,
             self.config.seed + index,
             {"continual_baseline_round": index, "downsample_factor": factor}, updates,
         )  # fmt: skip
         self.log(
-            f"baseline {index}: fine-tuned on {sampled.dataset_id} for {training['epochs_run']} "
+            f"baseline {index}: fine-tuned on {', '.join(datasets)} for {training['epochs_run']} "
             f"epochs in {result.wall_time_s / 60:.1f} min"
         )
         row = self.evaluate(ckpt_path, 1.0, f"baseline {index}")
@@ -402,8 +413,8 @@ class ContinualLearning:
             **_round_row(index, row, self.demos_time),
             "factor": factor,
             "checkpoint": str(ckpt_path),
-            "dataset": sampled.dataset_id,
-            "training": {**training, "data": [sampled.dataset_id]},
+            "dataset": datasets[0] if len(datasets) == 1 else datasets,
+            "training": {**training, "data": datasets},
         }
         baseline["round_vs_baseline"] = _compare_or_none(rounds[index], baseline)
         self.state.baselines[index] = baseline
@@ -416,7 +427,7 @@ def run_continual(
     work_dir: str | Path,
     *,
     initial: str | Path | None = None,
-    demos: str = DEMOS_DATASET_ID,
+    demos: str | Sequence[str] | None = None,
     demos_root: str | Path | None = "out/data",
     overwrite: bool = False,
     progress: bool = True,
@@ -437,10 +448,12 @@ def run_continual(
         so far).
     initial : path, optional
         Starting checkpoint (default: the packaged SARNN, trained on the demonstrations).
-    demos : str
-        Dataset id of the demonstrations: the mean task time of the episodes the starting
+    demos : str or sequence of str, optional
+        Dataset id(s) of the demonstrations: the mean task time of the episodes the starting
         checkpoint was trained on (all episodes if its metadata does not name them) is the
-        speed-up's reference; ``data="all"`` trains on the whole dataset too.
+        speed-up's reference; ``data="all"`` trains on the whole datasets too, and the
+        baseline on their downsampled copies. Default: the Minari datasets the starting
+        checkpoint names as its training data (:func:`trained_demos`).
     demos_root : path, optional
         Datasets directory of ``demos``.
     overwrite : bool
@@ -482,6 +495,18 @@ def run_continual(
         overwrite=overwrite, progress=progress, on_update=on_update, log=log, workers=workers,
         env_id=env_id,
     ).run()  # fmt: skip
+
+
+def _demos(demos: str | Sequence[str] | None, metadata: dict[str, Any], env_id: str) -> Demos:
+    """Return the run's demonstrations: ``demos`` (a str for one), or the checkpoint's own."""
+    if demos is None:
+        return trained_demos(metadata, env_id)
+    if isinstance(demos, str):
+        return demos
+    ids = tuple(demos)
+    if not ids or not all(isinstance(i, str) and i for i in ids):
+        raise ValueError(f"demos must be a dataset id or a non-empty list of them, got {demos!r}")
+    return ids[0] if len(ids) == 1 else ids
 
 
 def _compare_or_none(first: dict[str, Any], second: dict[str, Any]) -> dict[str, Any] | None:

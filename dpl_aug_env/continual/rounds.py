@@ -1,8 +1,9 @@
 """One round of a continual-learning run: its datasets, evaluation, row, and what comes next.
 
 * :func:`round_dataset_id`, :func:`baseline_dataset_id`: the Minari ids a round writes.
-* :func:`demos_task_time`, :func:`trained_episode_ids`: the demonstrations' mean task time
-  (the speed-up's reference) and the episodes a checkpoint was trained on.
+* :func:`trained_demos`, :func:`demos_task_time`, :func:`trained_episode_ids`: the
+  demonstrations a checkpoint was trained on, their mean task time (the speed-up's reference)
+  and the episodes of each dataset it used.
 * :func:`evaluate_at_speed`: a checkpoint's Table I row at a speed.
 * :func:`round_kept`, :func:`plan_next_round` (:class:`RoundPlan`): whether a round is kept and
   where the next one starts.
@@ -28,28 +29,58 @@ def round_dataset_id(round_index: int) -> str:
     return f"dpl_aug_env/continual-round{round_index}-v0"
 
 
-def baseline_dataset_id(round_index: int) -> str:
-    """Minari id of the downsampled demonstrations paired with round ``round_index``."""
-    return f"dpl_aug_env/continual-baseline{round_index}-v0"
+def baseline_dataset_id(round_index: int, part: int | None = None) -> str:
+    """Minari id of the downsampled demonstrations paired with round ``round_index``.
+
+    ``part``: the index of the demonstrations' dataset, when there are several (None: one).
+    """
+    suffix = "" if part is None else f"-part{part}"
+    return f"dpl_aug_env/continual-baseline{round_index}{suffix}-v0"
+
+
+Demos = str | tuple[str, ...]
+"""The demonstrations' Minari id, or their ids when they are several datasets."""
+
+
+def trained_demos(metadata: dict[str, Any], env_id: str = DEFAULT_ENV_ID) -> Demos:
+    """Return the Minari datasets a checkpoint names as its training data, else the env's.
+
+    ``dpl-aug train`` records them under ``data.dataset_ids``; a checkpoint trained on files,
+    or with no such record, gets the env's demonstrations (:func:`demos_dataset_id`).
+    """
+    from dpl_aug_env.data.store import demos_dataset_id
+
+    ids = (metadata.get("data") or {}).get("dataset_ids")
+    if not ids or not all(isinstance(i, str) and not i.endswith(".npz") for i in ids):
+        return demos_dataset_id(env_id)
+    return ids[0] if len(ids) == 1 else tuple(ids)
 
 
 def demos_task_time(
-    dataset_id: str, root: str | Path | None, episode_ids: list[int] | None = None
+    dataset_id: Demos,
+    root: str | Path | None,
+    episode_ids: list[int] | dict[str, list[int] | None] | None = None,
 ) -> float:
-    """Mean task time [s] of a dataset's successful episodes (NaN if none succeeded).
+    """Mean task time [s] of the demonstrations' successful episodes (NaN if none succeeded).
 
     Parameters
     ----------
-    dataset_id : str
+    dataset_id : str or tuple of str
+        One dataset, or several: their episodes are pooled.
     root : path, optional
         Datasets directory.
-    episode_ids : list of int, optional
-        Only these episodes (default: all).
+    episode_ids : list of int, or dict of str to (list of int or None), optional
+        Only these episodes (default: all): a list for one dataset, a dict by dataset id
+        (:func:`trained_episode_ids` of each) for several.
     """
     from dpl_aug_env.data import episode_metadata, open_dataset
 
-    meta = episode_metadata(open_dataset(dataset_id, root), episode_ids)
-    times = [m["task_time_s"] for m in meta if m.get("success")]
+    ids = (dataset_id,) if isinstance(dataset_id, str) else tuple(dataset_id)
+    chosen = episode_ids if isinstance(episode_ids, dict) else {ids[0]: episode_ids}
+    times = []
+    for one in ids:
+        meta = episode_metadata(open_dataset(one, root), chosen.get(one))
+        times += [m["task_time_s"] for m in meta if m.get("success")]
     return float(np.mean(times)) if times else math.nan
 
 
@@ -66,6 +97,15 @@ def trained_episode_ids(metadata: dict[str, Any], dataset_id: str) -> list[int] 
         if isinstance(name, str) and name.rsplit("#", 1)[0] == dataset_id
     )
     return ids or None
+
+
+def trained_episodes(
+    metadata: dict[str, Any], demos: Demos
+) -> list[int] | dict[str, list[int] | None] | None:
+    """:func:`trained_episode_ids` of the demonstrations: a list for one, a dict for several."""
+    if isinstance(demos, str):
+        return trained_episode_ids(metadata, demos)
+    return {one: trained_episode_ids(metadata, one) for one in demos}
 
 
 def evaluate_at_speed(

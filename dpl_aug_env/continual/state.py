@@ -55,12 +55,13 @@ def _plan(settings: Any) -> Any:
 
 
 def _check_same_demos(
-    state: dict[str, Any], work: Path, demos: str, episodes: list[int] | None, task_time: float
+    state: dict[str, Any], work: Path, demos: Any, episodes: Any, task_time: float
 ) -> None:
     """Refuse to resume a run whose demonstrations were other ones than those found now.
 
-    The episodes the starting checkpoint names and their mean task time [s] identify them
-    (a state file written before they were recorded is not checked).
+    The episodes the starting checkpoint names (a list for one dataset, a dict by dataset for
+    several) and their mean task time [s] identify them (a state file written before they were
+    recorded is not checked).
     """
     before = state.get("demos_episodes", "unrecorded")
     before_time = state.get("demos_task_time_s")
