@@ -98,6 +98,47 @@ def check_demos(root: str) -> dict:
     return report
 
 
+def summarise() -> dict:
+    """Write ``results/summary.json``: round 0, the control and every arm's rounds, paired."""
+    import json
+
+    from dpl_aug_env.provenance import provenance
+    from dpl_aug_env.stats import bootstrap_difference_interval, paired_success_test
+
+    results = HERE / "results"
+    arms = {n: json.loads((results / f"{n}.json").read_text()) for n in ARMS
+            if (results / f"{n}.json").is_file()}  # fmt: skip
+    start = next(iter(arms.values()))["rounds"][0]
+    ok0 = [e["success"] for e in start["per_episode"]]
+    report: dict = {"round0": {k: start[k] for k in ("success_rate", "success_ci95",
+                                                    "mean_task_time_s")}}  # fmt: skip
+    control = json.loads((results / "control.json").read_text())
+    if [e["seed"] for e in control["per_episode"]] == [e["seed"] for e in start["per_episode"]]:
+        ok = [e["success"] for e in control["per_episode"]]
+        report["control"] = {"success_rate": control["success_rate"],
+                             "success_ci95": control["success_ci95"],
+                             "vs_round0": paired_success_test(ok0, ok),
+                             "difference_ci95": bootstrap_difference_interval(ok0, ok)}  # fmt: skip
+    report["arms"] = {}
+    for name, run in arms.items():
+        rows = [r for r in run["rounds"] if r["round"] >= 1]
+        report["arms"][name] = [{
+            "round": r["round"], "speed": r["speed"], "accepted": r["accepted"],
+            "success_rate": r["success_rate"], "success_ci95": r.get("success_ci95"),
+            "speedup_vs_demos": r["speedup_vs_demos"],
+            "collection": {k: r["collection"].get(k) for k in ("episodes", "attempts")},
+            "train_episodes": r["training"]["train_episodes"],
+            "updates": r["training"]["updates"],
+            "vs_round0": paired_success_test(ok0, [e["success"] for e in r["per_episode"]]),
+            "difference_ci95": bootstrap_difference_interval(
+                ok0, [e["success"] for e in r["per_episode"]]),
+        } for r in rows]  # fmt: skip
+    report["provenance"] = provenance()
+    (results / "summary.json").write_text(json.dumps(report, indent=1) + "\n")
+    print(json.dumps({k: v for k, v in report.items() if k != "provenance"}, indent=1))
+    return report
+
+
 def main() -> None:
     """Parse the arguments and run the arms asked for."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -105,6 +146,7 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=1)
     p.add_argument("--control", action="store_true", help="the undownsampled fine-tune")
     p.add_argument("--check-demos", action="store_true", help="the same demonstrations?")
+    p.add_argument("--summarise", action="store_true", help="write results/summary.json")
     p.add_argument("--root", default="out/data", help="the demonstrations' datasets directory")
     args = p.parse_args()
     (HERE / "results").mkdir(exist_ok=True)
@@ -114,6 +156,8 @@ def main() -> None:
         run_control(args.root)
     for name in args.arms:
         run_arm(name, args.rounds, args.root)
+    if args.summarise:
+        summarise()
 
 
 if __name__ == "__main__":
