@@ -102,8 +102,9 @@ class ContinualState:
         Why the loop ended before its last round.
     demos_task_time_s : float or None
         Mean task time of the demonstrations [s] (None: not recorded yet).
-    demos_episodes : list of int or None
-        The demonstrations the starting checkpoint was trained on (None: all of them).
+    demos_episodes : list of int, dict of str to (list of int or None), or None
+        The demonstrations the starting checkpoint was trained on (None: all of them); for
+        demonstrations in several datasets, by dataset id.
     wall_time_s : float
         Wall time of every session of the run so far [s].
     """
@@ -114,7 +115,7 @@ class ContinualState:
     sped_up: dict[str, Any] | None = None
     stopped: str | None = None
     demos_task_time_s: float | None = None
-    demos_episodes: list[int] | None = None
+    demos_episodes: list[int] | dict[str, list[int] | None] | None = None
     wall_time_s: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
