@@ -521,16 +521,15 @@ def test_the_task_time_of_several_datasets_pools_their_successful_episodes(finis
 
 
 def test_the_demonstrations_default_to_the_datasets_the_checkpoint_names():
-    from dpl_aug_env.continual import trained_demos, trained_episodes
+    from dpl_aug_env.continual import trained_demos, trained_episode_ids
 
     three = {"data": {"dataset_ids": ["a/x-v0", "a/y-v0", "a/z-v0"]},
              "train_episodes": ["a/x-v0#0", "a/y-v0#2"], "val_episodes": ["a/x-v0#1"]}  # fmt: skip
     assert trained_demos(three) == ("a/x-v0", "a/y-v0", "a/z-v0")
-    assert trained_episodes(three, trained_demos(three)) == {
-        "a/x-v0": [0, 1], "a/y-v0": [2], "a/z-v0": None}  # fmt: skip
-    assert trained_demos({"data": {"dataset_ids": ["a/x-v0"]}}) == "a/x-v0"
-    assert trained_demos({"data": {"dataset_ids": ["runs/d.npz"]}}) == "dpl_aug_env/demos-v1"
-    assert trained_demos({}) == "dpl_aug_env/demos-v1"
+    assert [trained_episode_ids(three, d) for d in trained_demos(three)] == [[0, 1], [2], None]
+    assert trained_demos({"data": {"dataset_ids": ["a/x-v0"]}}) == ("a/x-v0",)
+    assert trained_demos({"data": {"dataset_ids": ["runs/d.npz"]}}) == ("dpl_aug_env/demos-v1",)
+    assert trained_demos({}) == ("dpl_aug_env/demos-v1",)
     packaged = load_checkpoint(default_checkpoint_path())
     assert trained_demos(packaged.metadata) == tuple(packaged.metadata["data"]["dataset_ids"])
 
@@ -543,6 +542,7 @@ def test_several_demonstration_datasets_are_all_trained_on_and_each_downsampled(
     run = dict(demos=both, demos_root=demos, progress=False, log=lambda s: None)
     result = run_continual(config, tmp_path / "work", **run)
     assert result["settings"]["demos"] == both
+    assert result["demos_episodes"] == dict.fromkeys(both)  # the start names none of them
     training = result["rounds"][1]["training"]
     assert training["data"] == [*both, "dpl_aug_env/continual-round1-v0"]
     assert training["train_episodes"] == 3  # two demonstrations and one rollout

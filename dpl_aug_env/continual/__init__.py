@@ -73,7 +73,6 @@ from dpl_aug_env.continual.rounds import (
     round_kept,
     trained_demos,
     trained_episode_ids,
-    trained_episodes,
 )
 from dpl_aug_env.continual.rounds import _round_row as _round_row
 from dpl_aug_env.continual.state import _WRITTEN_BEFORE as _WRITTEN_BEFORE
@@ -97,7 +96,6 @@ __all__ = [  # noqa: RUF022
     "trained_demos",
     "demos_task_time",
     "trained_episode_ids",
-    "trained_episodes",
     "evaluate_at_speed",
     "round_kept",
     "RoundPlan",

@@ -22,7 +22,6 @@ from dpl_aug_env._registration import DEFAULT_ENV_ID
 from dpl_aug_env.continual.config import ContinualConfig
 from dpl_aug_env.continual.report import _round_line
 from dpl_aug_env.continual.rounds import (
-    Demos,
     RoundPlan,
     _round_row,
     baseline_dataset_id,
@@ -33,7 +32,7 @@ from dpl_aug_env.continual.rounds import (
     round_dataset_id,
     round_kept,
     trained_demos,
-    trained_episodes,
+    trained_episode_ids,
 )
 from dpl_aug_env.continual.state import ContinualState, _check_same_demos, _plan
 from dpl_aug_env.rollout import check_workers
@@ -83,16 +82,16 @@ class ContinualLearning:
         self.initial = Path(initial) if initial is not None else default_checkpoint_path(env_id)
         self.initial_ckpt = load_checkpoint(self.initial)  # a clear error now, not later
         self.demos = _demos(demos, self.initial_ckpt.metadata, env_id)
-        self.demo_list = [self.demos] if isinstance(self.demos, str) else list(self.demos)
-        self.demo_ids = trained_episodes(self.initial_ckpt.metadata, self.demos)
+        self.demo_ids = {d: trained_episode_ids(self.initial_ckpt.metadata, d) for d in self.demos}
         self.state = self._open_state()
         self.elapsed_before = self.state.wall_time_s
         self.demos_time = demos_task_time(self.demos, demos_root, self.demo_ids)
+        recorded_ids = _recorded(self.demo_ids)
         _check_same_demos(
-            self.state.to_json(), self.work, self.demos, self.demo_ids, self.demos_time
+            self.state.to_json(), self.work, _recorded(self.demos), recorded_ids, self.demos_time
         )
         self.state.demos_task_time_s = self.demos_time
-        self.state.demos_episodes = self.demo_ids
+        self.state.demos_episodes = recorded_ids
         self.seeds = list(range(config.eval_seed, config.eval_seed + config.eval_episodes))
         self.recipe: Any = None
 
@@ -102,7 +101,7 @@ class ContinualLearning:
             "env_id": self.env_id,
             "config": self.config.to_dict(),
             "initial": str(self.initial),
-            "demos": self.demos if isinstance(self.demos, str) else list(self.demos),
+            "demos": _recorded(self.demos),
             "demos_root": None if self.demos_root is None else str(self.demos_root),
         }
         state = None if self.overwrite else ContinualState.load(self.state_path)
@@ -238,7 +237,7 @@ class ContinualLearning:
         sources: list[Source] = [(specs, self.datasets)]
         if self.config.data == "all":
             specs = [round_dataset_id(r) for r in kept] + [dataset_id]
-            sources = [(self.demo_list, self.demos_root), (specs, self.datasets)]
+            sources = [(list(self.demos), self.demos_root), (specs, self.datasets)]
         result, training = self.fine_tune(
             sources, plan.checkpoint, self.round_checkpoint(index), self.config.seed + index,
             {"continual_round": index, "speed": plan.speed},
@@ -247,7 +246,7 @@ class ContinualLearning:
             f"round {index}: fine-tuned {training['epochs_run']} epochs in "
             f"{result.wall_time_s / 60:.1f} min (best epoch {training['best_epoch']})"
         )
-        data = specs if self.config.data == "new" else [*self.demo_list, *specs]
+        data = specs if self.config.data == "new" else [*self.demos, *specs]
         return {**training, "data": data}
 
     def evaluate_round(
@@ -367,10 +366,10 @@ class ContinualLearning:
         """
         from dpl_aug_env.data.downsample import downsample
 
-        parts = [None] if len(self.demo_list) == 1 else range(len(self.demo_list))
+        parts = [None] if len(self.demos) == 1 else range(len(self.demos))
         sampled = []
-        for part, source in zip(parts, self.demo_list, strict=True):
-            ids = self.demo_ids if isinstance(self.demo_ids, list | None) else self.demo_ids[source]
+        for part, source in zip(parts, self.demos, strict=True):
+            ids = self.demo_ids[source]
             count = None if not ids else max(ids) + 1
             one = downsample(
                 source, factor, self.demos_root, out_root=self.datasets,
@@ -413,7 +412,7 @@ class ContinualLearning:
             **_round_row(index, row, self.demos_time),
             "factor": factor,
             "checkpoint": str(ckpt_path),
-            "dataset": datasets[0] if len(datasets) == 1 else datasets,
+            "dataset": _recorded(datasets),
             "training": {**training, "data": datasets},
         }
         baseline["round_vs_baseline"] = _compare_or_none(rounds[index], baseline)
@@ -497,16 +496,27 @@ def run_continual(
     ).run()  # fmt: skip
 
 
-def _demos(demos: str | Sequence[str] | None, metadata: dict[str, Any], env_id: str) -> Demos:
-    """Return the run's demonstrations: ``demos`` (a str for one), or the checkpoint's own."""
+def _demos(
+    demos: str | Sequence[str] | None, metadata: dict[str, Any], env_id: str
+) -> tuple[str, ...]:
+    """Return the run's demonstration datasets: ``demos``, or those the checkpoint names."""
     if demos is None:
         return trained_demos(metadata, env_id)
-    if isinstance(demos, str):
-        return demos
-    ids = tuple(demos)
+    ids = (demos,) if isinstance(demos, str) else tuple(demos)
     if not ids or not all(isinstance(i, str) and i for i in ids):
         raise ValueError(f"demos must be a dataset id or a non-empty list of them, got {demos!r}")
-    return ids[0] if len(ids) == 1 else ids
+    return ids
+
+
+def _recorded(by_dataset: Sequence[str] | dict[str, Any]) -> Any:
+    """How the state file records the demonstrations' ids or episodes.
+
+    For one dataset as before several could be given (its id, its episode list); for several,
+    the list of ids or the dict by id.
+    """
+    if isinstance(by_dataset, dict):
+        return next(iter(by_dataset.values())) if len(by_dataset) == 1 else by_dataset
+    return by_dataset[0] if len(by_dataset) == 1 else list(by_dataset)
 
 
 def _compare_or_none(first: dict[str, Any], second: dict[str, Any]) -> dict[str, Any] | None:

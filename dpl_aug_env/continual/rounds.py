@@ -3,7 +3,7 @@
 * :func:`round_dataset_id`, :func:`baseline_dataset_id`: the Minari ids a round writes.
 * :func:`trained_demos`, :func:`demos_task_time`, :func:`trained_episode_ids`: the
   demonstrations a checkpoint was trained on, their mean task time (the speed-up's reference)
-  and the episodes of each dataset it used.
+  and the episodes of a dataset it used.
 * :func:`evaluate_at_speed`: a checkpoint's Table I row at a speed.
 * :func:`round_kept`, :func:`plan_next_round` (:class:`RoundPlan`): whether a round is kept and
   where the next one starts.
@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,11 +39,7 @@ def baseline_dataset_id(round_index: int, part: int | None = None) -> str:
     return f"dpl_aug_env/continual-baseline{round_index}{suffix}-v0"
 
 
-Demos = str | tuple[str, ...]
-"""The demonstrations' Minari id, or their ids when they are several datasets."""
-
-
-def trained_demos(metadata: dict[str, Any], env_id: str = DEFAULT_ENV_ID) -> Demos:
+def trained_demos(metadata: dict[str, Any], env_id: str = DEFAULT_ENV_ID) -> tuple[str, ...]:
     """Return the Minari datasets a checkpoint names as its training data, else the env's.
 
     ``dpl-aug train`` records them under ``data.dataset_ids``; a checkpoint trained on files,
@@ -52,12 +49,12 @@ def trained_demos(metadata: dict[str, Any], env_id: str = DEFAULT_ENV_ID) -> Dem
 
     ids = (metadata.get("data") or {}).get("dataset_ids")
     if not ids or not all(isinstance(i, str) and not i.endswith(".npz") for i in ids):
-        return demos_dataset_id(env_id)
-    return ids[0] if len(ids) == 1 else tuple(ids)
+        return (demos_dataset_id(env_id),)
+    return tuple(ids)
 
 
 def demos_task_time(
-    dataset_id: Demos,
+    dataset_id: str | Sequence[str],
     root: str | Path | None,
     episode_ids: list[int] | dict[str, list[int] | None] | None = None,
 ) -> float:
@@ -97,15 +94,6 @@ def trained_episode_ids(metadata: dict[str, Any], dataset_id: str) -> list[int] 
         if isinstance(name, str) and name.rsplit("#", 1)[0] == dataset_id
     )
     return ids or None
-
-
-def trained_episodes(
-    metadata: dict[str, Any], demos: Demos
-) -> list[int] | dict[str, list[int] | None] | None:
-    """:func:`trained_episode_ids` of the demonstrations: a list for one, a dict for several."""
-    if isinstance(demos, str):
-        return trained_episode_ids(metadata, demos)
-    return {one: trained_episode_ids(metadata, one) for one in demos}
 
 
 def evaluate_at_speed(
